@@ -1,0 +1,369 @@
+"""Feet-planted balance: PD posture control and the ZMP-constrained QP (paper Sections 2 and 5).
+
+Each control step (dt = 0.01 s) chooses the joint accelerations ``qacc`` of the whole model (the
+free root included) from the state ``(q, qvel)``:
+
+1. **Contact.** Planted feet must not move: ``J_c qacc = -Jdot_c qvel - Kp e - Kd J_c qvel``,
+   where ``J_c`` stacks the 6-D Jacobians of the planted soles and ``e`` is each sole's pose error
+   from where it was planted; the feedback stops integration drift.
+2. **PD.** Posture torques ``tau_pd`` (see :mod:`.posture`) drive the hinges toward the reference
+   pose. Their effect, with the push and the contact, is the constrained forward dynamics
+   ``a_pd = argmin (a - a_free)^T M (a - a_free)  s.t. contact`` (Gauss's principle), solved in the
+   null space of ``J_c``. This is the motion PD control alone would make.
+3. **Ground physics.** The ground reaction is affine in ``qacc`` (:mod:`.dynamics`). Every frame's
+   motion must have ``F_z >= f_min``, the ZMP inside the support polygon shrunk by a margin, and
+   the tangential force inside an inscribed friction pyramid (octagonal, so ``|F_t| <= mu F_z``).
+4. **The QP** (paper eq. 11–15)::
+
+       min  (a - a_ref)^T A (a - a_ref)
+       s.t. contact (equality, eliminated through the null space of J_c)
+            ZMP-in-support, unilateral, friction (linear inequalities)
+            joint-range and acceleration bounds (eq. 14)
+
+   with ``a_ref = a_pd``. Whenever PD motion is physically valid it is the solution, so PD and QP
+   join without a jump; the paper's eq. 11 is the special case ``a_ref = 0``. ``A`` is diagonal by
+   joint group (:data:`DEFAULT_WEIGHTS`): cheap arms, spine and hips carry the balance (arms
+   rotate, the body bends), costly knees, ankles and root.
+
+Phases (Section 2): ``pd`` while PD motion is valid; when it would put the ZMP outside the support,
+``qp`` — but not before the reaction delay after the push has begun. During the delay the body is
+not yet reacting: ``delay`` makes the spine, neck and arms follow ``a_pd`` exactly (equality
+rows), penalises hips and knees, leaves the ankles free, and still holds the ZMP in the support, so
+where the ground cannot resist the push the body pivots rigidly about the ankles with its CoP on
+the edge of the feet, like an inverted pendulum. ``qp`` returns to ``pd`` once PD motion has been
+valid for a few frames and the capture point is back inside the support.
+
+The ``ankle`` strategy (for comparison) keeps the delay's rule in the QP as well, and also makes
+the hips follow PD: only ankles and knees can balance.
+
+Straight knees make the contact rows rank deficient; the null space is taken from an SVD with a
+rank tolerance, so the problem stays well posed, and the knee range is a hard bound.
+"""
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .character import Character
+from .dynamics import GRAVITY, Dynamics, GroundWrenchMap
+from .errors import QPInfeasibleError
+from .posture import hinge_qpos_index, holding_torque, pd_gains, pd_torque
+from .push import Push
+from .qp import QPProblem, solve_qp
+from .support import SupportPolygon, support_polygon
+
+#: Diagonal of the weight matrix A of eq. 11, by joint-group prefix.
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "root": 10.0,
+    "lumbar": 0.3,
+    "thorax": 0.3,
+    "neck": 3.0,
+    "shoulder": 0.02,
+    "elbow": 0.1,
+    "hip": 0.3,
+    "knee": 10.0,
+    "ankle": 3.0,
+}
+UPPER_BODY = ("lumbar", "thorax", "neck", "shoulder", "elbow")
+_FRICTION_DIRS = np.array(
+    [[np.cos(a), np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
+)
+
+
+@dataclass
+class BalanceConfig:
+    """Parameters of the feet-planted controller (SI units).
+
+    Attributes:
+        delay_s: Reaction delay after the push starts before the QP may engage (s).
+        strategy: ``"whole_body"`` (the paper's) or ``"ankle"`` (upper body and hips follow PD).
+        weights: Diagonal of A (eq. 11) by joint-group prefix.
+        zmp_margin_m: The ZMP constraint uses the support polygon shrunk by this (m).
+        support_front_fraction: The controller's support polygon ends at this fraction of the
+            sole length from the heel (the ball of the foot: toes bend and carry little load).
+        friction: Coulomb coefficient mu between sole and ground.
+        min_normal_fraction: Lower bound on F_z as a fraction of body weight (unilateral contact).
+        max_joint_acc: Bound on hinge accelerations (rad/s^2), eq. 14.
+        contact_kp, contact_kd: Feedback on planted-foot pose error (1/s^2, 1/s).
+        kappa, zeta: PD gain parameters (see :mod:`.posture`).
+        recover_frames: Valid PD frames in a row needed to return from ``qp`` to ``pd``.
+        qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
+    """
+
+    delay_s: float = 0.2
+    strategy: Literal["whole_body", "ankle"] = "whole_body"
+    weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
+    zmp_margin_m: float = 0.005
+    support_front_fraction: float = 0.8
+    friction: float = 0.8
+    min_normal_fraction: float = 0.05
+    max_joint_acc: float = 80.0
+    contact_kp: float = 400.0
+    contact_kd: float = 40.0
+    kappa: dict[str, float] | None = None
+    zeta: float = 0.7
+    recover_frames: int = 5
+    qp_solver: str = "daqp"
+
+
+@dataclass
+class ControlOutput:
+    """What one control step decided, for state ``(q, qvel)`` at time ``t``."""
+
+    qacc: np.ndarray
+    phase: str
+    grf: np.ndarray  # (3,) N
+    zmp: np.ndarray  # (3,) m
+    zmp_margin: float  # signed distance of the ZMP inside the support polygon (m)
+    capture_margin: float  # signed distance of the capture point inside the support (m)
+    push_force: np.ndarray
+    push_point: np.ndarray
+    qp_iterations: int = 0
+
+
+def _null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(particular solution, null-space basis) of ``E a = e`` by SVD with rank truncation."""
+    U, s, Vt = np.linalg.svd(E, full_matrices=True)
+    r = int(np.sum(s > rtol * s[0])) if s.size else 0
+    a_p = Vt[:r].T @ ((U[:, :r].T @ e) / s[:r])
+    return a_p, Vt[r:].T
+
+
+class FeetPlantedController:
+    """The feet-planted balance controller; one instance per simulation (it keeps the mode)."""
+
+    def __init__(
+        self,
+        character: Character,
+        qpos_ref: np.ndarray,
+        config: BalanceConfig | None = None,
+        planted: tuple[bool, bool] = (True, True),
+    ):
+        self.character = character
+        self.config = config or BalanceConfig()
+        self.dyn = Dynamics(character)
+        m = character.model
+        self.dt = float(m.opt.timestep)
+        self.qpos_ref = np.array(qpos_ref, dtype=float)
+        self.gains = pd_gains(character, self.qpos_ref, self.config.kappa, self.config.zeta)
+        self.qidx = hinge_qpos_index(character)
+        self.hinges = np.flatnonzero(self.qidx >= 0)
+        lo = m.jnt_range[m.dof_jntid[self.hinges], 0].copy()
+        hi = m.jnt_range[m.dof_jntid[self.hinges], 1].copy()
+        q0 = self.qpos_ref[self.qidx[self.hinges]]
+        # A reference pose outside a range (a rig resting with locked knees) widens that range.
+        self.q_lo, self.q_hi = np.minimum(lo, q0), np.maximum(hi, q0)
+        self.weights = self._weight_vector(self.config.weights)
+        self.planted = planted
+        self.anchors: dict[str, tuple[np.ndarray, Rotation]] = {}
+        self.mode = "pd"
+        self._valid_streak = 0
+        self.mass = character.total_mass
+        self.upper_dofs = np.array(character.dofs(*UPPER_BODY))
+        self.hip_dofs = np.array(character.dofs("hip"))
+        self.knee_dofs = np.array(character.dofs("knee"))
+        self.ankle_dofs = np.array(character.dofs("ankle"))
+
+    def _weight_vector(self, weights: dict[str, float]) -> np.ndarray:
+        w = np.ones(self.character.nv)
+        for g, idx in self.character.groups.items():
+            key = next((k for k in weights if g.startswith(k)), None)
+            if key is not None:
+                w[idx] = weights[key]
+        return w
+
+    def plant(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
+        """Anchor the planted feet where they are in state ``qpos``."""
+        self.dyn.update(qpos, np.zeros(self.character.nv) if qvel is None else qvel)
+        d = self.dyn.data
+        for s, on in zip("lr", self.planted, strict=True):
+            if on:
+                site = self.character.feet[s].site
+                self.anchors[s] = (
+                    d.site_xpos[site].copy(),
+                    Rotation.from_matrix(d.site_xmat[site].reshape(3, 3)),
+                )
+        Jc = np.vstack([self.dyn.site_jacobian(self.character.feet[s].site) for s in self.anchors])
+        self.tau_hold = holding_torque(self.character, self.qpos_ref, Jc)
+
+    # -- pieces of one step -------------------------------------------------------------------
+
+    def _contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.dyn.data
+        cfg = self.config
+        rows, rhs = [], []
+        for s, on in zip("lr", self.planted, strict=True):
+            if not on:
+                continue
+            site = self.character.feet[s].site
+            J = self.dyn.site_jacobian(site)
+            pos0, rot0 = self.anchors[s]
+            err = np.concatenate(
+                [
+                    d.site_xpos[site] - pos0,
+                    (
+                        Rotation.from_matrix(d.site_xmat[site].reshape(3, 3)) * rot0.inv()
+                    ).as_rotvec(),
+                ]
+            )
+            vel = J @ d.qvel
+            rows.append(J)
+            rhs.append(
+                -self.dyn.site_jacobian_dot_qvel(site) - cfg.contact_kp * err - cfg.contact_kd * vel
+            )
+        return np.vstack(rows), np.concatenate(rhs)
+
+    def _acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dt, amax = self.dt, self.config.max_joint_acc
+        qh, vh = q[self.qidx[self.hinges]], v[self.hinges]
+        lim_lo = (self.q_lo - qh - vh * dt) / dt**2
+        lim_hi = (self.q_hi - qh - vh * dt) / dt**2
+        lower = np.maximum(-amax, lim_lo)
+        upper = np.minimum(amax, lim_hi)
+        lower = np.minimum(lower, upper)
+        return lower, upper
+
+    def _physics_rows(
+        self, wmap: GroundWrenchMap, poly: SupportPolygon, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction."""
+        A, b = wmap.A, wmap.b
+        cfg = self.config
+        h = poly.offsets - margin
+        G_zmp = poly.normals @ A[3:5] - h[:, None] * A[2]
+        g_zmp = -(poly.normals @ b[3:5] - h * b[2])
+        mu = cfg.friction * np.cos(np.pi / 8)
+        G_fr = _FRICTION_DIRS @ A[0:2] - mu * A[2]
+        g_fr = -(_FRICTION_DIRS @ b[0:2] - mu * b[2])
+        fmin = cfg.min_normal_fraction * self.mass * GRAVITY
+        G = np.vstack([G_zmp, G_fr, -A[2:3]])
+        g = np.concatenate([g_zmp, g_fr, [b[2] - fmin]])
+        return G, g
+
+    # -- the step -----------------------------------------------------------------------------
+
+    def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
+        """Accelerations for state ``(q, v)`` at time ``t`` (s)."""
+        cfg = self.config
+        dyn = self.dyn
+        dyn.update(q, v)
+        d = dyn.data
+        f_push = push.force_at(t)
+        p_push = dyn.push_point_world(push)
+        qfrc_push = dyn.push_generalized_force(push, f_push)
+        Jc, bc = self._contact_rows()
+        # Stable PD: the torque uses the next step's position and velocity, so stiff gains on
+        # light segments stay stable at dt = 0.01 s (damping and stiffness enter the inertia).
+        tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self.qidx, self.dt)
+        rhs = tau + qfrc_push - dyn.bias
+        M_eff = dyn.M + np.diag(self.dt * self.gains.kd + self.dt**2 * self.gains.kp)
+        # PD motion: Gauss's principle in the contact null space.
+        a_p, N = _null_space(Jc, bc)
+        NtM = N.T @ M_eff
+        z = np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
+        a_pd = a_p + N @ z
+
+        wmap = dyn.ground_wrench_map(qfrc_push)
+        poly = support_polygon(self.character, d, self.planted, cfg.support_front_fraction)
+        G, g = self._physics_rows(wmap, poly, cfg.zmp_margin_m)
+        lower, upper = self._acc_bounds(q, v)
+        ah = a_pd[self.hinges]
+        physics_ok = bool(np.all(G @ a_pd <= g + 1e-9))
+        bounds_ok = bool(np.all(ah >= lower - 1e-9) and np.all(ah <= upper + 1e-9))
+
+        cp_margin = self._capture_margin(poly)
+        reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
+        if physics_ok:
+            self._valid_streak += 1
+        else:
+            self._valid_streak = 0
+        if self.mode == "qp" and self._valid_streak >= cfg.recover_frames and cp_margin > 0.0:
+            self.mode = "pd"
+        if not physics_ok and reacting:
+            self.mode = "qp"
+
+        iterations = 0
+        if self.mode == "pd" and physics_ok and bounds_ok:
+            qacc, phase = a_pd, "pd"
+        else:
+            if self.mode == "qp":
+                phase = "qp"
+            elif physics_ok:
+                phase = "pd"  # only the joint bounds bind
+            else:
+                phase = "delay"
+            qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper)
+        grf, zmp = wmap.evaluate(qacc)
+        return ControlOutput(
+            qacc=qacc,
+            phase=phase,
+            grf=grf,
+            zmp=zmp,
+            zmp_margin=poly.signed_distance(zmp[:2]),
+            capture_margin=cp_margin,
+            push_force=f_push,
+            push_point=p_push,
+            qp_iterations=iterations,
+        )
+
+    def _capture_margin(self, poly: SupportPolygon) -> float:
+        com = self.dyn.com_world
+        vcom = self.dyn.com_velocity()
+        omega = np.sqrt(GRAVITY / max(com[2], 1e-3))
+        return poly.signed_distance(com[:2] + vcom[:2] / omega)
+
+    def _solve(
+        self,
+        phase: str,
+        a_pd: np.ndarray,
+        Jc: np.ndarray,
+        bc: np.ndarray,
+        G: np.ndarray,
+        g: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> tuple[np.ndarray, int]:
+        cfg = self.config
+        w = self.weights.copy()
+        follow = np.array([], dtype=int)
+        if phase == "delay" or cfg.strategy == "ankle":
+            follow = self.upper_dofs
+            if cfg.strategy == "ankle":
+                follow = np.concatenate([follow, self.hip_dofs])
+            else:
+                w[self.hip_dofs] = 100.0
+            w[self.knee_dofs] = 100.0
+            w[self.ankle_dofs] = 1e-3
+            w[:6] = 1e-3
+        E = np.vstack([Jc, np.eye(len(a_pd))[follow]])
+        e = np.concatenate([bc, a_pd[follow]])
+        a_p, N = _null_space(E, e)
+        # Dofs that must follow PD keep their PD value even where it exceeds the bounds.
+        pos = np.searchsorted(self.hinges, follow)
+        lower = lower.copy()
+        upper = upper.copy()
+        lower[pos] = np.minimum(lower[pos], a_pd[follow])
+        upper[pos] = np.maximum(upper[pos], a_pd[follow])
+        WN = w[:, None] * N
+        H = N.T @ WN + 1e-9 * np.eye(N.shape[1])
+        f = WN.T @ (a_p - a_pd)
+        Bh = N[self.hinges]
+        A = np.vstack([G @ N, Bh])
+        ah_p = a_p[self.hinges]
+        up = np.concatenate([g - G @ a_p, upper - ah_p])
+        lo = np.concatenate([np.full(len(g), -1e30), lower - ah_p])
+        sol = solve_qp(QPProblem(H, f, A, lo, up), cfg.qp_solver)
+        if not sol.found:
+            raise QPInfeasibleError(f"{phase} QP infeasible (status {sol.status})")
+        return a_p + N @ sol.x, sol.iterations
+
+
+def integrate(model: mujoco.MjModel, q: np.ndarray, v: np.ndarray, qacc: np.ndarray, dt: float):
+    """Semi-implicit Euler: ``v' = v + dt qacc``, ``q' = q (+) dt v'``. Returns (q', v')."""
+    v1 = v + dt * qacc
+    q1 = q.copy()
+    mujoco.mj_integratePos(model, q1, v1, dt)
+    return q1, v1

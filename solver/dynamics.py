@@ -1,0 +1,179 @@
+"""Rigid-body quantities from MuJoCo, and the ground reaction they imply.
+
+Nothing here is hand-derived: the mass matrix ``M``, bias forces ``c`` (gravity, Coriolis and
+centrifugal), Jacobians and their time derivatives, the centre of mass and momentum all come from
+MuJoCo. The ground reaction follows from Newton–Euler on the free root: the root has no actuator,
+so the generalised force it needs,
+
+    w(qacc) = M[:6] qacc + c[:6] - (J_push^T f_push)[:6],
+
+must be supplied by the ground through the feet (paper eq. 8–9: linear in the joint accelerations,
+gravity and the push included). MuJoCo's free joint takes a world-frame force on its translational
+dofs and a torque about the root origin in the root's *body* frame on its rotational dofs, so the
+ground wrench is ``F = w[:3]`` and ``tau_o = R_root w[3:6]`` about the root origin ``o``.
+
+The zero-moment point on the ground plane z = 0 (paper eq. 3–5, written for Z up) satisfies
+
+    p_x F_z = o_x F_z - tau_y - o_z F_x
+    p_y F_z = o_y F_z + tau_x - o_z F_y
+
+Both sides are linear in ``qacc``, so "ZMP inside a convex polygon" is a set of linear
+inequalities (paper eq. 15): for each edge with outward normal n and offset h, n·(p F_z) <= h F_z.
+"""
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .character import Character
+from .push import Push
+
+GRAVITY = 9.81
+
+
+@dataclass
+class GroundWrenchMap:
+    """The ground reaction as an affine function of ``qacc``.
+
+    Rows of ``A @ qacc + b`` (world frame): ``[F_x, F_y, F_z, P_x, P_y]`` where ``F`` is the total
+    ground reaction force (N) and ``P = p F_z`` is the ZMP scaled by the normal force (N m).
+    """
+
+    A: np.ndarray  # (5, nv)
+    b: np.ndarray  # (5,)
+
+    def evaluate(self, qacc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(force (3,) N, zmp (3,) m with z = 0) for ``qacc``."""
+        y = self.A @ qacc + self.b
+        fz = y[2]
+        zmp = np.array([y[3] / fz, y[4] / fz, 0.0]) if abs(fz) > 1e-9 else np.full(3, np.nan)
+        return y[:3].copy(), zmp
+
+
+class Dynamics:
+    """MuJoCo queries at one state of a :class:`~.character.Character`.
+
+    Call :meth:`update` with a state, then read the attributes (all world frame, SI units).
+    """
+
+    def __init__(self, character: Character):
+        self.character = character
+        self.model = character.model
+        self.data = mujoco.MjData(self.model)
+        nv = self.model.nv
+        self.nv = nv
+        self.M = np.zeros((nv, nv))
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._jcom = np.zeros((3, nv))
+
+    def update(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Set the state and compute positions, mass matrix, bias forces and velocities."""
+        d = self.data
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_fwdPosition(self.model, d)
+        mujoco.mj_fwdVelocity(self.model, d)
+        mujoco.mj_fullM(self.model, d, self.M)
+
+    @property
+    def bias(self) -> np.ndarray:
+        """c(q, qvel): gravity + Coriolis/centrifugal generalised forces (``M qacc + c = tau``)."""
+        return self.data.qfrc_bias
+
+    @property
+    def com_world(self) -> np.ndarray:
+        return self.data.subtree_com[0].copy()
+
+    def com_velocity(self) -> np.ndarray:
+        """Whole-body CoM velocity (m/s, world)."""
+        mujoco.mj_jacSubtreeCom(self.model, self.data, self._jcom, 1)
+        return self._jcom @ self.data.qvel
+
+    def com_jacobian(self) -> np.ndarray:
+        """d com_world / d qvel (3, nv)."""
+        J = np.zeros((3, self.nv))
+        mujoco.mj_jacSubtreeCom(self.model, self.data, J, 1)
+        return J
+
+    def site_jacobian(self, site: int) -> np.ndarray:
+        """(6, nv): rows 0-2 linear, 3-5 angular velocity of ``site`` (world)."""
+        J = np.zeros((6, self.nv))
+        mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], site)
+        return J
+
+    def site_jacobian_dot_qvel(self, site: int) -> np.ndarray:
+        """(6,): dJ/dt @ qvel for ``site``: its acceleration when ``qacc = 0``."""
+        m, d = self.model, self.data
+        mujoco.mj_jacDot(m, d, self._jacp, self._jacr, d.site_xpos[site], int(m.site_bodyid[site]))
+        return np.concatenate([self._jacp @ d.qvel, self._jacr @ d.qvel])
+
+    def push_point_world(self, push: Push) -> np.ndarray:
+        bid = self.character.body_id(push.body)
+        d = self.data
+        return d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ np.asarray(push.point_body)
+
+    def push_generalized_force(self, push: Push, force_world: np.ndarray) -> np.ndarray:
+        """J_push^T f: the generalised force of ``force_world`` (N) at the push point."""
+        if not np.any(force_world):
+            return np.zeros(self.nv)
+        bid = self.character.body_id(push.body)
+        mujoco.mj_jac(self.model, self.data, self._jacp, None, self.push_point_world(push), bid)
+        return self._jacp.T @ force_world
+
+    def ground_wrench_map(self, qfrc_push: np.ndarray) -> GroundWrenchMap:
+        """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
+        d = self.data
+        R = d.xmat[1].reshape(3, 3)
+        o = d.xpos[1]
+        Mr = self.M[:6]
+        wb = self.bias[:6] - qfrc_push[:6]
+        # Root wrench rows -> world force and torque about the root origin.
+        F_A, F_b = Mr[:3], wb[:3]
+        T_A, T_b = R @ Mr[3:6], R @ wb[3:6]
+        A = np.empty((5, self.nv))
+        b = np.empty(5)
+        A[:3], b[:3] = F_A, F_b
+        A[3] = o[0] * F_A[2] - T_A[1] - o[2] * F_A[0]
+        b[3] = o[0] * F_b[2] - T_b[1] - o[2] * F_b[0]
+        A[4] = o[1] * F_A[2] + T_A[0] - o[2] * F_A[1]
+        b[4] = o[1] * F_b[2] + T_b[0] - o[2] * F_b[1]
+        return GroundWrenchMap(A, b)
+
+
+def ground_reaction_from_motion(
+    character: Character,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    qacc: np.ndarray,
+    push_force: np.ndarray,
+    push_point: np.ndarray,
+    push_body: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground reaction recomputed by whole-body Newton–Euler (``mj_rne``) for one frame.
+
+    Independent of the controller's mass-matrix path: used to verify motion files.
+
+    Returns:
+        (force (3,) N, torque about the world origin (3,) N m, zmp (3,) m) in the world frame.
+    """
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.qvel[:] = qvel
+    d.qacc[:] = qacc
+    mujoco.mj_fwdPosition(m, d)
+    mujoco.mj_fwdVelocity(m, d)
+    tau = np.zeros(m.nv)
+    mujoco.mj_rne(m, d, 1, tau)
+    if np.any(push_force):
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jacp, None, push_point, push_body)
+        tau -= jacp.T @ push_force
+    R = d.xmat[1].reshape(3, 3)
+    o = d.xpos[1]
+    force = tau[:3].copy()
+    torque = R @ tau[3:6] + np.cross(o, force)
+    zmp = np.array([-torque[1] / force[2], torque[0] / force[2], 0.0])
+    return force, torque, zmp
