@@ -1,0 +1,174 @@
+"""Headless baking: ``blender -b scene.blend -c stepbalance bake ...`` and batch files.
+
+The same entry point works from plain Python with the ``bpy`` module::
+
+    python -m stepbalance_addon.cli bake --input scene.blend --armature metarig --force 300 ...
+
+Batch files (JSON or TOML) list many bakes run in one process; each line of progress goes to
+stdout as ``[i/N] name: outcome ...`` and the last line is a JSON list of every result.
+"""
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import bpy
+
+from .bake import bake_armature
+from .settings import PRESETS, STEP_TIMINGS, BakeSettings
+from .solver_api import StepBalanceError
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stepbalance", description="Bake push recovery headless.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("bake", help="one bake")
+    d = BakeSettings()
+    b.add_argument("--input", type=Path, help=".blend to open first (default: the loaded file)")
+    b.add_argument("--output", type=Path, help=".blend to write (default: save nothing)")
+    b.add_argument("--armature", default="", help="armature object name (default: active)")
+    b.add_argument("--preset", choices=PRESETS, default=d.preset)
+    b.add_argument("--mass", type=float, default=d.mass_kg, help="body mass (kg)")
+    b.add_argument("--force", type=float, default=d.force_n, help="push magnitude (N)")
+    b.add_argument("--direction", type=float, default=d.direction_deg,
+                   help="heading (deg): 0 forward, 90 left, 180 backward")  # fmt: skip
+    b.add_argument("--direction-empty", default="", help="Empty whose +Z gives the direction")
+    b.add_argument("--body", default=d.body, help="solver body pushed")
+    b.add_argument(
+        "--offset", type=float, nargs=3, default=d.offset_m, metavar=("FWD", "LEFT", "UP")
+    )
+    b.add_argument("--start-frame", type=int, default=None, help="default: scene start")
+    b.add_argument("--duration", type=float, default=d.duration_s, help="push duration (s)")
+    b.add_argument("--delay", type=float, default=d.delay_s, help="reaction delay (s)")
+    b.add_argument("--step-timing", choices=STEP_TIMINGS, default=d.step_timing)
+    b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
+    b.add_argument("--no-trails", action="store_true")
+    b.add_argument("--no-arrow", action="store_true")
+    bt = sub.add_parser("batch", help="many bakes from a JSON or TOML file")
+    bt.add_argument("file", type=Path)
+    return ap
+
+
+def _open(path: Path | None) -> None:
+    if path is not None:
+        if not path.is_file():
+            raise StepBalanceError(f"input file {str(path)!r} does not exist")
+        bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+
+
+def _save(path: Path | None) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(path.resolve()), copy=True)
+
+
+def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
+    """Bake ``s`` in the current file and save to ``output``; a JSON-ready result row."""
+    scene = bpy.context.scene
+    obj = scene.objects.get(s.armature) if s.armature else bpy.context.view_layer.objects.active
+    if s.armature and obj is None:
+        raise StepBalanceError(f"no object named {s.armature!r} in scene {scene.name!r}")
+    res = bake_armature(scene, obj, s)
+    _save(output)
+    return {
+        "armature": obj.name,
+        "outcome": res.outcome,
+        "min_zmp_margin_m": res.summary.get("min_zmp_margin_m"),
+        "steps": res.summary.get("steps", 0),
+        "frames": [res.frame_start, res.frame_end],
+        "action": res.action.name,
+        "solver_s": round(res.timings["solver"], 4),
+        "keys_s": round(res.timings["keys"], 4),
+        "output": str(output) if output else None,
+    }
+
+
+def load_batch(path: Path) -> list[dict[str, Any]]:
+    """Entries of a batch file: ``{"defaults": {...}, "bake": [{...}, ...]}`` (JSON or TOML).
+
+    Each entry takes every :class:`BakeSettings` field plus ``name``, ``input`` and ``output``
+    (paths relative to the batch file).
+    """
+    text = path.read_text(encoding="utf-8")
+    data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    if isinstance(data, list):
+        data = {"bake": data}
+    bakes = data.get("bake") or data.get("bakes")
+    if not bakes:
+        raise StepBalanceError(f"{path}: no bakes listed (expected a 'bake' list)")
+    out = []
+    for i, b in enumerate(bakes):
+        e = {**data.get("defaults", {}), **b}
+        for k in ("input", "output"):
+            if e.get(k):
+                e[k] = str((path.parent / e[k]).resolve())
+        e.setdefault("name", f"bake{i + 1}")
+        out.append(e)
+    return out
+
+
+def run_batch(path: Path) -> int:
+    """Run every bake of a batch file; returns the number that failed."""
+    entries = load_batch(path)
+    rows, failed = [], 0
+    known = {f.name for f in fields(BakeSettings)}
+    for i, e in enumerate(entries, 1):
+        t0 = time.perf_counter()
+        name = e["name"]
+        try:
+            s = BakeSettings.from_dict({k: v for k, v in e.items() if k in known or
+                                        k not in ("name", "input", "output")})  # fmt: skip
+            _open(Path(e["input"]) if e.get("input") else None)
+            if "start_frame" not in e:
+                s.start_frame = bpy.context.scene.frame_start
+            row = run_one(s, Path(e["output"]) if e.get("output") else None)
+            row["name"] = name
+            m = row["min_zmp_margin_m"]
+            print(f"[{i}/{len(entries)}] {name}: {row['outcome']}, min ZMP margin "
+                  f"{'n/a' if m is None else f'{1000 * m:.1f} mm'}, frames {row['frames']}, "
+                  f"{time.perf_counter() - t0:.2f} s -> {row['output']}", flush=True)  # fmt: skip
+        except (StepBalanceError, ValueError, OSError, RuntimeError) as err:
+            failed += 1
+            row = {"name": name, "error": str(err)}
+            print(f"[{i}/{len(entries)}] {name}: FAILED: {err}", flush=True)
+        rows.append(row)
+    print(json.dumps(rows), flush=True)
+    return failed
+
+
+def main(argv: list[str]) -> int:
+    """CLI entry point; returns the process exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.cmd == "batch":
+            return 1 if run_batch(args.file) else 0
+        _open(args.input)
+        s = BakeSettings(
+            armature=args.armature, preset=args.preset, mass_kg=args.mass, force_n=args.force,
+            direction_deg=args.direction, direction_empty=args.direction_empty, body=args.body,
+            offset_m=tuple(args.offset),
+            start_frame=(bpy.context.scene.frame_start if args.start_frame is None
+                         else args.start_frame),
+            duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
+            total_s=args.total, trails=not args.no_trails, arrow=not args.no_arrow,
+        )  # fmt: skip
+        row = run_one(s, args.output)
+    except (StepBalanceError, ValueError, OSError) as err:
+        print(f"stepbalance: error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(row), flush=True)
+    return 0
+
+
+def cli_handler(argv: list[str]) -> int:
+    """``bpy.utils.register_cli_command`` handler (``blender -c stepbalance ...``)."""
+    return main(list(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,182 @@
+"""Read an armature into the solver's terms: landmarks, the armature <-> solver frame, bone list.
+
+Uses bpy objects but changes nothing in the scene: every check that can fail runs here, before a
+bake writes anything.
+"""
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import bonemap as bm
+from . import frames
+from .solver_api import REQUIRED_LANDMARKS, InvalidInputError, Skeleton
+
+STORED_MAP = "stepbalance_bonemap"  # object custom property: the bone map as JSON
+
+
+@dataclass
+class RigModel:
+    """An armature measured for the solver.
+
+    Attributes:
+        obj: The armature object.
+        bonemap: The (resolved) bone map used.
+        skeleton: Landmarks (m, solver world) and mass.
+        X: 4x4 similarity armature space -> solver world.
+        bones: Every bone of the armature in hierarchy order (see :class:`frames.BoneInfo`),
+            ``body`` indexing ``body_names``.
+        body_names: Solver bodies, in the order of the solver's ``body_names``.
+        root_bone: The bone mapped to ``pelvis`` (gets the root motion).
+    """
+
+    obj: Any
+    bonemap: dict[str, Any]
+    skeleton: Skeleton
+    X: np.ndarray
+    bones: list[frames.BoneInfo]
+    body_names: list[str]
+    root_bone: str
+
+    @property
+    def height_m(self) -> float:
+        return self.skeleton.height_m
+
+    def body_rest(self) -> np.ndarray:
+        """(B, 3) rest origins (m, solver world) of the bodies in ``body_names`` order."""
+        lm = self.skeleton.landmarks
+        return np.array([lm[bm.BODY_JOINT[b]] for b in self.body_names])
+
+
+def as_armature(obj: Any) -> Any:
+    """``obj`` if it is an armature object, else an error that says what it is."""
+    if obj is None:
+        raise InvalidInputError(
+            "no armature: select an armature or set it in the StepBalance panel"
+        )
+    if obj.type != "ARMATURE":
+        raise InvalidInputError(
+            f"StepBalance bakes onto an armature, but {obj.name!r} is a {obj.type.lower()}: "
+            "select the character's armature"
+        )
+    return obj
+
+
+def bonemap_for(obj: Any, preset: str = "AUTO") -> dict[str, Any]:
+    """The bone map to use.
+
+    ``AUTO``: the map stored on the object by Detect Bones (with the panel's per-body edits) if
+    there is one, else the first preset whose bones all exist, else name-pattern detection.
+    ``CUSTOM``: the stored map (an error if none). Otherwise the named preset or ``DETECT``.
+    """
+    names = [b.name for b in obj.data.bones]
+    if preset in ("AUTO", "CUSTOM") and STORED_MAP in obj:
+        m = json.loads(obj[STORED_MAP])
+        for item in getattr(obj, "stepbalance_bones", ()):
+            if item.body in m["bodies"] and item.bone != m["bodies"][item.body]:
+                m = bm.rebind(m, item.body, item.bone)
+        return m
+    if preset == "CUSTOM":
+        raise InvalidInputError(f"{obj.name!r} has no custom bone map: press Detect Bones first")
+    if preset == "AUTO":
+        key = bm.detect_preset(names)
+        if key is not None:
+            return bm.load_preset(key)
+        preset = "DETECT"
+    if preset == "DETECT":
+        try:
+            return bm.detect_by_names(names)
+        except bm.BoneMapError as err:
+            raise InvalidInputError(
+                f"{obj.name!r}: no bone-map preset fits and name detection failed ({err})"
+            ) from None
+    return bm.load_preset(preset)
+
+
+def measure(
+    obj: Any,
+    bonemap: dict[str, Any],
+    mass_kg: float,
+    body_names: list[str],
+    unit_scale: float = 1.0,
+) -> RigModel:
+    """Measure ``obj``'s rest pose with ``bonemap``; raises ``InvalidInputError`` naming any bone
+    the map needs that the armature lacks."""
+    as_armature(obj)
+    names = [b.name for b in obj.data.bones]
+    missing = bm.missing_bones(bonemap, names)
+    if missing:
+        raise InvalidInputError(
+            f"armature {obj.name!r} lacks bone(s) {', '.join(missing)} required by the bone map "
+            f"{bonemap.get('name', '?')!r}"
+        )
+    A = np.array(obj.matrix_world)
+    try:
+        frames.similarity_parts(A, f"object {obj.name!r}")
+    except ValueError as err:
+        raise InvalidInputError(str(err)) from None
+    bones = obj.data.bones
+
+    def point(bone: str, end: str) -> np.ndarray:
+        b = bones[bone]
+        p = np.append(np.array(b.head_local if end == "head" else b.tail_local), 1.0)
+        return (A @ p)[:3]
+
+    has = names.__contains__
+    ground_z = min(
+        min(
+            (A @ np.append(np.array(b.head_local), 1.0))[2],
+            (A @ np.append(np.array(b.tail_local), 1))[2],
+        )
+        for b in bones
+        if b.use_deform or not any(x.use_deform for x in bones)
+    )
+    lm_world = {}
+    for name, expr in bonemap["landmarks"].items():
+        lm_world[name] = bm.eval_landmark(bm.resolve_first(expr, has), point, ground_z)
+    lacking = [n for n in REQUIRED_LANDMARKS if n not in lm_world]
+    if lacking:
+        raise InvalidInputError(
+            f"bone map {bonemap.get('name', '?')!r} gives no landmark {', '.join(lacking)}"
+        )
+    S = frames.world_to_solver(lm_world["hip_l"], lm_world["hip_r"], lm_world["pelvis"], ground_z,
+                               unit_scale)  # fmt: skip
+    lm = {n: (S @ np.append(p, 1.0))[:3] for n, p in lm_world.items()}
+    foot_len = np.linalg.norm(lm["toe_l"] - lm["heel_l"])
+    skeleton = Skeleton(lm, mass_kg=mass_kg, foot_width_m=0.35 * foot_len, name=obj.name)
+    X = S @ A
+    body_of = {bone: body_names.index(body) for body, bone in bonemap["bodies"].items() if bone}
+    order = _hierarchy_order(obj)
+    index = {b.name: i for i, b in enumerate(order)}
+    infos = []
+    for b in order:
+        pb = obj.pose.bones[b.name]
+        infos.append(
+            frames.BoneInfo(
+                name=b.name,
+                parent=index[b.parent.name] if b.parent else -1,
+                rest=np.array(b.matrix_local),
+                body=body_of.get(b.name, -1),
+                basis=np.array(pb.matrix_basis),
+                connected=bool(b.use_connect),
+            )
+        )
+    return RigModel(obj, bonemap, skeleton, X, infos, list(body_names), bonemap["bodies"]["pelvis"])
+
+
+def _hierarchy_order(obj: Any) -> list[Any]:
+    out: list[Any] = []
+    stack = [b for b in obj.data.bones if b.parent is None][::-1]
+    while stack:
+        b = stack.pop()
+        out.append(b)
+        stack.extend(list(b.children)[::-1])
+    return out
+
+
+def evaluated_pose(obj: Any, depsgraph: Any, bones: list[frames.BoneInfo]) -> np.ndarray:
+    """(nbones, 4, 4) armature-space pose matrices of the evaluated armature (current frame)."""
+    ev = obj.evaluated_get(depsgraph)
+    return np.array([np.array(ev.pose.bones[b.name].matrix) for b in bones])

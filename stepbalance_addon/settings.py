@@ -1,0 +1,95 @@
+"""Bake settings as a plain dataclass (no bpy): shared by the panel, the CLI and batch files."""
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from .solver_api import InvalidInputError
+
+STEP_TIMINGS = ("auto", "early", "late")
+PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "DETECT", "CUSTOM")
+
+
+@dataclass
+class BakeSettings:
+    """One bake.
+
+    Attributes:
+        armature: Name of the armature object (``""``: the active object).
+        preset: Bone-map preset (see :data:`PRESETS`); ``AUTO`` detects it from the bone names.
+        mass_kg: Body mass (kg); segment masses follow the de Leva table scaled to it.
+        force_n: Push magnitude (N), > 0.
+        direction_deg: Push heading (deg) in the character's frame: 0 = from behind toward where
+            the rig faces, 90 = toward its left. Ignored when ``direction_empty`` is set.
+        direction_empty: Name of an Empty whose local +Z axis (an arrow Empty's arrow) gives the
+            push direction in the world, projected on the ground.
+        body: Solver body pushed (``pelvis``, ``thorax``, ...).
+        offset_m: Point of application relative to the body's joint centre (m): forward, left,
+            up in the character's frame.
+        start_frame: Scene frame at which the push starts; the bake starts here too.
+        duration_s: Push duration (s).
+        delay_s: Reaction delay before the balance controller responds (s).
+        step_timing: Passed to the solver when it supports stepping.
+        total_s: Simulated time after the push start (s).
+        trails: Also create CoM and ZMP trail curves.
+        arrow: Also create the keyed push-arrow Empty.
+    """
+
+    armature: str = ""
+    preset: str = "AUTO"
+    mass_kg: float = 70.0
+    force_n: float = 300.0
+    direction_deg: float = 0.0
+    direction_empty: str = ""
+    body: str = "pelvis"
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_frame: int = 1
+    duration_s: float = 0.4
+    delay_s: float = 0.2
+    step_timing: str = "auto"
+    total_s: float = 3.0
+    trails: bool = True
+    arrow: bool = True
+
+    def validate(self) -> "BakeSettings":
+        """Raise ``InvalidInputError`` naming the first bad value; returns ``self``."""
+
+        def finite(name: str, lo: float, hi: float, lo_open: bool = False) -> None:
+            v = getattr(self, name)
+            ok = isinstance(v, int | float) and math.isfinite(v)
+            ok = ok and (v > lo if lo_open else v >= lo) and v <= hi
+            if not ok:
+                bound = f"{'>' if lo_open else '>='} {lo:g} and <= {hi:g}"
+                raise InvalidInputError(f"{name} must be a finite number {bound}, got {v!r}")
+
+        finite("force_n", 0.0, 1e5, lo_open=True)
+        finite("mass_kg", 1.0, 1000.0)
+        finite("duration_s", 0.0, 10.0, lo_open=True)
+        finite("delay_s", 0.0, 5.0)
+        finite("total_s", 0.0, 60.0, lo_open=True)
+        finite("direction_deg", -1e4, 1e4)
+        if len(self.offset_m) != 3 or not all(math.isfinite(float(x)) for x in self.offset_m):
+            raise InvalidInputError(f"offset_m must be 3 finite numbers (m), got {self.offset_m!r}")
+        if self.step_timing not in STEP_TIMINGS:
+            raise InvalidInputError(
+                f"step_timing must be one of {', '.join(STEP_TIMINGS)}, got {self.step_timing!r}"
+            )
+        if self.preset not in PRESETS:
+            raise InvalidInputError(
+                f"preset must be one of {', '.join(PRESETS)}, got {self.preset!r}"
+            )
+        return self
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "BakeSettings":
+        """From a batch-file entry; unknown keys are an error naming them."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InvalidInputError(
+                f"unknown bake setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        kw = dict(d)
+        if "offset_m" in kw:
+            kw["offset_m"] = tuple(float(x) for x in kw["offset_m"])
+        return cls(**kw)

@@ -1,0 +1,43 @@
+"""The one place the add-on imports the solver from.
+
+Inside the installed extension (``bl_ext.<repo>.stepbalance``) the solver is the sibling package
+``..solver``; in the source tree (tests, demo, bench with the repo root on ``sys.path``) the
+add-on is a top-level package and the solver is plain ``solver``.
+"""
+
+try:
+    from .. import solver
+    from ..solver.character import Character, build_character
+    from ..solver.errors import InvalidInputError, StepBalanceError
+    from ..solver.motion_file import Motion
+    from ..solver.pose import qpos_from_pose
+    from ..solver.push import Push
+    from ..solver.skeleton import REQUIRED_LANDMARKS, Skeleton
+except ImportError:  # source tree: "attempted relative import beyond top-level package"
+    import solver  # type: ignore[no-redef]
+    from solver.character import Character, build_character  # type: ignore[no-redef]
+    from solver.errors import InvalidInputError, StepBalanceError  # type: ignore[no-redef]
+    from solver.motion_file import Motion  # type: ignore[no-redef]
+    from solver.pose import qpos_from_pose  # type: ignore[no-redef]
+    from solver.push import Push  # type: ignore[no-redef]
+    from solver.skeleton import REQUIRED_LANDMARKS, Skeleton  # type: ignore[no-redef]
+
+
+def simulate_module():
+    """``solver.simulate`` (imported late: it pulls in the QP solver)."""
+    return __import__(solver.__name__ + ".simulate", fromlist=["simulate"])
+
+
+__all__ = [
+    "REQUIRED_LANDMARKS",
+    "Character",
+    "InvalidInputError",
+    "Motion",
+    "Push",
+    "Skeleton",
+    "StepBalanceError",
+    "build_character",
+    "qpos_from_pose",
+    "simulate_module",
+    "solver",
+]

@@ -1,0 +1,262 @@
+"""Properties, the sidebar panel (3D View > N > StepBalance) and the operators."""
+
+import json
+from typing import Any
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from . import bonemap as bm
+from . import rig
+from .bake import bake_armature
+from .settings import BakeSettings
+from .solver_api import StepBalanceError
+
+_PRESET_ITEMS = [
+    ("AUTO", "Auto-detect", "Stored/edited map, else the preset the bone names fit, else names"),
+    ("RIGIFY_METARIG", "Rigify metarig", "Blender's human metarig (spine, thigh.L, ...)"),
+    ("RIGIFY_GENERATED", "Rigify rig (FK)", "A generated Rigify rig, baked on its FK controls"),
+    ("MIXAMO", "Mixamo", "mixamorig:Hips, mixamorig:LeftUpLeg, ..."),
+    ("DETECT", "From bone names", "Match common names (Hips, thigh_l, UpperLeg.L, ...)"),
+    ("CUSTOM", "Custom (edited)", "The map stored on the armature by Detect Bones, as edited"),
+]
+_BODY_ITEMS = [(b, b.replace("_", " ").title(), f"Solver body {b}") for b in bm.BODIES]
+
+
+def _is_armature(_self: Any, obj: Any) -> bool:
+    return obj.type == "ARMATURE"
+
+
+def _is_empty(_self: Any, obj: Any) -> bool:
+    return obj.type == "EMPTY"
+
+
+class StepBalanceBone(bpy.types.PropertyGroup):
+    """One editable row of the bone map: which bone drives a solver body."""
+
+    body: StringProperty(name="Body")  # type: ignore[valid-type]
+    bone: StringProperty(name="Bone", description="Bone driving this solver body")  # type: ignore[valid-type]
+
+
+class StepBalanceSettings(bpy.types.PropertyGroup):
+    """Scene-level bake settings and the last bake's result (see :class:`BakeSettings`)."""
+
+    armature: PointerProperty(type=bpy.types.Object, poll=_is_armature, name="Armature",
+                              description="Character to bake onto (empty: the active object)")  # type: ignore[valid-type]  # fmt: skip
+    preset: EnumProperty(items=_PRESET_ITEMS, name="Rig", default="AUTO")  # type: ignore[valid-type]
+    mass_kg: FloatProperty(name="Mass", default=70.0, min=1.0, max=1000.0, unit="MASS",
+                           description="Body mass; segment masses follow de Leva (1996)")  # type: ignore[valid-type]  # fmt: skip
+    force_n: FloatProperty(name="Force (N)", default=300.0, min=0.0, soft_max=2000.0,
+                           description="Push magnitude in newtons")  # type: ignore[valid-type]  # fmt: skip
+    direction_mode: EnumProperty(items=[("ANGLE", "Angle", "Heading relative to the character"),
+                                        ("EMPTY", "Arrow Empty", "Along an Empty's +Z axis")],
+                                 name="Direction", default="ANGLE")  # type: ignore[valid-type]  # fmt: skip
+    direction_deg: FloatProperty(name="Heading (deg)", default=0.0, soft_min=-180, soft_max=180,
+                                 description="0 = pushed forward (from behind), 90 = toward "
+                                 "the character's left, 180 = backward")  # type: ignore[valid-type]  # fmt: skip
+    direction_empty: PointerProperty(type=bpy.types.Object, poll=_is_empty, name="Arrow",
+                                     description="Empty whose +Z axis is the push direction")  # type: ignore[valid-type]  # fmt: skip
+    body: EnumProperty(items=_BODY_ITEMS, name="Pushed body", default="pelvis")  # type: ignore[valid-type]
+    offset: FloatVectorProperty(name="Offset", size=3, default=(0.0, 0.0, 0.0), unit="LENGTH",
+                                description="Point of application from the body's joint centre "
+                                "(m): forward, left, up of the character")  # type: ignore[valid-type]  # fmt: skip
+    start_frame: IntProperty(name="Start frame", default=1,
+                             description="Frame the push starts; the bake starts here")  # type: ignore[valid-type]  # fmt: skip
+    duration_s: FloatProperty(name="Duration (s)", default=0.4, min=0.0, soft_max=2.0)  # type: ignore[valid-type]
+    delay_s: FloatProperty(name="Reaction delay (s)", default=0.2, min=0.0, soft_max=1.0)  # type: ignore[valid-type]
+    step_timing: EnumProperty(items=[("auto", "Auto", ""), ("early", "Early", ""),
+                                     ("late", "Late", "")], name="Step timing")  # type: ignore[valid-type]  # fmt: skip
+    total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
+                           description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
+    trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]
+    arrow: BoolProperty(name="Push arrow", default=True)  # type: ignore[valid-type]
+    # last result
+    result_outcome: StringProperty(name="Outcome")  # type: ignore[valid-type]
+    result_margin_mm: FloatProperty(name="Min ZMP margin (mm)")  # type: ignore[valid-type]
+    result_frames: StringProperty(name="Frames")  # type: ignore[valid-type]
+    result_armature: StringProperty(name="Baked armature")  # type: ignore[valid-type]
+
+
+def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
+    """The panel's values as :class:`BakeSettings` (not yet validated)."""
+    return BakeSettings(
+        armature=obj.name if obj is not None else "",
+        preset=sb.preset,
+        mass_kg=sb.mass_kg,
+        force_n=sb.force_n,
+        direction_deg=sb.direction_deg,
+        direction_empty=(
+            sb.direction_empty.name if sb.direction_mode == "EMPTY" and sb.direction_empty else ""
+        ),
+        body=sb.body,
+        offset_m=tuple(sb.offset),
+        start_frame=sb.start_frame,
+        duration_s=sb.duration_s,
+        delay_s=sb.delay_s,
+        step_timing=sb.step_timing,
+        total_s=sb.total_s,
+        trails=sb.trails,
+        arrow=sb.arrow,
+    )
+
+
+def describe(outcome: str, summary: dict[str, Any]) -> str:
+    steps = summary.get("steps") or 0
+    return f"stepped {steps}" if outcome == "stepped" else outcome.replace("_", " ")
+
+
+def store_result(sb: Any, obj: Any, res: Any) -> None:
+    sb.result_outcome = describe(res.outcome, res.summary)
+    m = res.summary.get("min_zmp_margin_m")
+    sb.result_margin_mm = float("nan") if m is None else 1000.0 * float(m)
+    sb.result_frames = f"{res.frame_start}-{res.frame_end}"
+    sb.result_armature = obj.name
+
+
+def _target(context: Any) -> Any:
+    sb = context.scene.stepbalance
+    return sb.armature if sb.armature is not None else context.active_object
+
+
+class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming convention)
+    """Simulate the push and bake the recovery onto the armature (new action, NLA strip)"""
+
+    bl_idname = "stepbalance.bake"
+    bl_label = "Bake"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (read by Blender)
+
+    def execute(self, context: Any) -> set[str]:
+        sb = context.scene.stepbalance
+        obj = _target(context)
+        try:
+            if obj is not None and context.mode != "OBJECT" and context.mode != "POSE":
+                raise StepBalanceError("switch to Object or Pose mode before baking")
+            res = bake_armature(context.scene, obj, settings_from_props(sb, obj))
+        except (StepBalanceError, ValueError) as err:
+            self.report({"ERROR"}, f"StepBalance: {err}")
+            return {"CANCELLED"}
+        store_result(sb, obj, res)
+        t = res.timings
+        msg = (f"StepBalance: {sb.result_outcome}, min ZMP margin {sb.result_margin_mm:.1f} mm, "
+               f"frames {sb.result_frames} (solver {t['solver']:.2f} s, keys "
+               f"{1000 * t['keys']:.0f} ms)")  # fmt: skip
+        print(msg)  # background runs have no status bar
+        self.report({"INFO"}, msg)
+        return {"FINISHED"}
+
+
+class STEPBALANCE_OT_detect_bones(bpy.types.Operator):  # noqa: N801 (Blender's naming convention)
+    """Fill the editable bone map from the rig preset (auto-detected from bone names)"""
+
+    bl_idname = "stepbalance.detect_bones"
+    bl_label = "Detect Bones"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (read by Blender)
+
+    def execute(self, context: Any) -> set[str]:
+        sb = context.scene.stepbalance
+        try:
+            obj = rig.as_armature(_target(context))
+            preset = sb.preset if sb.preset not in ("AUTO", "CUSTOM") else "AUTO"
+            if rig.STORED_MAP in obj and preset == "AUTO":
+                del obj[rig.STORED_MAP]  # re-detect from scratch
+            m = rig.bonemap_for(obj, preset)
+        except (StepBalanceError, ValueError) as err:
+            self.report({"ERROR"}, f"StepBalance: {err}")
+            return {"CANCELLED"}
+        obj[rig.STORED_MAP] = json.dumps(m)
+        obj.stepbalance_bones.clear()
+        for body in bm.BODIES:
+            item = obj.stepbalance_bones.add()
+            item.body, item.bone = body, m["bodies"].get(body) or ""
+        missing = bm.missing_bones(m, [b.name for b in obj.data.bones])
+        if missing:
+            self.report({"WARNING"}, f"{m.get('name')}: missing bone(s) {', '.join(missing)}")
+        else:
+            self.report({"INFO"}, f"bone map: {m.get('name')}")
+        return {"FINISHED"}
+
+
+class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming convention)
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "StepBalance"
+    bl_label = "StepBalance"
+
+    def draw(self, context: Any) -> None:
+        sb = context.scene.stepbalance
+        lay = self.layout
+        lay.use_property_split = True
+        lay.prop(sb, "armature")
+        obj = _target(context)
+        if obj is None or obj.type != "ARMATURE":
+            lay.label(text="Select an armature", icon="ERROR")
+            return
+        col = lay.column(heading="Character")
+        col.prop(sb, "preset")
+        col.prop(sb, "mass_kg")
+        try:
+            h = rig.measure(obj, rig.bonemap_for(obj, sb.preset), sb.mass_kg,
+                            list(bm.BODIES)).height_m  # fmt: skip
+            col.label(text=f"Height from rig: {h:.2f} m")
+        except (StepBalanceError, ValueError) as err:
+            col.label(text=str(err)[:90], icon="ERROR")
+        col.operator("stepbalance.detect_bones", icon="BONE_DATA")
+        if len(obj.stepbalance_bones):
+            box = col.box()
+            for item in obj.stepbalance_bones:
+                box.prop_search(item, "bone", obj.data, "bones", text=item.body)
+        col = lay.column(heading="Push")
+        col.prop(sb, "force_n")
+        col.prop(sb, "direction_mode")
+        if sb.direction_mode == "ANGLE":
+            col.prop(sb, "direction_deg")
+        else:
+            col.prop(sb, "direction_empty")
+        col.prop(sb, "body")
+        col.prop(sb, "offset")
+        col.prop(sb, "start_frame")
+        col.prop(sb, "duration_s")
+        col = lay.column(heading="Reaction")
+        col.prop(sb, "delay_s")
+        col.prop(sb, "step_timing")
+        col.prop(sb, "total_s")
+        col.prop(sb, "arrow")
+        col.prop(sb, "trails")
+        lay.operator("stepbalance.bake", icon="ARMATURE_DATA")
+        if sb.result_outcome:
+            box = lay.box()
+            box.label(text=f"{sb.result_armature}: {sb.result_outcome}", icon="INFO")
+            box.label(text=f"Min ZMP margin: {sb.result_margin_mm:.1f} mm")
+            box.label(text=f"Frames {sb.result_frames}")
+
+
+CLASSES = (
+    StepBalanceBone,
+    StepBalanceSettings,
+    STEPBALANCE_OT_bake,
+    STEPBALANCE_OT_detect_bones,
+    VIEW3D_PT_stepbalance,
+)
+
+
+def register() -> None:
+    for c in CLASSES:
+        bpy.utils.register_class(c)
+    bpy.types.Scene.stepbalance = PointerProperty(type=StepBalanceSettings)
+    bpy.types.Object.stepbalance_bones = CollectionProperty(type=StepBalanceBone)
+
+
+def unregister() -> None:
+    del bpy.types.Object.stepbalance_bones
+    del bpy.types.Scene.stepbalance
+    for c in reversed(CLASSES):
+        bpy.utils.unregister_class(c)

@@ -1,0 +1,152 @@
+"""Blender's own evaluation of a bake reproduces the solver's joint positions."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import add_metarig, bpy, evaluated_heads, fresh_scene
+
+from stepbalance_addon import bonemap as bm
+from stepbalance_addon.bake import bake_armature
+from stepbalance_addon.settings import BakeSettings
+
+# A moderate push the feet-planted controller survives: a long, fully balanced motion.
+PUSH = {"force_n": 150.0, "duration_s": 0.3, "total_s": 1.2, "delay_s": 0.1}
+
+
+def joint_bones(obj) -> dict[str, str]:
+    """Body -> bone for bodies whose joint landmark is their bone's head (directly comparable)."""
+    from stepbalance_addon import rig
+
+    m = rig.bonemap_for(obj)
+    return {b: bone for b, bone in m["bodies"].items()
+            if m["landmarks"].get(bm.BODY_JOINT[b]) == f"{bone}:head"}  # fmt: skip
+
+
+def check_roundtrip(obj, res, fps: float) -> tuple[float, float]:
+    """(max joint error, max planted-ankle travel) in metres over every baked frame."""
+    scene = bpy.context.scene
+    jb = joint_bones(obj)
+    assert {"thigh_l", "shank_l", "foot_l", "upper_arm_r", "forearm_r"} <= set(jb)
+    m = res.motion
+    names = list(jb)
+    bidx = [m.body_names.index(b) for b in names]
+    err = 0.0
+    ankles = []
+    for f in range(res.frame_start, res.frame_end + 1):
+        scene.frame_set(f)
+        got = np.array(evaluated_heads(obj, [jb[b] for b in names]))
+        t = (f - res.frame_start) / fps
+        want = np.array(
+            [[np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)] for i in bidx]
+        )
+        want_w = (res.solver_to_world @ np.column_stack([want, np.ones(len(want))]).T).T[:, :3]
+        err = max(err, float(np.max(np.linalg.norm(got - want_w, axis=1))))
+        ankles.append(got[names.index("foot_l")])
+    ankles = np.array(ankles)
+    travel = float(np.max(np.linalg.norm(ankles - ankles[0], axis=1)))
+    return err, travel
+
+
+@pytest.fixture(scope="module")
+def metarig_bake():
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    res = bake_armature(bpy.context.scene, obj, BakeSettings(start_frame=5, mass_kg=75, **PUSH))
+    return obj, res
+
+
+def test_metarig_roundtrip_within_1cm(metarig_bake):
+    obj, res = metarig_bake
+    assert res.frame_end - res.frame_start >= 20, "motion too short to be a meaningful check"
+    err, travel = check_roundtrip(obj, res, 30.0)
+    print(
+        f"metarig: max joint error {1000 * err:.3f} mm, planted ankle travel {1000 * travel:.3f} mm"
+    )
+    assert err <= 0.01
+    assert travel <= 0.002
+
+
+def test_metarig_bake_moves_the_body(metarig_bake):
+    """The check above is only meaningful if the pose really changes during the bake."""
+    _obj, res = metarig_bake
+    head = res.motion.body_pos[:, res.motion.body_names.index("head")]
+    assert np.max(np.linalg.norm(head - head[0], axis=1)) > 0.05
+
+
+def build_mixamo(scale: float = 0.01, rot_z_deg: float = 180.0):
+    """A Mixamo-named armature from the default character's landmarks, bones in centimetres,
+    object at ``scale`` and rotated about Z (as an FBX import leaves it)."""
+    from solver.skeleton import default_skeleton
+
+    lm = {k: np.asarray(v) for k, v in default_skeleton().landmarks.items()}
+    # solver (fwd, left, up) -> armature space facing +Y: (x, y, z) = (-left, fwd, up), in cm
+    to_arm = lambda p: np.array([-p[1], p[0], p[2]]) / scale  # noqa: E731
+    P = "mixamorig:"
+    up = np.array([0.0, 0.0, 0.1])
+    chain = [("Hips", None, lm["pelvis"], lm["lumbar"]),
+             ("Spine", "Hips", lm["lumbar"], lm["thorax"]),
+             ("Spine1", "Spine", lm["thorax"], (lm["thorax"] + lm["neck"]) / 2),
+             ("Spine2", "Spine1", (lm["thorax"] + lm["neck"]) / 2, lm["neck"]),
+             ("Neck", "Spine2", lm["neck"], lm["neck"] + up),
+             ("Head", "Neck", lm["neck"] + up, lm["head_top"]),
+             ("HeadTop_End", "Head", lm["head_top"], lm["head_top"] + up / 2)]  # fmt: skip
+    for s, S in (("l", "Left"), ("r", "Right")):
+        ball = lm[f"ankle_{s}"] + 0.7 * (lm[f"toe_{s}"] - lm[f"ankle_{s}"])
+        ball[2] = 0.02
+        chain += [(f"{S}Shoulder", "Spine2", lm["neck"] - up / 2, lm[f"shoulder_{s}"]),
+                  (f"{S}Arm", f"{S}Shoulder", lm[f"shoulder_{s}"], lm[f"elbow_{s}"]),
+                  (f"{S}ForeArm", f"{S}Arm", lm[f"elbow_{s}"], lm[f"wrist_{s}"]),
+                  (f"{S}Hand", f"{S}ForeArm", lm[f"wrist_{s}"], lm[f"hand_end_{s}"]),
+                  (f"{S}UpLeg", "Hips", lm[f"hip_{s}"], lm[f"knee_{s}"]),
+                  (f"{S}Leg", f"{S}UpLeg", lm[f"knee_{s}"], lm[f"ankle_{s}"]),
+                  (f"{S}Foot", f"{S}Leg", lm[f"ankle_{s}"], ball),
+                  (f"{S}ToeBase", f"{S}Foot", ball, lm[f"toe_{s}"]),
+                  (f"{S}Toe_End", f"{S}ToeBase", lm[f"toe_{s}"], lm[f"toe_{s}"] + [0.02, 0, 0])]  # fmt: skip
+    arm = bpy.data.armatures.new("MixamoRig")
+    obj = bpy.data.objects.new("Mixamo", arm)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, parent, head, tail in chain:
+        eb = arm.edit_bones.new(P + name)
+        eb.head, eb.tail = to_arm(head), to_arm(tail)
+        if parent:
+            eb.parent = arm.edit_bones[P + parent]
+            eb.use_connect = np.allclose(eb.parent.tail, eb.head)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    obj.scale = (scale,) * 3
+    obj.rotation_euler = (0.0, 0.0, math.radians(rot_z_deg))
+    obj.location = (1.5, -2.0, 0.0)
+    # Mixed rotation modes, as imported rigs have: Euler legs (two orders), quaternion elsewhere.
+    for s in ("Left", "Right"):
+        obj.pose.bones[f"{P}{s}UpLeg"].rotation_mode = "XYZ"
+        obj.pose.bones[f"{P}{s}Leg"].rotation_mode = "ZXY"
+        obj.pose.bones[f"{P}{s}ForeArm"].rotation_mode = "AXIS_ANGLE"
+    bpy.context.view_layer.update()
+    return obj
+
+
+def test_mixamo_scaled_rotated_roundtrip():
+    fresh_scene(fps=24)
+    obj = build_mixamo()
+    res = bake_armature(bpy.context.scene, obj, BakeSettings(start_frame=1, mass_kg=60, **PUSH))
+    assert res.frame_end - res.frame_start >= 15
+    # The push is "forward" for the character: facing -Y in the world after the 180 deg turn
+    # (armature +Y). The CoM must have moved toward world -Y... i.e. along the rig's facing.
+    com_w = (res.solver_to_world @ np.append(res.motion.com[-1] - res.motion.com[0], 0.0))[:3]
+    assert com_w[1] < -0.005, f"CoM moved {com_w}: push direction not in the rig's frame"
+    err, travel = check_roundtrip(obj, res, 24.0)
+    print(
+        f"mixamo: max joint error {1000 * err:.3f} mm, planted ankle travel {1000 * travel:.3f} mm"
+    )
+    assert err <= 0.01
+    assert travel <= 0.002
+    # Channels were written in each bone's own rotation mode.
+    act = res.action
+    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    assert 'pose.bones["mixamorig:LeftUpLeg"].rotation_euler' in paths
+    assert 'pose.bones["mixamorig:LeftForeArm"].rotation_axis_angle' in paths
+    assert 'pose.bones["mixamorig:Spine"].rotation_quaternion' in paths
+    assert 'pose.bones["mixamorig:LeftToe_End"].rotation_quaternion' not in paths  # unmapped leaf
