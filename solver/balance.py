@@ -45,7 +45,6 @@ from typing import Literal
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap
@@ -58,14 +57,14 @@ from .support import SupportPolygon, support_polygon
 #: Diagonal of the weight matrix A of eq. 11, by joint-group prefix.
 DEFAULT_WEIGHTS: dict[str, float] = {
     "root": 10.0,
-    "lumbar": 0.3,
-    "thorax": 0.3,
+    "lumbar": 3.0,
+    "thorax": 3.0,
     "neck": 3.0,
     "shoulder": 0.02,
     "elbow": 0.1,
-    "hip": 0.3,
+    "hip": 0.1,
     "knee": 10.0,
-    "ankle": 3.0,
+    "ankle": 0.3,
 }
 UPPER_BODY = ("lumbar", "thorax", "neck", "shoulder", "elbow")
 _FRICTION_DIRS = np.array(
@@ -90,6 +89,10 @@ class BalanceConfig:
         contact_kp, contact_kd: Feedback on planted-foot pose error (1/s^2, 1/s).
         kappa, zeta: PD gain parameters (see :mod:`.posture`).
         recover_frames: Valid PD frames in a row needed to return from ``qp`` to ``pd``.
+        com_weight: Weight (s^4) of the capture-point task in the ``qp`` phase (see
+            :meth:`FeetPlantedController._com_task`).
+        capture_gain: Convergence rate of the capture point toward the reference CoM, in units of
+            the pendulum's omega = sqrt(g / z_com).
         qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
     """
 
@@ -106,6 +109,8 @@ class BalanceConfig:
     kappa: dict[str, float] | None = None
     zeta: float = 0.7
     recover_frames: int = 5
+    com_weight: float = 2000.0
+    capture_gain: float = 1.0
     qp_solver: str = "daqp"
 
 
@@ -132,6 +137,32 @@ def _null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.nd
     return a_p, Vt[r:].T
 
 
+def _constrained_dynamics(
+    M: np.ndarray, rhs: np.ndarray, J: np.ndarray, b: np.ndarray
+) -> np.ndarray:
+    """``argmin (a - M^-1 rhs)^T M (a - M^-1 rhs)  s.t.  J a = b`` (Gauss's principle).
+
+    One KKT solve; if the constraint rows are rank deficient (straight knees), the null-space
+    form with an SVD rank cut takes over.
+    """
+    n, k = M.shape[0], J.shape[0]
+    K = np.zeros((n + k, n + k))
+    K[:n, :n] = M
+    K[:n, n:] = J.T
+    K[n:, :n] = J
+    try:
+        sol = np.linalg.solve(K, np.concatenate([rhs, b]))
+        if np.all(np.isfinite(sol)) and np.linalg.norm(J @ sol[:n] - b) < 1e-6 * (
+            1 + np.linalg.norm(b)
+        ):
+            return sol[:n]
+    except np.linalg.LinAlgError:
+        pass
+    a_p, N = _null_space(J, b)
+    NtM = N.T @ M
+    return a_p + N @ np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
+
+
 class FeetPlantedController:
     """The feet-planted balance controller; one instance per simulation (it keeps the mode)."""
 
@@ -149,6 +180,7 @@ class FeetPlantedController:
         self.dt = float(m.opt.timestep)
         self.qpos_ref = np.array(qpos_ref, dtype=float)
         self.gains = pd_gains(character, self.qpos_ref, self.config.kappa, self.config.zeta)
+        self._pd_inertia = np.diag(self.dt * self.gains.kd + self.dt**2 * self.gains.kp)
         self.qidx = hinge_qpos_index(character)
         self.hinges = np.flatnonzero(self.qidx >= 0)
         lo = m.jnt_range[m.dof_jntid[self.hinges], 0].copy()
@@ -158,7 +190,7 @@ class FeetPlantedController:
         self.q_lo, self.q_hi = np.minimum(lo, q0), np.maximum(hi, q0)
         self.weights = self._weight_vector(self.config.weights)
         self.planted = planted
-        self.anchors: dict[str, tuple[np.ndarray, Rotation]] = {}
+        self.anchors: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # sole position, quat
         self.mode = "pd"
         self._valid_streak = 0
         self.mass = character.total_mass
@@ -182,12 +214,17 @@ class FeetPlantedController:
         for s, on in zip("lr", self.planted, strict=True):
             if on:
                 site = self.character.feet[s].site
-                self.anchors[s] = (
-                    d.site_xpos[site].copy(),
-                    Rotation.from_matrix(d.site_xmat[site].reshape(3, 3)),
-                )
+                quat = np.zeros(4)
+                mujoco.mju_mat2Quat(quat, d.site_xmat[site])
+                self.anchors[s] = (d.site_xpos[site].copy(), quat)
         Jc = np.vstack([self.dyn.site_jacobian(self.character.feet[s].site) for s in self.anchors])
         self.tau_hold = holding_torque(self.character, self.qpos_ref, Jc)
+        self.dyn.update(self.qpos_ref, np.zeros(self.character.nv))
+        self.com_ref = self.dyn.com_world
+        # Planted feet do not move (to within the drift feedback), so neither does the polygon.
+        self.polygon = support_polygon(
+            self.character, d, self.planted, self.config.support_front_fraction
+        )
 
     # -- pieces of one step -------------------------------------------------------------------
 
@@ -195,24 +232,23 @@ class FeetPlantedController:
         d = self.dyn.data
         cfg = self.config
         rows, rhs = [], []
+        quat = np.zeros(4)
+        rot_err = np.zeros(3)
         for s, on in zip("lr", self.planted, strict=True):
             if not on:
                 continue
             site = self.character.feet[s].site
             J = self.dyn.site_jacobian(site)
-            pos0, rot0 = self.anchors[s]
-            err = np.concatenate(
-                [
-                    d.site_xpos[site] - pos0,
-                    (
-                        Rotation.from_matrix(d.site_xmat[site].reshape(3, 3)) * rot0.inv()
-                    ).as_rotvec(),
-                ]
-            )
-            vel = J @ d.qvel
+            pos0, quat0 = self.anchors[s]
+            mujoco.mju_mat2Quat(quat, d.site_xmat[site])
+            mujoco.mju_subQuat(rot_err, quat, quat0)  # body-frame rotation vector quat0 -> quat
+            R = d.site_xmat[site].reshape(3, 3)
+            err = np.concatenate([d.site_xpos[site] - pos0, R @ rot_err])
             rows.append(J)
             rhs.append(
-                -self.dyn.site_jacobian_dot_qvel(site) - cfg.contact_kp * err - cfg.contact_kd * vel
+                -self.dyn.site_jacobian_dot_qvel(site)
+                - cfg.contact_kp * err
+                - cfg.contact_kd * (J @ d.qvel)
             )
         return np.vstack(rows), np.concatenate(rhs)
 
@@ -250,7 +286,6 @@ class FeetPlantedController:
         cfg = self.config
         dyn = self.dyn
         dyn.update(q, v)
-        d = dyn.data
         f_push = push.force_at(t)
         p_push = dyn.push_point_world(push)
         qfrc_push = dyn.push_generalized_force(push, f_push)
@@ -259,20 +294,16 @@ class FeetPlantedController:
         # light segments stay stable at dt = 0.01 s (damping and stiffness enter the inertia).
         tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self.qidx, self.dt)
         rhs = tau + qfrc_push - dyn.bias
-        M_eff = dyn.M + np.diag(self.dt * self.gains.kd + self.dt**2 * self.gains.kp)
-        # PD motion: Gauss's principle in the contact null space.
-        a_p, N = _null_space(Jc, bc)
-        NtM = N.T @ M_eff
-        z = np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
-        a_pd = a_p + N @ z
+        M_eff = dyn.M + self._pd_inertia
+        a_pd = _constrained_dynamics(M_eff, rhs, Jc, bc)
 
         wmap = dyn.ground_wrench_map(qfrc_push)
-        poly = support_polygon(self.character, d, self.planted, cfg.support_front_fraction)
+        poly = self.polygon
         G, g = self._physics_rows(wmap, poly, cfg.zmp_margin_m)
         lower, upper = self._acc_bounds(q, v)
         ah = a_pd[self.hinges]
         physics_ok = bool(np.all(G @ a_pd <= g + 1e-9))
-        bounds_ok = bool(np.all(ah >= lower - 1e-9) and np.all(ah <= upper + 1e-9))
+        bounds_ok = bool(np.all(ah >= lower - 1e-6) and np.all(ah <= upper + 1e-6))
 
         cp_margin = self._capture_margin(poly)
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
@@ -295,7 +326,8 @@ class FeetPlantedController:
                 phase = "pd"  # only the joint bounds bind
             else:
                 phase = "delay"
-            qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper)
+            task = self._com_task(wmap, f_push) if phase == "qp" else None
+            qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
         grf, zmp = wmap.evaluate(qacc)
         return ControlOutput(
             qacc=qacc,
@@ -313,7 +345,23 @@ class FeetPlantedController:
         com = self.dyn.com_world
         vcom = self.dyn.com_velocity()
         omega = np.sqrt(GRAVITY / max(com[2], 1e-3))
-        return poly.signed_distance(com[:2] + vcom[:2] / omega)
+        self._capture = (com[:2] + vcom[:2] / omega, vcom[:2], omega)
+        return poly.signed_distance(self._capture[0])
+
+    def _com_task(self, wmap: GroundWrenchMap, f_push: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Horizontal CoM acceleration as ``C a + c`` and the capture-point-restoring target.
+
+        The capture point obeys ``dxi/dt = xd + xdd/omega``; asking ``dxi/dt = -k (xi - xi_ref)``
+        (``k = capture_gain * omega``) gives the CoM acceleration the QP should approach. With the
+        ZMP pinned to the edge of the feet it can do so only by changing the angular momentum
+        about the CoM: rotating the arms and bending at the hips and spine.
+        """
+        xi, vcom, omega = self._capture
+        k = self.config.capture_gain * omega
+        target = omega * (-k * (xi - self.com_ref[:2]) - vcom)
+        C = wmap.A[0:2] / self.mass
+        c = (wmap.b[0:2] + f_push[0:2]) / self.mass
+        return C, c - target
 
     def _solve(
         self,
@@ -325,8 +373,10 @@ class FeetPlantedController:
         g: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
+        com_task: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, int]:
         cfg = self.config
+        nv = len(a_pd)
         w = self.weights.copy()
         follow = np.array([], dtype=int)
         if phase == "delay" or cfg.strategy == "ankle":
@@ -338,24 +388,39 @@ class FeetPlantedController:
             w[self.knee_dofs] = 100.0
             w[self.ankle_dofs] = 1e-3
             w[:6] = 1e-3
-        E = np.vstack([Jc, np.eye(len(a_pd))[follow]])
+        # Variable bounds: hinge ranges/eq. 14; dofs that follow PD are pinned to it.
+        lo = np.full(nv, -1e30)
+        up = np.full(nv, 1e30)
+        lo[self.hinges], up[self.hinges] = lower, upper
+        lo[follow] = up[follow] = a_pd[follow]
+        H = np.diag(w)
+        f = -w * a_pd
+        if com_task is not None:
+            C, c = com_task
+            H = H + cfg.com_weight * C.T @ C
+            f = f + cfg.com_weight * C.T @ c
+        A = np.vstack([Jc, G])
+        bu = np.concatenate([up, bc, g])
+        bl = np.concatenate([lo, bc, np.full(len(g), -1e30)])
+        sense = np.zeros(len(bu), dtype=np.int32)
+        sense[follow] = 5
+        sense[nv : nv + len(bc)] = 5
+        sol = solve_qp(QPProblem(H, f, A, bl, bu, sense), cfg.qp_solver)
+        if sol.found:
+            return sol.x, sol.iterations
+        # Rank-deficient contact rows (straight knees) can defeat the equality handling:
+        # eliminate the equalities through an SVD null space and solve the reduced problem.
+        E = np.vstack([Jc, np.eye(nv)[follow]])
         e = np.concatenate([bc, a_pd[follow]])
         a_p, N = _null_space(E, e)
-        # Dofs that must follow PD keep their PD value even where it exceeds the bounds.
-        pos = np.searchsorted(self.hinges, follow)
-        lower = lower.copy()
-        upper = upper.copy()
-        lower[pos] = np.minimum(lower[pos], a_pd[follow])
-        upper[pos] = np.maximum(upper[pos], a_pd[follow])
-        WN = w[:, None] * N
-        H = N.T @ WN + 1e-9 * np.eye(N.shape[1])
-        f = WN.T @ (a_p - a_pd)
-        Bh = N[self.hinges]
-        A = np.vstack([G @ N, Bh])
-        ah_p = a_p[self.hinges]
-        up = np.concatenate([g - G @ a_p, upper - ah_p])
-        lo = np.concatenate([np.full(len(g), -1e30), lower - ah_p])
-        sol = solve_qp(QPProblem(H, f, A, lo, up), cfg.qp_solver)
+        Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
+        fn = N.T @ (H @ a_p + f)
+        free = np.setdiff1d(self.hinges, follow)
+        pos = np.searchsorted(self.hinges, free)
+        An = np.vstack([G @ N, N[free]])
+        un = np.concatenate([g - G @ a_p, upper[pos] - a_p[free]])
+        ln = np.concatenate([np.full(len(g), -1e30), lower[pos] - a_p[free]])
+        sol = solve_qp(QPProblem(Hn, fn, An, ln, un), cfg.qp_solver)
         if not sol.found:
             raise QPInfeasibleError(f"{phase} QP infeasible (status {sol.status})")
         return a_p + N @ sol.x, sol.iterations

@@ -148,8 +148,10 @@ def place_on_ground(character: Character, qpos: np.ndarray) -> np.ndarray:
     return q
 
 
-def standing_pose(character: Character, knee_flex_rad: float = 0.1) -> np.ndarray:
-    """The rest pose with slightly flexed knees, soles flat on the ground.
+def standing_pose(
+    character: Character, knee_flex_rad: float = 0.1, elbow_flex_rad: float = 0.15
+) -> np.ndarray:
+    """The rest pose with slightly flexed knees and elbows, soles flat on the ground.
 
     Straight knees make the two-foot contact constraint rank deficient (the legs cannot change
     length), so the reference stance keeps them a little bent: the thigh and shank tilt so the
@@ -169,4 +171,5 @@ def standing_pose(character: Character, knee_flex_rad: float = 0.1) -> np.ndarra
         q[m.jnt_qposadr[jid[f"hip_{s}_y"]]] = -phi1
         q[m.jnt_qposadr[jid[f"knee_{s}"]]] = knee_flex_rad
         q[m.jnt_qposadr[jid[f"ankle_{s}_y"]]] = phi1 - knee_flex_rad * knee_axis_y
+        q[m.jnt_qposadr[m.joint(f"elbow_{s}").id]] = elbow_flex_rad
     return place_on_ground(character, q)

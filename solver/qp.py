@@ -1,6 +1,8 @@
 """Dense QP solving behind one interface (in the style of qpsolvers).
 
-The problem is ``minimize 0.5 x^T H x + f^T x  subject to  lower <= A x <= upper``.
+The problem is ``minimize 0.5 x^T H x + f^T x  subject to  lower <= [x; A x] <= upper``: the first
+``len(x)`` bounds are simple bounds on ``x`` (DAQP's convention), the rest bound the rows of ``A``.
+``sense[i] = EQUALITY`` makes row ``i`` an equality (``lower[i] == upper[i]``).
 The default backend is DAQP, a dual active-set solver chosen by measurement for these small dense
 problems (see ``bench/bench_controller.py``); SciPy's SLSQP is kept only as a baseline for the
 benchmark, never as the controller's solver.
@@ -14,6 +16,9 @@ from scipy.optimize import minimize
 
 from .errors import QPError
 
+EQUALITY = 5  # DAQP's sense flag for an equality row
+UNBOUNDED = 1e30
+
 
 @dataclass
 class QPProblem:
@@ -22,6 +27,17 @@ class QPProblem:
     A: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    sense: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.f)
+        if len(self.lower) == self.A.shape[0]:  # no simple bounds given
+            self.lower = np.concatenate([np.full(n, -UNBOUNDED), self.lower])
+            self.upper = np.concatenate([np.full(n, UNBOUNDED), self.upper])
+            if self.sense is not None:
+                self.sense = np.concatenate([np.zeros(n, dtype=np.int32), self.sense])
+        if self.sense is None:
+            self.sense = np.zeros(len(self.lower), dtype=np.int32)
 
 
 @dataclass
@@ -62,31 +78,35 @@ def _solve_daqp(p: QPProblem) -> QPSolution:
         np.ascontiguousarray(p.A),
         np.ascontiguousarray(p.upper),
         np.ascontiguousarray(p.lower),
+        np.ascontiguousarray(p.sense, dtype=np.int32),
     )
     found = exitflag in (1, 2)  # optimal, soft-optimal
     return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
 
 
 def _solve_slsqp(p: QPProblem) -> QPSolution:
-    def obj(x):
-        return 0.5 * x @ p.H @ x + p.f @ x
-
-    def grad(x):
-        return p.H @ x + p.f
-
-    lo_ok = np.isfinite(p.lower)
-    hi_ok = np.isfinite(p.upper)
+    n = len(p.f)
+    Afull = np.vstack([np.eye(n), p.A])
+    eq = p.sense == EQUALITY
+    hi = ~eq & (p.upper < UNBOUNDED)
+    lo = ~eq & (p.lower > -UNBOUNDED)
     cons = [
-        {"type": "ineq", "fun": lambda x: (p.A[hi_ok] @ x - p.upper[hi_ok]) * -1.0,
-         "jac": lambda x: -p.A[hi_ok]},
-        {"type": "ineq", "fun": lambda x: p.A[lo_ok] @ x - p.lower[lo_ok],
-         "jac": lambda x: p.A[lo_ok]},
-    ]  # fmt: skip
-    res = minimize(obj, np.zeros(len(p.f)), jac=grad, constraints=cons, method="SLSQP",
-                   options={"maxiter": 200, "ftol": 1e-10})  # fmt: skip
-    viol = max(
-        float(np.max(p.A @ res.x - p.upper, initial=0.0)),
-        float(np.max(p.lower - p.A @ res.x, initial=0.0)),
+        {"type": "ineq", "fun": lambda x: p.upper[hi] - Afull[hi] @ x, "jac": lambda x: -Afull[hi]},
+        {"type": "ineq", "fun": lambda x: Afull[lo] @ x - p.lower[lo], "jac": lambda x: Afull[lo]},
+    ]
+    if np.any(eq):
+        cons.append(
+            {"type": "eq", "fun": lambda x: Afull[eq] @ x - p.upper[eq], "jac": lambda x: Afull[eq]}
+        )
+    res = minimize(
+        lambda x: 0.5 * x @ p.H @ x + p.f @ x,
+        np.zeros(n),
+        jac=lambda x: p.H @ x + p.f,
+        constraints=cons,
+        method="SLSQP",
+        options={"maxiter": 200, "ftol": 1e-10},
     )
+    y = Afull @ res.x
+    viol = max(float(np.max(y - p.upper, initial=0.0)), float(np.max(p.lower - y, initial=0.0)))
     found = bool(res.success) and viol < 1e-6
     return QPSolution(res.x if found else None, found, int(res.status), int(res.nit), "slsqp")

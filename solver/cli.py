@@ -1,0 +1,110 @@
+"""Command line: ``python -m solver simulate ...`` (see ``--help``).
+
+The last stdout line is one JSON object (the run summary). Bad input prints one line naming the
+parameter to stderr and exits with status 2, without a traceback.
+"""
+
+import argparse
+import json
+import math
+import sys
+
+from .character import default_character
+from .errors import StepBalanceError
+from .push import Push
+from .simulate import SimulationConfig, simulate
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, no usage dump
+        raise _UsageError(message)
+
+
+def _finite(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"--{name} must be finite, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m solver", description="StepBalance solver")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="simulate a pushed character and write a motion file")
+    s.error = p.error  # type: ignore[method-assign]
+    s.add_argument("--force", type=_finite("force"), default=300.0, help="push magnitude (N)")
+    s.add_argument("--duration", type=_finite("duration"), default=0.1, help="push duration (s)")
+    s.add_argument("--start", type=_finite("start"), default=0.2, help="push start (s)")
+    s.add_argument(
+        "--direction",
+        default="forward",
+        help="forward|backward|left|right or degrees about +Z (0 = forward, 90 = left)",
+    )
+    s.add_argument("--point", default="pelvis", help="body pushed (at its joint centre)")
+    s.add_argument("--delay", type=_finite("delay"), default=0.2, help="reaction delay (s)")
+    s.add_argument("--total", type=_finite("total"), default=3.0, help="simulated time (s)")
+    s.add_argument(
+        "--strategy", choices=("whole_body", "ankle"), default="whole_body", help="balance strategy"
+    )
+    s.add_argument("--out", required=True, help="motion file to write (.npz)")
+    s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
+    return p
+
+
+def _run_simulate(args: argparse.Namespace) -> dict:
+    if args.force < 0:
+        raise StepBalanceError(f"--force must be >= 0 N, got {args.force}")
+    if args.duration < 0:
+        raise StepBalanceError(f"--duration must be >= 0 s, got {args.duration}")
+    if args.start < 0:
+        raise StepBalanceError(f"--start must be >= 0 s, got {args.start}")
+    if args.delay < 0:
+        raise StepBalanceError(f"--delay must be >= 0 s, got {args.delay}")
+    if args.total <= 0:
+        raise StepBalanceError(f"--total must be > 0 s, got {args.total}")
+    character = default_character()
+    try:
+        character.body_id(args.point)
+    except StepBalanceError as err:
+        raise StepBalanceError(f"--point: {err}") from None
+    try:
+        push = Push.from_heading(
+            args.force,
+            args.direction,
+            body=args.point,
+            start_s=args.start,
+            duration_s=args.duration,
+        )
+    except StepBalanceError as err:
+        raise StepBalanceError(f"--direction: {err}") from None
+    config = SimulationConfig(total_s=args.total, delay_s=args.delay)
+    config.balance.strategy = args.strategy
+    result = simulate(character, push, config)
+    result.motion.save(args.out)
+    if args.plot:
+        from .plot import plot_motion
+
+        plot_motion(result.motion, args.plot, push_direction=push.force_world)
+    return result.summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        summary = _run_simulate(args)
+    except (_UsageError, StepBalanceError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0

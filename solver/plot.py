@@ -1,0 +1,120 @@
+"""Figures of a motion file: CoM and ZMP along the push, and a stick-figure strip.
+
+Drawn like the paper's Figs. 7–9: the strip shows the character every 0.08 s in the vertical plane
+of the push direction.
+"""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import mujoco
+import numpy as np
+
+from .motion_file import Motion
+
+PHASE_COLOURS = {"pd": "#e8f1e8", "delay": "#f6ead2", "qp": "#dde7f6", "step": "#f3dde8"}
+
+
+def _segments(model: mujoco.MjModel) -> list[tuple[int, int]]:
+    """(parent, child) body pairs to draw as bones (world body excluded)."""
+    return [(int(model.body_parentid[b]), b) for b in range(2, model.nbody)]
+
+
+def _support_extent(model, motion: Motion, axis: np.ndarray) -> np.ndarray:
+    """(T, 2): min and max of the planted soles' corners along ``axis`` (m)."""
+    d = mujoco.MjData(model)
+    out = np.full((len(motion.time), 2), np.nan)
+    corners = [i for i in range(model.nsite) if "corner" in (model.site(i).name or "")]
+    feet = {"l": [], "r": []}
+    for i in corners:
+        feet[model.site(i).name.split("_")[1]].append(i)
+    for k, q in enumerate(motion.qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        pts = [d.site_xpos[feet[s]] for j, s in enumerate("lr") if motion.support[k, j]]
+        if pts:
+            proj = np.vstack(pts) @ axis
+            out[k] = proj.min(), proj.max()
+    return out
+
+
+def plot_motion(
+    motion: Motion,
+    path: str | Path,
+    push_direction: np.ndarray | None = None,
+    every_s: float = 0.08,
+    title: str | None = None,
+) -> None:
+    """Write a PNG with the CoM/ZMP plot (top) and the stick-figure strip (bottom)."""
+    model = mujoco.MjModel.from_xml_string(motion.model_xml)
+    if push_direction is None:
+        f = motion.push_force[np.argmax(np.linalg.norm(motion.push_force, axis=1))]
+        push_direction = f
+    axis = np.array([push_direction[0], push_direction[1], 0.0], float)
+    n = np.linalg.norm(axis)
+    axis = axis / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    t = motion.time
+    com = motion.com @ axis
+    zmp = motion.zmp @ axis
+    support = _support_extent(model, motion, axis)
+
+    fig = plt.figure(figsize=(12, 7))
+    ax = fig.add_axes((0.07, 0.55, 0.9, 0.38))
+    k0 = 0
+    for k in range(1, len(t) + 1):
+        if k == len(t) or motion.phase[k] != motion.phase[k0]:
+            ax.axvspan(
+                t[k0],
+                t[min(k, len(t) - 1)],
+                color=PHASE_COLOURS.get(str(motion.phase[k0]), "#eee"),
+                lw=0,
+            )
+            k0 = k
+    ax.fill_between(t, support[:, 0], support[:, 1], color="0.8", alpha=0.6, label="support")
+    ax.plot(t, com, "k-", label="CoM")
+    ax.plot(t, zmp, "r-", lw=1, label="ZMP")
+    pushing = np.linalg.norm(motion.push_force, axis=1) > 0
+    if np.any(pushing):
+        ax.axvspan(t[pushing][0], t[pushing][-1] + motion.dt, ymin=0.95, ymax=1.0, color="orange")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("along push (m)")
+    handles = ax.get_legend_handles_labels()[0]
+    labels = ["support", "CoM", "ZMP"] + [f"phase {p}" for p in PHASE_COLOURS]
+    from matplotlib.patches import Patch
+
+    handles += [Patch(color=c) for c in PHASE_COLOURS.values()]
+    ax.legend(handles, labels, loc="upper left", fontsize=8, ncol=4)
+    ax.set_title(title or _title(motion))
+
+    strip = fig.add_axes((0.03, 0.03, 0.94, 0.42))
+    strip.set_aspect("equal")
+    strip.axis("off")
+    step = max(1, round(every_s / motion.dt))
+    frames = list(range(0, len(t), step))
+    gap = 0.5
+    segs = _segments(model)
+    for i, k in enumerate(frames):
+        x = motion.body_pos[k] @ axis
+        z = motion.body_pos[k][:, 2]
+        base = i * gap - x[0]
+        colour = "tab:red" if pushing[k] else "k"
+        for p, c in segs:
+            strip.plot(
+                [x[p - 1] + base, x[c - 1] + base], [z[p - 1], z[c - 1]], "-", color=colour, lw=1
+            )
+        strip.plot([i * gap - 0.2, i * gap + 0.2], [0, 0], color="0.6", lw=0.8)
+        strip.text(i * gap, -0.12, f"{t[k]:.2f}", ha="center", fontsize=6)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _title(motion: Motion) -> str:
+    s = motion.summary
+    push = s.get("push", {})
+    return (
+        f"{np.linalg.norm(push.get('force_n', [0, 0, 0])):.0f} N for {push.get('duration_s', 0):.2f} s"
+        f" — outcome: {s.get('outcome', '?')}"
+    )
