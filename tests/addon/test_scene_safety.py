@@ -1,0 +1,132 @@
+"""Bad input is refused with a message and changes nothing; the animator's work survives; undo."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import add_metarig, bpy, evaluated_heads
+
+SHORT = {"force_n": 150.0, "duration_s": 0.3, "total_s": 1.0, "delay_s": 0.1}
+
+
+def configure(scene, **kw) -> None:
+    sb = scene.stepbalance
+    for k, v in {**SHORT, "start_frame": 10, **kw}.items():
+        setattr(sb, k, v)
+
+
+def snapshot() -> tuple:
+    return (sorted(a.name for a in bpy.data.actions), sorted(o.name for o in bpy.data.objects))
+
+
+def test_armature_without_feet_names_the_bone(scene):
+    obj = add_metarig()
+    bpy.ops.object.mode_set(mode="EDIT")
+    obj.data.edit_bones.remove(obj.data.edit_bones["foot.L"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    configure(scene, preset="RIGIFY_METARIG")
+    before = snapshot()
+    with pytest.raises(RuntimeError, match=r"foot\.L"):
+        bpy.ops.stepbalance.bake()
+    assert snapshot() == before
+    assert obj.animation_data is None
+
+
+def test_auto_detect_without_feet_is_refused(scene):
+    obj = add_metarig()
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name in ("foot.L", "toe.L", "heel.02.L"):
+        obj.data.edit_bones.remove(obj.data.edit_bones[name])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    configure(scene)
+    before = snapshot()
+    with pytest.raises(RuntimeError, match=r"foot"):
+        bpy.ops.stepbalance.bake()
+    assert snapshot() == before
+
+
+def test_mesh_selected_is_a_clear_error(scene):
+    bpy.ops.mesh.primitive_cube_add()
+    configure(scene)
+    before = snapshot()
+    with pytest.raises(RuntimeError, match=r"'Cube' is a mesh"):
+        bpy.ops.stepbalance.bake()
+    assert snapshot() == before
+
+
+@pytest.mark.parametrize("force", [0.0, math.nan, math.inf])
+def test_zero_or_nan_force_refused(scene, force):
+    add_metarig()
+    configure(scene)
+    scene.stepbalance.force_n = force
+    before = snapshot()
+    with pytest.raises(RuntimeError, match=r"force_n must be a finite number > 0"):
+        bpy.ops.stepbalance.bake()
+    assert snapshot() == before
+
+
+def _animate(obj) -> dict[str, list]:
+    """Give the metarig an animator's action; returns data path -> key coordinates."""
+    for f, ang in ((1, 0.0), (8, 0.4), (20, -0.3), (40, 0.2)):
+        pb = obj.pose.bones["upper_arm.L"]
+        pb.rotation_quaternion = (math.cos(ang / 2), math.sin(ang / 2), 0.0, 0.0)
+        pb.keyframe_insert("rotation_quaternion", frame=f)
+        fb = obj.pose.bones["f_index.01.L"]
+        fb.rotation_quaternion = (math.cos(ang), 0.0, math.sin(ang), 0.0)
+        fb.keyframe_insert("rotation_quaternion", frame=f)
+    act = obj.animation_data.action
+    return {f"{fc.data_path}[{fc.array_index}]": [tuple(k.co) for k in fc.keyframe_points]
+            for fc in _fcurves(act)}  # fmt: skip
+
+
+def _fcurves(act):
+    return [fc for layer in act.layers for st in layer.strips for cb in st.channelbags
+            for fc in cb.fcurves]  # fmt: skip
+
+
+def test_animators_action_survives_and_plays_before_the_push(scene):
+    obj = add_metarig()
+    keys_before = _animate(obj)
+    act_name = obj.animation_data.action.name
+    scene.frame_set(5)
+    pose_before = evaluated_heads(obj, ["forearm.L", "f_index.02.L"])
+    configure(scene, start_frame=10)
+    assert bpy.ops.stepbalance.bake() == {"FINISHED"}
+    old = bpy.data.actions[act_name]
+    keys_after = {f"{fc.data_path}[{fc.array_index}]": [tuple(k.co) for k in fc.keyframe_points]
+                  for fc in _fcurves(old)}  # fmt: skip
+    assert keys_after == keys_before
+    tracks = {t.name: t for t in obj.animation_data.nla_tracks}
+    assert any(s.action == old for t in tracks.values() for s in t.strips)
+    # Before the push frame the animator's animation plays unchanged...
+    scene.frame_set(5)
+    assert np.allclose(evaluated_heads(obj, ["forearm.L", "f_index.02.L"]), pose_before, atol=1e-5)
+    # ...and the unmapped finger keeps its animation during the bake (it is a leaf bone).
+    fb = obj.pose.bones["f_index.01.L"]
+    scene.frame_set(20)
+    assert fb.rotation_quaternion[2] == pytest.approx(math.sin(-0.3), abs=1e-4)
+    assert scene.stepbalance.result_outcome in ("balanced", "needs step", "stepped 1", "fell")
+
+
+def test_one_undo_step_restores_the_scene(scene):
+    """One undo step restores the scene.
+
+    In background mode operators called from Python do not push undo steps themselves (the
+    window manager does that after an interactive run), so this test pushes the step the UI would
+    push after the operator (``bl_options`` has ``UNDO``) and undoes it with ``ed.undo``.
+    """
+    obj = add_metarig()
+    _animate(obj)
+    configure(scene)
+    bpy.ops.ed.undo_push(message="before bake")
+    before = snapshot()
+    act_name = obj.animation_data.action.name
+    assert bpy.ops.stepbalance.bake() == {"FINISHED"}
+    assert snapshot() != before
+    assert "UNDO" in bpy.types.STEPBALANCE_OT_bake.bl_options
+    bpy.ops.ed.undo_push(message="StepBalance bake")
+    bpy.ops.ed.undo()
+    assert snapshot() == before
+    obj = bpy.data.objects["metarig"]
+    assert obj.animation_data.action.name == act_name
+    assert len(obj.animation_data.nla_tracks) == 0
