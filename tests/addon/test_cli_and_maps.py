@@ -1,0 +1,136 @@
+"""Headless CLI / batch runs, and the pure bone-map detection logic."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import add_metarig, bpy, fresh_scene
+
+from stepbalance_addon import bonemap as bm
+from stepbalance_addon import cli, frames
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    fresh_scene(fps=30)
+    add_metarig()
+    path = d / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path
+
+
+def test_cli_bake_writes_output(scene_file, capsys):
+    out = scene_file.parent / "baked.blend"
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
+                            "--force", "150", "--duration", "0.3", "--total", "0.6",
+                            "--delay", "0.1", "--output", str(out)])  # fmt: skip
+    assert code == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["armature"] == "metarig" and row["output"] == str(out)
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    assert row["action"] in bpy.data.actions
+    strips = [s for t in bpy.data.objects["metarig"].animation_data.nla_tracks for s in t.strips]
+    assert any(s.action.name == row["action"] for s in strips)
+
+
+def test_cli_refuses_bad_force(scene_file, capsys):
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--force", "nan"])
+    assert code == 2
+    assert "force_n must be a finite number" in capsys.readouterr().err
+
+
+def test_batch_toml_reports_progress(scene_file, capsys):
+    batch = scene_file.parent / "batch.toml"
+    batch.write_text(f"""
+[defaults]
+input = "{scene_file.name}"
+armature = "metarig"
+duration_s = 0.3
+total_s = 0.5
+delay_s = 0.1
+[[bake]]
+name = "fwd"
+force_n = 150.0
+output = "out/fwd.blend"
+[[bake]]
+name = "left"
+force_n = 120.0
+direction_deg = 90.0
+output = "out/left.blend"
+[[bake]]
+name = "broken"
+force_n = 0.0
+""")
+    assert cli.cli_handler(["batch", str(batch)]) == 1  # one bake failed
+    lines = capsys.readouterr().out.strip().splitlines()
+    prog = [ln for ln in lines if ln.startswith("[") and "/3]" in ln]
+    assert [p.split("]")[0] for p in prog] == ["[1/3", "[2/3", "[3/3"]
+    assert "FAILED: force_n" in prog[2]
+    rows = json.loads(lines[-1])
+    assert (scene_file.parent / "out" / "left.blend").is_file()
+    assert rows[1]["name"] == "left" and "error" not in rows[1]
+
+
+def test_cli_command_registered():
+    # register_cli_command returns a handle; the add-on keeps it for unregister
+    import stepbalance_addon
+
+    assert stepbalance_addon._cli_handle is not None
+
+
+def test_presets_detected_from_names():
+    fresh_scene()
+    obj = add_metarig()
+    assert bm.detect_preset([b.name for b in obj.data.bones]) == "RIGIFY_METARIG"
+    mix = [f"mixamorig:{n}" for n in ("Hips", "Spine", "Spine1", "Neck", "Head", "HeadTop_End")]
+    mix += [f"mixamorig:{s}{n}" for s in ("Left", "Right") for n in
+            ("Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase", "Toe_End")]  # fmt: skip
+    assert bm.detect_preset(mix) == "MIXAMO"
+    assert bm.detect_preset(mix[1:]) is None  # no hips
+
+
+def test_name_detector_on_unreal_names():
+    names = ["root", "pelvis", "spine_01", "spine_02", "spine_03", "neck_01", "head"]
+    names += [f"{n}_{s}" for s in "lr" for n in
+              ("clavicle", "upperarm", "lowerarm", "hand", "thigh", "calf", "foot", "ball")]  # fmt: skip
+    m = bm.detect_by_names(names)
+    assert m["bodies"]["pelvis"] == "pelvis"
+    assert m["bodies"]["thigh_l"] == "thigh_l" and m["bodies"]["shank_r"] == "calf_r"
+    assert m["bodies"]["upper_arm_l"] == "upperarm_l" and m["bodies"]["forearm_r"] == "lowerarm_r"
+    assert m["bodies"]["abdomen"] == "spine_01" and m["bodies"]["thorax"] == "spine_02"
+    assert m["landmarks"]["toe_l"] == {"ground": "ball_l:tail"}
+    assert not bm.missing_bones(m, names)
+
+
+def test_name_detector_names_what_is_missing():
+    with pytest.raises(bm.BoneMapError, match="foot_l"):
+        bm.detect_by_names(["Hips", "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "RightFoot"])
+
+
+def test_rebind_follows_landmarks():
+    m = bm.load_preset("RIGIFY_METARIG")
+    m2 = bm.rebind(m, "shank_l", "knee_ctrl.L")
+    assert m2["bodies"]["shank_l"] == "knee_ctrl.L"
+    assert m2["landmarks"]["knee_l"] == "knee_ctrl.L:head"
+    assert m["landmarks"]["knee_l"] == "shin.L:head"  # original untouched
+
+
+def test_world_to_solver_for_rig_facing_minus_y():
+    # Blender convention: faces -Y, left toward +X; 1 unit = 1 m.
+    S = frames.world_to_solver(np.array([0.1, 0, 1]), np.array([-0.1, 0, 1]),
+                               np.array([0, 0, 1]), 0.0, 1.0)  # fmt: skip
+    fwd = S[:3, :3] @ np.array([0.0, -1.0, 0.0])
+    assert np.allclose(fwd, [1, 0, 0]) and np.allclose(S @ [0.3, 0.0, 0.0, 1.0], [0, 0.3, 0, 1])
+
+
+def test_euler_channels_reproduce_rotation():
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec([[0.3, -0.2, 0.5], [0.31, -0.2, 0.52]]).as_matrix()
+    for order in ("XYZ", "ZXY", "YZX"):
+        _, v = frames.rotation_channels(R, order)
+        # Blender's order "ZXY" applies Z first: R = Ry Rx Rz
+        parts = {a: Rotation.from_euler(a.lower(), v[:, ["XYZ".index(a)]]) for a in "XYZ"}
+        rec = parts[order[2]] * parts[order[1]] * parts[order[0]]
+        assert np.allclose(rec.as_matrix(), R, atol=1e-9)
