@@ -100,7 +100,7 @@ class BalanceConfig:
     strategy: Literal["whole_body", "ankle"] = "whole_body"
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
     zmp_margin_m: float = 0.005
-    support_front_fraction: float = 0.8
+    support_front_fraction: float = 0.9
     friction: float = 0.8
     min_normal_fraction: float = 0.05
     max_joint_acc: float = 80.0

@@ -166,7 +166,7 @@ class Character:
 
 
 def _fmt(v) -> str:
-    return " ".join(f"{x:.6g}" for x in np.ravel(v))
+    return " ".join(f"{x:.9g}" for x in np.ravel(v))
 
 
 def _flex_axis(long_dir: np.ndarray, group: str) -> np.ndarray:
@@ -196,7 +196,7 @@ def build_mjcf(skeleton: Skeleton) -> str:
         I = seg.inertia_world
         full = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
         pos = seg.com_world - lm[sp.joint]
-        return f'<inertial pos="{_fmt(pos)}" mass="{seg.mass:.6g}" fullinertia="{_fmt(full)}"/>'
+        return f'<inertial pos="{_fmt(pos)}" mass="{seg.mass:.9g}" fullinertia="{_fmt(full)}"/>'
 
     def joints(sp: _BodySpec) -> str:
         if sp.kind == "free":

@@ -1,0 +1,98 @@
+"""Check a motion file against contact physics, from the file alone.
+
+The ground reaction is recomputed per frame by whole-body Newton–Euler (``mj_rne``, gravity and
+the push included) from ``qpos``, ``qvel``, ``qacc`` — independently of the controller — and
+checked against the planted soles (the full sole boxes, as the ground sees them).
+"""
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .character import character_from_xml
+from .dynamics import ground_reaction_from_motion
+from .motion_file import Motion
+from .skeleton import default_skeleton
+from .support import sole_corners_world, support_polygon
+
+
+@dataclass
+class ValidityReport:
+    """Worst values over all frames (SI units).
+
+    Attributes:
+        min_normal_force: Smallest F_z (N); must be >= 0.
+        max_cop_outside: Largest distance of the CoP outside the planted soles' hull (m).
+        max_friction_ratio: Largest |F_t| / F_z.
+        max_qvel_error: Largest |qvel[k] - (qpos[k] - qpos[k-1]) / dt| (rad/s, m/s).
+        max_qacc_error: Largest |qacc[k-1] - (qvel[k] - qvel[k-1]) / dt|.
+        max_foot_drift: Largest displacement of a planted sole corner since it was planted (m).
+    """
+
+    min_normal_force: float
+    max_cop_outside: float
+    max_friction_ratio: float
+    max_qvel_error: float
+    max_qacc_error: float
+    max_foot_drift: float
+
+    def ok(self, friction: float = 0.8, cop_tol: float = 0.005, drift_tol: float = 0.001) -> bool:
+        return (
+            self.min_normal_force >= 0.0
+            and self.max_cop_outside <= cop_tol
+            and self.max_friction_ratio <= friction
+            and self.max_qvel_error < 1e-6
+            and self.max_qacc_error < 1e-6
+            and self.max_foot_drift <= drift_tol
+        )
+
+
+def check_motion(motion: Motion) -> ValidityReport:
+    """Validity of ``motion`` (see :class:`ValidityReport`)."""
+    character = character_from_xml(motion.model_xml, default_skeleton())
+    m = character.model
+    d = mujoco.MjData(m)
+    dt = motion.dt
+    pushed = int(np.argmax(np.linalg.norm(motion.push_force, axis=1)))
+    push_body = _body_at(character, motion, pushed)
+    fz_min, cop_out, fr_max, drift = np.inf, 0.0, 0.0, 0.0
+    anchors: dict[str, np.ndarray] = {}
+    for k in range(len(motion.time)):
+        force, _tau, zmp = ground_reaction_from_motion(
+            character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
+            motion.push_force[k], motion.push_point[k], push_body,
+        )  # fmt: skip
+        fz_min = min(fz_min, float(force[2]))
+        fr_max = max(fr_max, float(np.linalg.norm(force[:2]) / max(force[2], 1e-12)))
+        d.qpos[:] = motion.qpos[k]
+        mujoco.mj_kinematics(m, d)
+        planted = tuple(bool(x) for x in motion.support[k])
+        if any(planted):
+            cop_out = max(cop_out, support_polygon(character, d, planted).outside_distance(zmp))
+        for j, s in enumerate("lr"):
+            if not planted[j]:
+                anchors.pop(s, None)
+                continue
+            corners = sole_corners_world(character, d, s)
+            if s not in anchors:
+                anchors[s] = corners
+            drift = max(drift, float(np.linalg.norm(corners - anchors[s], axis=1).max()))
+    qv_err = qa_err = 0.0
+    for k in range(1, len(motion.time)):
+        dq = np.zeros(m.nv)
+        mujoco.mj_differentiatePos(m, dq, dt, motion.qpos[k - 1], motion.qpos[k])
+        qv_err = max(qv_err, float(np.abs(dq - motion.qvel[k]).max()))
+        dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
+        qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
+    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift)
+
+
+def _body_at(character, motion: Motion, k: int) -> int:
+    """The body whose frame the push point is rigidly attached to (nearest body, for checks)."""
+    if not np.any(motion.push_force[k]):
+        return 1
+    body = motion.summary.get("push", {}).get("body")
+    if body:
+        return character.body_id(body)
+    return 1

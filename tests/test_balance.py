@@ -1,0 +1,74 @@
+"""Feet-planted balance: scenarios of issue 2, each checked for contact physics."""
+
+import numpy as np
+import pytest
+
+from solver.validate import check_motion
+
+SCENARIOS = [
+    (0.0, 0.1, "forward"),
+    (25.0, 0.1, "forward"),
+    (300.0, 0.1, "forward"),
+    (250.0, 0.1, "backward"),
+    (250.0, 0.1, "left"),
+    (250.0, 0.1, "right"),
+    (300.0, 0.4, "forward"),
+    (800.0, 0.1, "forward"),
+]
+
+
+def test_no_push_stands_still(run):
+    r = run(0.0)
+    m = r.motion
+    assert r.outcome == "balanced"
+    assert np.abs(m.qpos[:, 7:] - m.qpos[0, 7:]).max() < 1e-6
+    np.testing.assert_allclose(m.zmp[:, :2], m.com[:, :2], atol=1e-6)
+
+
+def test_small_push_is_absorbed_by_pd(run):
+    r = run(25.0)
+    assert r.outcome == "balanced"
+    assert set(r.motion.phase) == {"pd"}
+
+
+def test_fig8_300n_01s_balanced_with_qp(run):
+    r = run(300.0)
+    m = r.motion
+    assert r.outcome == "balanced"
+    assert r.summary["qp_frames"] > 0
+    assert np.linalg.norm(m.com[-1, :2] - m.com[0, :2]) < 0.02
+    assert np.abs(m.qvel[-1]).max() < 0.05
+
+
+@pytest.mark.parametrize("direction", ["backward", "left", "right"])
+def test_other_directions_balanced(run, direction):
+    # The heel is closer to the CoM than the toes are, so 250 N rather than 300 N (see README).
+    r = run(250.0, 0.1, direction)
+    assert r.outcome == "balanced"
+    assert np.linalg.norm(r.motion.com[-1, :2] - r.motion.com[0, :2]) < 0.02
+
+
+def test_long_push_needs_a_step_predicted_by_capture_point(run):
+    r = run(300.0, 0.4)
+    assert r.outcome == "needs_step"
+    t_exit = r.summary["needs_step_time_s"]
+    # Predicted while the push is still on, long before the body is pitched over.
+    assert 0.25 < t_exit < 0.6
+    assert r.motion.time[-1] == pytest.approx(t_exit)
+
+
+def test_graded_response(run):
+    assert set(run(25.0).motion.phase) == {"pd"}
+    assert "qp" in run(300.0).motion.phase
+    assert run(800.0).outcome == "needs_step"
+
+
+@pytest.mark.parametrize("force,duration,direction", SCENARIOS)
+def test_motion_is_physically_valid(run, force, duration, direction):
+    rep = check_motion(run(force, duration, direction).motion)
+    assert rep.min_normal_force >= 0.0
+    assert rep.max_cop_outside <= 0.005
+    assert rep.max_friction_ratio <= 0.8
+    assert rep.max_qvel_error < 1e-6
+    assert rep.max_qacc_error < 1e-6
+    assert rep.max_foot_drift <= 0.001

@@ -1,0 +1,53 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from solver.motion_file import load_motion
+
+KEYS = ("time", "qpos", "qvel", "qacc", "model_xml", "push_force", "push_point", "phase",
+        "support", "com", "zmp")  # fmt: skip
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "solver", "simulate", *args], capture_output=True, text=True
+    )
+
+
+@pytest.mark.parametrize(
+    "args,word",
+    [
+        (["--duration", "-1"], "--duration"),
+        (["--force", "nan"], "--force"),
+        (["--point", "tail"], "--point"),
+        (["--direction", "sideways"], "--direction"),
+    ],
+)
+def test_bad_input_names_the_parameter(tmp_path, args, word):
+    p = _cli(*args, "--out", str(tmp_path / "x.npz"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0]
+    assert "Traceback" not in p.stderr
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_simulate_writes_motion_file_and_summary(tmp_path):
+    out, png = tmp_path / "m.npz", tmp_path / "m.png"
+    p = _cli("--force", "150", "--direction", "45", "--total", "1.0", "--out", str(out),
+             "--plot", str(png))  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    for k in ("outcome", "strategies", "min_zmp_margin_m", "steps"):
+        assert k in summary
+    with np.load(out) as z:
+        for k in KEYS:
+            assert k in z.files, k
+    m = load_motion(out)
+    assert m.qpos.shape == (101, 36) and m.phase.shape == (101,)
+    f = m.push_force[np.linalg.norm(m.push_force, axis=1) > 0][0]
+    np.testing.assert_allclose(f / np.linalg.norm(f), [np.sqrt(0.5), np.sqrt(0.5), 0], atol=1e-12)
+    assert png.stat().st_size > 10_000
