@@ -197,19 +197,29 @@ def write_bake(
             while p >= 0 and model.bones[p].body < 0:
                 carrier[p] = True
                 p = model.bones[p].parent
+    keyed = [j for j, b in enumerate(model.bones) if b.body >= 0 or carrier[j]]
+    n = len(t)
+    rots = Rotation.from_matrix(basis[:, keyed, :3, :3].transpose(1, 0, 2, 3).reshape(-1, 3, 3))
     channels: list[keys.Channel] = []
-    for j, b in enumerate(model.bones):
-        if b.body < 0 and not carrier[j]:
-            continue
+    for kk, j in enumerate(keyed):
+        b = model.bones[j]
         pb = obj.pose.bones[b.name]
         path = f'pose.bones["{bpy.utils.escape_identifier(b.name)}"].'
         if not b.connected:
             for i in range(3):
                 channels.append(keys.Channel(path + "location", i, basis[:, j, i, 3], b.name))
-        suffix, vals = frames.rotation_channels(basis[:, j, :3, :3], pb.rotation_mode)
+        suffix, vals = frames.rotation_channels(rots[kk * n : (kk + 1) * n], pb.rotation_mode)
         channels += [
             keys.Channel(path + suffix, i, vals[:, i], b.name) for i in range(vals.shape[1])
         ]
+    # Rig switches a preset needs during the bake (Rigify limbs to FK), keyed constant in the
+    # baked strip so the animator's own setting still plays before the push frame.
+    for bone, props in model.bonemap.get("bone_properties", {}).items():
+        if bone in obj.pose.bones:
+            path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
+            for prop, value in props.items():
+                vals = np.full(len(t), float(value))
+                channels.append(keys.Channel(f'{path}["{prop}"]', 0, vals, bone, constant=True))
     label = f"{outcome}" + (f" {summary.get('steps')} steps" if summary.get("steps") else "")
     act, slot, cbag = keys.new_action(f"SB_{obj.name}_{s.force_n:g}N", obj)
     nkeys = keys.write_channels(cbag, fr, channels)

@@ -82,6 +82,28 @@ def rigid(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return M
 
 
+def rigid_inv(M: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms (..., 4, 4) (cheaper and exacter than a general inverse)."""
+    out = np.zeros_like(M)
+    Rt = np.swapaxes(M[..., :3, :3], -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, M[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def needed_bones(bones: list["BoneInfo"]) -> np.ndarray:
+    """Mask of mapped bones and their ancestors: the only bones whose pose the bake needs."""
+    need = np.zeros(len(bones), dtype=bool)
+    for j, b in enumerate(bones):
+        if b.body >= 0:
+            k = j
+            while k >= 0 and not need[k]:
+                need[k] = True
+                k = bones[k].parent
+    return need
+
+
 def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions w x y z -> (..., 3, 3) rotation matrices."""
     q = np.asarray(q, float)
@@ -167,12 +189,15 @@ def bone_pose_matrices(
     Xi = invert_similarity(X)
     N = body_rot.shape[0]
     G = rigid(body_rot, body_pos - np.einsum("nbij,bj->nbi", body_rot, body_rest))
+    need = needed_bones(bones)
     out = np.zeros((N, len(bones), 4, 4))
     for j, b in enumerate(bones):
+        if not need[j]:
+            continue  # leaves below unmapped bones: not keyed, not needed
         if b.body >= 0:
             out[:, j] = Xi @ G[:, b.body] @ X @ b.rest
         elif b.parent >= 0:
-            rel = np.linalg.inv(bones[b.parent].rest) @ b.rest
+            rel = rigid_inv(bones[b.parent].rest) @ b.rest
             out[:, j] = out[:, b.parent] @ (rel @ b.basis)
         else:
             out[:, j] = b.rest @ b.basis
@@ -183,15 +208,17 @@ def pose_to_basis(bones: list[BoneInfo], pose: np.ndarray) -> np.ndarray:
     """``matrix_basis`` (N, nbones, 4, 4) giving the armature-space ``pose`` matrices.
 
     Assumes Blender's default inheritance (inherit rotation, full scale, local location):
-    ``pose = pose_parent @ (rest_parent^-1 rest) @ basis``.
+    ``pose = pose_parent @ (rest_parent^-1 rest) @ basis``. Only bones of
+    :func:`needed_bones` are computed (the others are left zero).
     """
     basis = np.zeros_like(pose)
-    for j, b in enumerate(bones):
+    for j in np.flatnonzero(needed_bones(bones)):
+        b = bones[j]
         if b.parent >= 0:
-            rel = np.linalg.inv(bones[b.parent].rest) @ b.rest
-            basis[:, j] = np.linalg.inv(rel) @ np.linalg.inv(pose[:, b.parent]) @ pose[:, j]
+            rel = rigid_inv(bones[b.parent].rest) @ b.rest
+            basis[:, j] = rigid_inv(rel) @ rigid_inv(pose[:, b.parent]) @ pose[:, j]
         else:
-            basis[:, j] = np.linalg.inv(b.rest) @ pose[:, j]
+            basis[:, j] = rigid_inv(b.rest) @ pose[:, j]
     return basis
 
 
@@ -220,20 +247,21 @@ def body_motion_from_pose(
 def continuous_quat(q: np.ndarray) -> np.ndarray:
     """Flip signs along axis 0 so consecutive quaternions (N, ..., 4) lie in one hemisphere."""
     q = np.array(q, float)
-    for i in range(1, len(q)):
-        d = np.sum(q[i] * q[i - 1], axis=-1)
-        q[i][d < 0] *= -1.0
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    q[1:] *= flips[..., None]
     return q
 
 
-def rotation_channels(R: np.ndarray, mode: str) -> tuple[str, np.ndarray]:
+def rotation_channels(R: np.ndarray | Rotation, mode: str) -> tuple[str, np.ndarray]:
     """(data path suffix, (N, k) values) for rotations (N, 3, 3) in a Blender rotation mode.
 
     ``mode`` is ``QUATERNION`` (w x y z), ``AXIS_ANGLE`` (angle x y z) or an Euler order such as
     ``XYZ``: Blender's ``XYZ`` applies X first, i.e. ``R = Rz Ry Rx`` (scipy's extrinsic "xyz").
-    Euler angles are unwrapped over time so the curves have no 2 pi jumps.
+    Euler angles are unwrapped over time so the curves have no 2 pi jumps. ``R`` may be a scipy
+    ``Rotation`` already (batching ``from_matrix`` over all bones saves most of the time).
     """
-    rot = Rotation.from_matrix(R)
+    rot = R if isinstance(R, Rotation) else Rotation.from_matrix(R)
     if mode == "QUATERNION":
         xyzw = rot.as_quat()
         return "rotation_quaternion", continuous_quat(xyzw[:, [3, 0, 1, 2]])

@@ -150,3 +150,29 @@ def test_mixamo_scaled_rotated_roundtrip():
     assert 'pose.bones["mixamorig:LeftForeArm"].rotation_axis_angle' in paths
     assert 'pose.bones["mixamorig:Spine"].rotation_quaternion' in paths
     assert 'pose.bones["mixamorig:LeftToe_End"].rotation_quaternion' not in paths  # unmapped leaf
+
+
+def test_rigify_generated_rig_bakes_onto_fk_controls():
+    """Generated Rigify rig: keys on the FK controls (limbs switched to FK); the deforming bones
+    Blender evaluates must follow the solver within 1 cm."""
+    fresh_scene(fps=24)
+    add_metarig()
+    bpy.ops.pose.rigify_generate()
+    obj = bpy.context.object
+    res = bake_armature(bpy.context.scene, obj, BakeSettings(start_frame=1, **PUSH))
+    m = res.motion
+    pairs = {"thigh_l": "DEF-thigh.L", "shank_l": "DEF-shin.L", "foot_r": "DEF-foot.R",
+             "forearm_r": "DEF-forearm.R", "upper_arm_l": "DEF-upper_arm.L"}  # fmt: skip
+    err = 0.0
+    for f in range(res.frame_start, res.frame_end + 1):
+        bpy.context.scene.frame_set(f)
+        got = np.array(evaluated_heads(obj, list(pairs.values())))
+        t = (f - res.frame_start) / 24.0
+        for g, body in zip(got, pairs, strict=True):
+            i = m.body_names.index(body)
+            w = [np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)]
+            err = max(err, float(np.linalg.norm(g - (res.solver_to_world @ [*w, 1.0])[:3])))
+    print(f"rigify generated: max joint error {1000 * err:.3f} mm")
+    assert res.frame_end - res.frame_start >= 15
+    assert err <= 0.01
+    assert obj.pose.bones["thigh_parent.L"]["IK_FK"] == pytest.approx(1.0)

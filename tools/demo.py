@@ -1,0 +1,70 @@
+"""Headless demo: Rigify human metarig in a fresh scene, the paper's Fig. 7 push baked onto it.
+
+Writes ``out/demo.blend`` (bake + push arrow + CoM/ZMP trails), ``out/demo_motion.npz`` and the
+pictures ``out/demo.png`` (stick-figure strip and CoM/ZMP plot, from ``solver.plot``).
+
+    .venv/bin/python tools/demo.py [--force 300] [--duration 0.4] [--out out]
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--force", type=float, default=300.0, help="push (N), Fig. 7: 300")
+    ap.add_argument("--duration", type=float, default=0.4, help="push duration (s), Fig. 7: 0.4")
+    ap.add_argument("--mass", type=float, default=70.0, help="body mass (kg)")
+    ap.add_argument("--out", type=Path, default=ROOT / "out")
+    args = ap.parse_args()
+
+    import importlib
+
+    import bpy
+
+    addon_utils = importlib.import_module("addon_utils")  # on sys.path once bpy is imported
+    import stepbalance_addon
+    from stepbalance_addon.bake import bake_armature
+    from stepbalance_addon.settings import BakeSettings
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon_utils.enable("rigify", default_set=True)
+    stepbalance_addon.register()
+    scene = bpy.context.scene
+    scene.render.fps = 30
+    bpy.ops.object.armature_human_metarig_add()
+    rig = bpy.context.object
+    s = BakeSettings(force_n=args.force, duration_s=args.duration, mass_kg=args.mass,
+                     start_frame=1, total_s=3.0)  # fmt: skip
+    res = bake_armature(scene, rig, s)
+    scene.frame_start, scene.frame_end = res.frame_start, max(res.frame_end, res.frame_start + 1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    blend = args.out / "demo.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend.resolve()))
+    res.motion.save(args.out / "demo_motion.npz")
+    pictures = []
+    try:
+        from solver.plot import plot_motion
+
+        png = args.out / "demo.png"
+        plot_motion(res.motion, png)
+        pictures.append(str(png))
+    except ImportError as err:  # solver.plot not there yet
+        print(f"demo: no pictures ({err})")
+    t = res.timings
+    print(json.dumps({
+        "outcome": res.outcome, "min_zmp_margin_m": res.summary.get("min_zmp_margin_m"),
+        "frames": [res.frame_start, res.frame_end], "blend": str(blend), "pictures": pictures,
+        "solver_s": round(t["solver"], 3), "keys_ms": round(1000 * t["keys"], 1),
+        "reason": res.summary.get("reason"),
+    }))  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
