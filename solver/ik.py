@@ -1,0 +1,105 @@
+"""Whole-leg inverse kinematics on MuJoCo Jacobians (paper Section 4, Fig. 6).
+
+The paper's pseudo-inverse iteration ``dq = J^T (J J^T)^-1 (r_dest - r)``, made weighted and
+damped (Levenberg–Marquardt): ``dq = (J^T W J + lambda I)^-1 J^T W e``. Why this and not mink
+(a QP-based IK on MuJoCo): mink is not installed here, and the tasks are few (stance sole, CoM,
+swing sole, pelvis attitude) with no inequality we need, so the damped pseudo-inverse is a
+handful of 18x18 solves per frame; the damping keeps it bounded near the straight-knee
+singularity, where the plain pseudo-inverse of Fig. 6 blows up.
+
+Kinematic quantities (sites, CoM, Jacobians) all come from MuJoCo (``mj_kinematics``,
+``mj_comPos``, ``mj_jacSite``, ``mj_jacSubtreeCom``). Orientation errors are world-frame rotation
+vectors, matching MuJoCo's world-frame angular Jacobians.
+"""
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+
+@dataclass
+class IKTask:
+    """One target: ``kind`` is ``"site_pos"``, ``"site_rot"``, ``"body_rot"``, ``"com"`` or ``"com_xy"``.
+
+    ``target`` is a position (3,) m or a rotation matrix (3, 3); ``index`` the site/body id.
+    """
+
+    kind: str
+    target: np.ndarray
+    weight: float
+    index: int = 0
+
+
+def rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """World-frame rotation vector taking ``R`` to ``R_target``."""
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray((R_target @ R.T).ravel()))
+    v = np.zeros(3)
+    mujoco.mju_quat2Vel(v, q, 1.0)
+    return v
+
+
+class LegIK:
+    """Solves the tasks over a chosen set of dofs, the others held."""
+
+    def __init__(self, model: mujoco.MjModel, dofs: np.ndarray, damping: float = 1e-4):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.dofs = np.asarray(dofs)
+        self.damping = damping
+        nv = model.nv
+        self._jp = np.zeros((3, nv))
+        self._jr = np.zeros((3, nv))
+
+    def _rows(self, task: IKTask) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.model, self.data
+        if task.kind == "com":
+            mujoco.mj_jacSubtreeCom(m, d, self._jp, 1)
+            return self._jp[:, self.dofs].copy(), task.target - d.subtree_com[1]
+        if task.kind == "com_xy":
+            mujoco.mj_jacSubtreeCom(m, d, self._jp, 1)
+            return self._jp[:2, self.dofs].copy(), task.target[:2] - d.subtree_com[1][:2]
+        if task.kind == "site_pos":
+            mujoco.mj_jacSite(m, d, self._jp, None, task.index)
+            return self._jp[:, self.dofs].copy(), task.target - d.site_xpos[task.index]
+        if task.kind == "site_rot":
+            mujoco.mj_jacSite(m, d, None, self._jr, task.index)
+            R = d.site_xmat[task.index].reshape(3, 3)
+            return self._jr[:, self.dofs].copy(), rotation_error(task.target, R)
+        if task.kind == "body_rot":
+            mujoco.mj_jacBody(m, d, None, self._jr, task.index)
+            R = d.xmat[task.index].reshape(3, 3)
+            return self._jr[:, self.dofs].copy(), rotation_error(task.target, R)
+        raise ValueError(f"unknown IK task {task.kind!r}")
+
+    def solve(
+        self, qpos: np.ndarray, tasks: list[IKTask], iterations: int = 3, tol: float = 1e-5
+    ) -> tuple[np.ndarray, float]:
+        """(qpos after the iterations, final weighted error norm)."""
+        m, d = self.model, self.data
+        q = np.array(qpos, float)
+        dq = np.zeros(m.nv)
+        err = np.inf
+        for _ in range(iterations + 1):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            Js, es, ws = [], [], []
+            for task in tasks:
+                J, e = self._rows(task)
+                Js.append(J)
+                es.append(e)
+                ws.append(np.full(len(e), task.weight))
+            J = np.vstack(Js)
+            e = np.concatenate(es)
+            w = np.concatenate(ws)
+            err = float(np.linalg.norm(w * e))
+            if err < tol or _ == iterations:
+                break
+            JW = J.T * w**2
+            H = JW @ J + self.damping * np.eye(len(self.dofs))
+            dq[:] = 0.0
+            dq[self.dofs] = np.linalg.solve(H, JW @ e)
+            mujoco.mj_integratePos(m, q, dq, 1.0)
+        return q, err

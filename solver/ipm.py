@@ -1,0 +1,197 @@
+"""The inverted-pendulum plan of a step (paper Section 3, Fig. 2).
+
+Before foot contact the body is a point mass on a massless rod of fixed length from the stance
+ankle (the pivot) to the CoM: a spherical inverted pendulum under gravity and, while it acts, the
+push (applied at the CoM). A point mass, not the upright body's inertia: the IK keeps the pelvis
+upright (:mod:`.stepping`), so the body translates rather than rotates rigidly about the ankle and
+its angular momentum about the CoM stays small. All positions are world frame (m), Z up.
+
+Angles (radians, from the vertical):
+
+* lean angle ``theta``: of the vector stance ankle -> CoM;
+* stepping angle ``alpha``: of the vector swing ankle -> CoM.
+
+Foot contact is when ``alpha = r * theta`` (paper Table 1, r = 1.20); the swing ankle then lies on
+the ray from the CoM at ``alpha`` from the vertical, in the lean's horizontal direction, at ankle
+height above the ground. After contact the stepping leg is a linear spring (eq. 1):
+``f_g = k_b (x - x_c)`` along the leg, ``x`` the CoM-to-swing-ankle distance.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import GRAVITY
+
+_G = np.array([0.0, 0.0, -GRAVITY])
+
+
+def tilt(v: np.ndarray) -> float:
+    """Angle (rad) between ``v`` and +Z."""
+    v = np.asarray(v, float)
+    return float(np.arctan2(np.linalg.norm(v[:2]), v[2]))
+
+
+@dataclass
+class IPMTrajectory:
+    """A forward-simulated pendulum, sampled every ``dt``.
+
+    Attributes:
+        time: (N,) s, absolute simulation time.
+        com: (N, 3) CoM position (m, world).
+        com_vel: (N, 3) CoM velocity (m/s).
+        pivot: (3,) stance ankle (m, world).
+    """
+
+    time: np.ndarray
+    com: np.ndarray
+    com_vel: np.ndarray
+    pivot: np.ndarray
+
+    def theta(self) -> np.ndarray:
+        """(N,) lean angle (rad)."""
+        r = self.com - self.pivot
+        return np.arctan2(np.linalg.norm(r[:, :2], axis=1), r[:, 2])
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(CoM, CoM velocity) at time ``t``, linearly interpolated."""
+        t = float(np.clip(t, self.time[0], self.time[-1]))
+        c = np.array([np.interp(t, self.time, self.com[:, i]) for i in range(3)])
+        v = np.array([np.interp(t, self.time, self.com_vel[:, i]) for i in range(3)])
+        return c, v
+
+
+def simulate_ipm(
+    pivot: np.ndarray,
+    com: np.ndarray,
+    com_vel: np.ndarray,
+    mass: float,
+    t0: float,
+    duration_s: float,
+    force_at: Callable[[float], np.ndarray],
+    dt: float = 0.01,
+    substeps: int = 5,
+) -> IPMTrajectory:
+    """Forward dynamics of the spherical inverted pendulum from ``(com, com_vel)`` at ``t0``.
+
+    The rod keeps its initial length: the radial part of the initial velocity is dropped, and each
+    substep the tangential acceleration of gravity plus ``force_at(t) / mass`` is integrated
+    (semi-implicit Euler) with the rod length re-imposed.
+    """
+    pivot = np.asarray(pivot, float)
+    r = np.asarray(com, float) - pivot
+    length = float(np.linalg.norm(r))
+    u = r / length
+    v = np.asarray(com_vel, float)
+    v = v - (v @ u) * u
+    n = round(duration_s / dt) + 1
+    times = t0 + dt * np.arange(n)
+    coms, vels = [pivot + r], [v.copy()]
+    h = dt / substeps
+    for k in range(1, n):
+        for j in range(substeps):
+            t = times[k - 1] + j * h
+            u = r / length
+            acc = _G + np.asarray(force_at(t), float) / mass
+            acc = acc - (acc @ u) * u - (v @ v) / length * u
+            v = v + h * acc
+            r = r + h * v
+            r *= length / np.linalg.norm(r)
+            u = r / length
+            v = v - (v @ u) * u
+        coms.append(pivot + r)
+        vels.append(v.copy())
+    return IPMTrajectory(times, np.array(coms), np.array(vels), pivot)
+
+
+def landing_ankle(
+    com: np.ndarray, pivot: np.ndarray, ratio: float, ankle_height: float
+) -> tuple[np.ndarray, float, float]:
+    """Swing-ankle position at contact for CoM ``com`` over stance ankle ``pivot``.
+
+    Returns (ankle position (3,), theta_c, alpha_c): the ankle lies at ``ankle_height`` on the ray
+    from the CoM tilted ``alpha_c = ratio * theta_c`` from the vertical toward the lean.
+    """
+    r = np.asarray(com, float) - np.asarray(pivot, float)
+    theta = tilt(r)
+    horiz = r[:2]
+    nrm = np.linalg.norm(horiz)
+    u = horiz / nrm if nrm > 1e-9 else np.array([1.0, 0.0])
+    alpha = ratio * theta
+    drop = com[2] - ankle_height
+    xy = com[:2] + drop * np.tan(alpha) * u
+    return np.array([xy[0], xy[1], ankle_height]), theta, alpha
+
+
+@dataclass
+class SpringContact:
+    """The after-contact model (paper Fig. 2 right, eq. 1): stance pendulum + spring leg.
+
+    Attributes:
+        time: (N,) s after contact.
+        com: (N, 3) CoM (m, world).
+        leg_force: (N,) spring force along the landing leg (N, >= 0: the spring only pushes).
+        compression: (N,) ``x_c - x`` (m).
+    """
+
+    time: np.ndarray
+    com: np.ndarray
+    leg_force: np.ndarray
+    compression: np.ndarray
+
+    @property
+    def max_force_n(self) -> float:
+        return float(self.leg_force.max()) if len(self.leg_force) else 0.0
+
+    @property
+    def max_compression_m(self) -> float:
+        return float(self.compression.max()) if len(self.compression) else 0.0
+
+    @property
+    def stop_time_s(self) -> float:
+        """When the CoM stops approaching the landing foot (the impact is absorbed), s."""
+        return float(self.time[-1])
+
+
+def simulate_spring_contact(
+    pivot: np.ndarray,
+    landing: np.ndarray,
+    com: np.ndarray,
+    com_vel: np.ndarray,
+    mass: float,
+    k_b: float,
+    dt: float = 0.001,
+    max_s: float = 0.6,
+) -> SpringContact:
+    """Forward dynamics after contact until the CoM stops closing on the landing ankle.
+
+    The stance leg stays a rigid rod (its length is held), the landing leg is a compression-only
+    spring of stiffness ``k_b`` (N/m) and rest length ``x_c`` (its length at contact).
+    """
+    pivot = np.asarray(pivot, float)
+    landing = np.asarray(landing, float)
+    c = np.asarray(com, float).copy()
+    v = np.asarray(com_vel, float).copy()
+    length = float(np.linalg.norm(c - pivot))
+    x_c = float(np.linalg.norm(c - landing))
+    ts, cs, fs, xs = [0.0], [c.copy()], [0.0], [0.0]
+    for k in range(1, int(max_s / dt) + 1):
+        d = c - landing
+        x = float(np.linalg.norm(d))
+        f = max(k_b * (x_c - x), 0.0)
+        acc = _G + f * d / x / mass
+        u = (c - pivot) / length
+        acc = acc - (acc @ u) * u - (v @ v) / length * u
+        v = v + dt * acc
+        c = c + dt * v
+        c = pivot + (c - pivot) * length / np.linalg.norm(c - pivot)
+        u = (c - pivot) / length
+        v = v - (v @ u) * u
+        ts.append(k * dt)
+        cs.append(c.copy())
+        fs.append(f)
+        xs.append(x_c - x)
+        if v @ (c - landing) >= 0.0 and k > 1:  # no longer closing: absorbed
+            break
+    return SpringContact(np.array(ts), np.array(cs), np.array(fs), np.array(xs))

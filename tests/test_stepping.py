@@ -1,0 +1,147 @@
+"""Balance by stepping: the paper's experiments (Figs. 7-9) and physical validity of every frame."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from solver.balance import integrate
+from solver.character import default_character
+from solver.dynamics import ground_reaction_from_motion
+from solver.ipm import landing_ankle, simulate_ipm, tilt
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.stepping import StepConfig, simulate_stepping
+from solver.support import support_polygon
+from solver.swing import choose_swing_leg
+
+FRICTION = 0.8
+
+
+@pytest.fixture(scope="module")
+def character():
+    return default_character()
+
+
+def _run(character, duration_s, timing, magnitude=300.0, direction="forward", total_s=3.0):
+    push = Push.from_heading(magnitude, direction, start_s=0.2, duration_s=duration_s)
+    return simulate_stepping(
+        character, push, SimulationConfig(total_s=total_s), StepConfig(timing=timing)
+    ), push
+
+
+@pytest.fixture(scope="module")
+def fig9(character):
+    return _run(character, 0.1, "immediate")
+
+
+@pytest.fixture(scope="module")
+def fig7(character):
+    return _run(character, 0.4, "auto")
+
+
+def check_physical_validity(character, motion, push):
+    """Every frame: GRF by mj_rne unilateral, in friction, ZMP in the planted feet's polygon;
+    planted soles drift <= 1 mm; qvel/qacc consistent with qpos."""
+    m = character.model
+    d = mujoco.MjData(m)
+    bid = character.body_id(push.body)
+    anchor: dict[str, np.ndarray] = {}
+    for k in range(len(motion.time)):
+        f, _, zmp = ground_reaction_from_motion(
+            character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
+            motion.push_force[k], motion.push_point[k], bid,
+        )  # fmt: skip
+        assert f[2] > 0.0, f"frame {k}: pulling ground reaction {f}"
+        assert np.hypot(f[0], f[1]) <= FRICTION * f[2] + 1e-6, f"frame {k}: slipping {f}"
+        d.qpos[:] = motion.qpos[k]
+        mujoco.mj_kinematics(m, d)
+        sup = tuple(bool(x) for x in motion.support[k])
+        poly = support_polygon(character, d, sup)
+        assert poly.signed_distance(zmp[:2]) >= -1e-4, f"frame {k}: ZMP {zmp} outside {sup}"
+        for s, on in zip("lr", sup, strict=True):
+            pos = d.site_xpos[character.feet[s].site].copy()
+            if not on:
+                anchor.pop(s, None)
+                continue
+            anchor.setdefault(s, pos)
+            drift = np.linalg.norm(pos - anchor[s])
+            assert drift <= 1e-3, f"frame {k}: planted {s} sole drifted {drift * 1e3:.2f} mm"
+        if k + 1 < len(motion.time):
+            q1, v1 = integrate(m, motion.qpos[k], motion.qvel[k], motion.qacc[k], motion.dt)
+            assert np.allclose(v1, motion.qvel[k + 1], atol=1e-8), f"frame {k}: qvel jump"
+            assert np.allclose(q1, motion.qpos[k + 1], atol=1e-8), f"frame {k}: qpos jump"
+
+
+def test_ipm_falls_forward_and_keeps_length():
+    pivot = np.array([0.0, 0.0, 0.07])
+    traj = simulate_ipm(pivot, np.array([0.02, 0.0, 0.95]), np.array([0.3, 0, 0]), 60.0, 0.0,
+                        0.3, lambda t: np.zeros(3))  # fmt: skip
+    lengths = np.linalg.norm(traj.com - pivot, axis=1)
+    assert np.ptp(lengths) < 1e-9
+    assert np.all(np.diff(traj.theta()) > 0)  # leaning ever further
+    target, th, al = landing_ankle(traj.com[-1], pivot, 1.2, 0.07)
+    assert al == pytest.approx(1.2 * th)
+    assert tilt(traj.com[-1] - target) == pytest.approx(al)
+
+
+def test_swing_leg_follows_the_push():
+    l, r = np.array([0.0, 0.085, 0.07]), np.array([0.0, -0.085, 0.07])
+    axis = np.array([0.0, 1.0])
+    assert choose_swing_leg(np.array([0.0, 1.0]), l, r, np.zeros(2), axis) == "l"
+    assert choose_swing_leg(np.array([0.0, -1.0]), l, r, np.zeros(2), axis) == "r"
+    # Forward with the right foot behind: the trailing (right) foot steps.
+    assert choose_swing_leg(np.array([1.0, 0.0]), l, r - [0.1, 0, 0], np.zeros(2), axis) == "r"
+
+
+def test_fig8_no_step(character):
+    res, _ = _run(character, 0.1, "auto", total_s=2.0)
+    assert res.outcome == "balanced"
+    assert res.summary["steps"] == 0
+    assert not np.any(res.motion.phase == "step")
+
+
+def test_fig9_immediate_step(character, fig9):
+    res, push = fig9
+    assert res.outcome == "stepped", res.summary.get("reason")
+    assert res.summary["steps"] >= 1
+    # The step starts right after the reaction delay.
+    first = int(np.flatnonzero(res.motion.phase == "step")[0])
+    assert first * res.motion.dt == pytest.approx(push.start_s + 0.2, abs=0.011)
+    for c in res.summary["contacts"]:
+        if c["ratio_met"]:
+            assert c["alpha_c"] / c["theta_c"] == pytest.approx(1.20, abs=0.02)
+            assert c["lean_gap"] <= 0.10
+
+
+def test_fig9_ends_upright_and_still(character, fig9):
+    res, _ = fig9
+    m = res.motion
+    last_contact = res.summary["contacts"][-1]["frame"]
+    k = min(last_contact + round(2.0 / m.dt), len(m.time) - 1)
+    speed = np.linalg.norm(m.com[k] - m.com[k - 1]) / m.dt
+    assert speed < 0.05
+    assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
+    d = mujoco.MjData(character.model)
+    d.qpos[:] = m.qpos[-1]
+    mujoco.mj_kinematics(character.model, d)
+    mujoco.mj_comPos(character.model, d)
+    poly = support_polygon(character, d, (True, True))
+    assert poly.signed_distance(d.subtree_com[1][:2]) > 0.0
+
+
+def test_fig9_physically_valid(character, fig9):
+    res, push = fig9
+    assert np.any(~res.motion.support.all(axis=1))  # single support happened
+    check_physical_validity(character, res.motion, push)
+
+
+def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
+    res7, push7 = fig7
+    assert res7.summary["steps"] >= 1
+    assert fig9[0].summary["step_lengths_m"][0] < res7.summary["step_lengths_m"][0]
+    check_physical_validity(character, res7.motion, push7)
+
+
+def test_fig7_stepped(fig7):
+    res, _ = fig7
+    assert res.outcome == "stepped", res.summary.get("reason")
