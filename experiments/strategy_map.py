@@ -1,0 +1,89 @@
+"""Strategy map: outcome of pushes by direction, magnitude and duration (issue 3).
+
+Directions forward, backward, left, right; 50-600 N; 0.1, 0.2 and 0.4 s; ``auto`` timing. Prints
+one line per push (outcome, steps, step lengths) and writes a PNG grid when ``--png`` is given.
+
+Usage: ``PYTHONPATH=. python experiments/strategy_map.py [--png FILE] [--step N] [--total S]``
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from solver.character import default_character
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.stepping import StepConfig, simulate_stepping
+
+DIRECTIONS = ("forward", "backward", "left", "right")
+DURATIONS = (0.1, 0.2, 0.4)
+CODE = {"balanced": 0, "stepped": 1, "fell": 2}
+
+
+def run(magnitudes, total_s: float) -> dict:
+    ch = default_character()
+    out = {}
+    for direction in DIRECTIONS:
+        for dur in DURATIONS:
+            for f in magnitudes:
+                push = Push.from_heading(float(f), direction, start_s=0.2, duration_s=dur)
+                try:
+                    res = simulate_stepping(
+                        ch, push, SimulationConfig(total_s=total_s), StepConfig()
+                    )
+                    oc, s = res.outcome, res.summary
+                except Exception as err:  # a crash is a result to report, not to hide
+                    oc, s = "error", {"steps": 0, "step_lengths_m": [], "reason": repr(err)}
+                lengths = ",".join(f"{x:.2f}" for x in s.get("step_lengths_m", []))
+                print(
+                    f"{direction:>8} {dur:.1f}s {f:5.0f}N {f * dur:6.1f}Ns {oc:>8} "
+                    f"steps={s.get('steps', 0)} [{lengths}] {s.get('reason', '')}",
+                    flush=True,
+                )
+                out[(direction, dur, f)] = (oc, s.get("steps", 0))
+    return out
+
+
+def plot(results: dict, magnitudes, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    fig, axes = plt.subplots(1, len(DIRECTIONS), figsize=(4 * len(DIRECTIONS), 2.6), sharey=True)
+    cmap = ListedColormap(["tab:green", "tab:orange", "tab:red", "0.6"])
+    for ax, direction in zip(axes, DIRECTIONS, strict=True):
+        grid = np.array(
+            [[CODE.get(results[(direction, d, f)][0], 3) for f in magnitudes] for d in DURATIONS]
+        )
+        ax.imshow(grid, cmap=cmap, vmin=0, vmax=3, aspect="auto", origin="lower")
+        for i, d in enumerate(DURATIONS):
+            for j, f in enumerate(magnitudes):
+                n = results[(direction, d, f)][1]
+                if n:
+                    ax.text(j, i, str(n), ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(magnitudes)), [str(int(f)) for f in magnitudes], fontsize=6)
+        ax.set_yticks(range(len(DURATIONS)), [f"{d} s" for d in DURATIONS])
+        ax.set_title(direction)
+        ax.set_xlabel("force (N)")
+    fig.suptitle("green balanced, orange stepped (number = steps), red fell, grey error")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--png", type=Path, default=None)
+    ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
+    ap.add_argument("--total", type=float, default=3.0, help="simulated time per push (s)")
+    args = ap.parse_args()
+    magnitudes = np.arange(50.0, 600.0 + 1e-9, args.step)
+    results = run(magnitudes, args.total)
+    if args.png:
+        plot(results, magnitudes, args.png)
+
+
+if __name__ == "__main__":
+    main()
