@@ -366,7 +366,8 @@ class SingleSupportController:
             up = np.concatenate([g - G @ a_p, hi - ah_p])
             low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
             sol = solve_qp(QPProblem(H, f, A, low, up), base.config.qp_solver)
-            if sol.found:
+            # Accept only a solution that really meets the ground-physics rows.
+            if sol.found and np.all(G @ (a_p + N @ sol.x) <= g + 1e-6 * (1 + np.abs(g))):
                 qacc = a_p + N @ sol.x
                 self.soft_frames += int(soft)
                 break
@@ -577,12 +578,14 @@ def simulate_stepping(
             k += 1
         if redo and failure is None:
             # Another step, from the frame the capture point left the new support.
-            exit_frame = min(max(exit_frame, contacts[-1]["frame"]), len(rec["qpos"]) - 1)
-            q, v = rec["qpos"][exit_frame].copy(), rec["qvel"][exit_frame].copy()
-            for key in _KEYS:
-                del rec[key][exit_frame:]
-            del step_times[exit_frame:]
-            k = exit_frame
+            exit_frame = max(exit_frame, contacts[-1]["frame"])
+            if exit_frame < len(rec["qpos"]):
+                q, v = rec["qpos"][exit_frame].copy(), rec["qvel"][exit_frame].copy()
+                for key in _KEYS:
+                    del rec[key][exit_frame:]
+                del step_times[exit_frame:]
+                k = exit_frame
+            # else: no valid double-support frame at all; (q, v) is the contact state.
     outcome = "fell" if failure is not None else "stepped"
     return _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
                    contacts, stand)  # fmt: skip
