@@ -57,6 +57,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--strategy", choices=("whole_body", "ankle"), default="whole_body", help="balance strategy"
     )
+    s.add_argument(
+        "--step-timing",
+        choices=("off", "auto", "immediate"),
+        default="off",
+        help="stepping (experimental, see README): off = feet planted only (ends at needs_step); "
+        "auto = step when feet-planted balance is predicted to fail; immediate = after the delay",
+    )
+    s.add_argument("--alpha-ratio", type=_finite("alpha-ratio"), default=1.20,
+                   help="stepping angle / lean angle at foot contact")  # fmt: skip
+    s.add_argument("--leg-stiffness", type=_finite("leg-stiffness"), default=18.5e3,
+                   help="landing-leg spring constant k_b (N/m)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p
@@ -88,9 +99,21 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         )
     except StepBalanceError as err:
         raise StepBalanceError(f"--direction: {err}") from None
+    if args.alpha_ratio <= 0:
+        raise StepBalanceError(f"--alpha-ratio must be > 0, got {args.alpha_ratio}")
+    if args.leg_stiffness <= 0:
+        raise StepBalanceError(f"--leg-stiffness must be > 0 N/m, got {args.leg_stiffness}")
     config = SimulationConfig(total_s=args.total, delay_s=args.delay)
     config.balance.strategy = args.strategy
-    result = simulate(character, push, config)
+    if args.step_timing == "off":
+        result = simulate(character, push, config)
+    else:
+        from .stepping import StepConfig, simulate_stepping
+
+        step = StepConfig(
+            timing=args.step_timing, alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness
+        )
+        result = simulate_stepping(character, push, config, step)
     result.motion.save(args.out)
     if args.plot:
         from .plot import plot_motion

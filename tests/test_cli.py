@@ -24,6 +24,8 @@ def _cli(*args):
         (["--force", "nan"], "--force"),
         (["--point", "tail"], "--point"),
         (["--direction", "sideways"], "--direction"),
+        (["--step-timing", "auto", "--alpha-ratio", "-1"], "--alpha-ratio"),
+        (["--step-timing", "later"], "--step-timing"),
     ],
 )
 def test_bad_input_names_the_parameter(tmp_path, args, word):
