@@ -90,3 +90,13 @@ class Push:
     @property
     def end_s(self) -> float:
         return self.start_s + self.duration_s
+
+    def summary(self) -> dict:
+        """JSON-ready description (N, s, N s) for run summaries."""
+        return {
+            "body": self.body,
+            "force_n": list(self.force_world),
+            "start_s": self.start_s,
+            "duration_s": self.duration_s,
+            "impulse_ns": round(float(np.linalg.norm(self.force_world) * self.duration_s), 4),
+        }
