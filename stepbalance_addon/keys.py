@@ -42,7 +42,7 @@ def write_channels(channelbag: Any, frames: np.ndarray, channels: list[Channel])
     co[:, 0] = frames
     total = 0
     for ch in channels:
-        fc = channelbag.fcurves.new(ch.data_path, index=ch.index, group_name=ch.group)
+        fc = _new_fcurve(channelbag, ch.data_path, ch.index, ch.group)
         fc.keyframe_points.add(n)
         co[:, 1] = ch.values
         fc.keyframe_points.foreach_set("co", co.ravel())
@@ -51,3 +51,15 @@ def write_channels(channelbag: Any, frames: np.ndarray, channels: list[Channel])
         fc.update()
         total += n
     return total
+
+
+def _new_fcurve(channelbag, data_path: str, index: int, group: str | None):
+    """An F-curve in ``group``: Blender 5.0 takes ``group_name``; 4.5 needs the group set after."""
+    try:
+        return channelbag.fcurves.new(data_path, index=index, group_name=group)
+    except TypeError:
+        fc = channelbag.fcurves.new(data_path, index=index)
+        if group:
+            grp = channelbag.groups.get(group) or channelbag.groups.new(group)
+            fc.group = grp
+        return fc

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Runs the add-on tests on Blender 4.5 LTS too: a second venv (.venv-bpy45/) with bpy 4.5.15 and
+# the solver's pinned runtime packages (idempotent).
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+py="${PYTHON:-python3.11}"
+command -v "$py" >/dev/null || py=python3
+venv=.venv-bpy45
+if [ ! -x "$venv/bin/python" ]; then
+  "$py" -m venv "$venv"
+fi
+stamp="$venv/.stepbalance-deps"
+want="$(sha256sum pyproject.toml "$0" | sha256sum | cut -d' ' -f1)"
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  "$venv/bin/python" -m pip install --quiet --upgrade pip
+  deps="$("$venv/bin/python" - <<'PY'
+import tomllib
+p = tomllib.load(open("pyproject.toml", "rb"))["project"]
+dev = [d for d in p["optional-dependencies"]["dev"] if d.startswith("pytest")]
+print(" ".join(p["dependencies"] + dev + ["bpy==4.5.15"]))
+PY
+)"
+  # shellcheck disable=SC2086
+  "$venv/bin/python" -m pip install --quiet $deps
+  echo "$want" > "$stamp"
+fi
+"$venv/bin/python" -m pytest tests/addon -p no:cacheprovider "$@"
