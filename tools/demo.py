@@ -1,9 +1,12 @@
-"""Headless demo: Rigify human metarig in a fresh scene, the paper's Fig. 7 push baked onto it.
+"""Headless demo: Rigify human metarig in a fresh scene, the paper's Fig. 8 push baked onto it.
+
+Fig. 8 (300 N, 0.1 s) is the default while stepping is experimental; ``--duration 0.4`` gives the
+Fig. 7 push, which feet-planted balance ends at ``needs_step`` after a few frames.
 
 Writes ``out/demo.blend`` (bake + push arrow + CoM/ZMP trails), ``out/demo_motion.npz`` and the
 pictures ``out/demo.png`` (stick-figure strip and CoM/ZMP plot, from ``solver.plot``).
 
-    .venv/bin/python tools/demo.py [--force 300] [--duration 0.4] [--out out]
+    .venv/bin/python tools/demo.py [--force 300] [--duration 0.1] [--out out]
 """
 
 import argparse
@@ -17,8 +20,10 @@ sys.path.insert(0, str(ROOT))
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--force", type=float, default=300.0, help="push (N), Fig. 7: 300")
-    ap.add_argument("--duration", type=float, default=0.4, help="push duration (s), Fig. 7: 0.4")
+    ap.add_argument("--force", type=float, default=300.0, help="push (N), Figs. 7-9: 300")
+    ap.add_argument(
+        "--duration", type=float, default=0.1, help="push duration (s): Fig. 8 0.1, Fig. 7 0.4"
+    )
     ap.add_argument("--mass", type=float, default=70.0, help="body mass (kg)")
     ap.add_argument("--out", type=Path, default=ROOT / "out")
     args = ap.parse_args()
