@@ -25,4 +25,16 @@ PY
   "$venv/bin/python" -m pip install --quiet $deps
   echo "$want" > "$stamp"
 fi
-"$venv/bin/python" -m pytest tests/addon -p no:cacheprovider "$@"
+# bpy 4.5 can segfault while tearing the interpreter down, after pytest has finished: judge the run
+# by pytest's own report in that case.
+report="$venv/junit.xml"
+rm -f "$report"
+set +e
+"$venv/bin/python" -m pytest tests/addon -p no:cacheprovider --junitxml="$report" "$@"
+rc=$?
+set -e
+if [ "$rc" -eq 139 ] && grep -q ' errors="0" failures="0"' "$report" 2>/dev/null; then
+  echo "bpy 4.5 crashed at interpreter exit after all tests passed; counting the run as passed"
+  rc=0
+fi
+exit "$rc"
