@@ -129,7 +129,7 @@ class ControlOutput:
     qp_iterations: int = 0
 
 
-def _null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(particular solution, null-space basis) of ``E a = e`` by SVD with rank truncation."""
     U, s, Vt = np.linalg.svd(E, full_matrices=True)
     r = int(np.sum(s > rtol * s[0])) if s.size else 0
@@ -158,7 +158,7 @@ def _constrained_dynamics(
             return sol[:n]
     except np.linalg.LinAlgError:
         pass
-    a_p, N = _null_space(J, b)
+    a_p, N = null_space(J, b)
     NtM = N.T @ M
     return a_p + N @ np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
 
@@ -228,7 +228,7 @@ class FeetPlantedController:
 
     # -- pieces of one step -------------------------------------------------------------------
 
-    def _contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+    def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.dyn.data
         cfg = self.config
         rows, rhs = [], []
@@ -252,7 +252,7 @@ class FeetPlantedController:
             )
         return np.vstack(rows), np.concatenate(rhs)
 
-    def _acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dt, amax = self.dt, self.config.max_joint_acc
         qh, vh = q[self.qidx[self.hinges]], v[self.hinges]
         lim_lo = (self.q_lo - qh - vh * dt) / dt**2
@@ -262,7 +262,7 @@ class FeetPlantedController:
         lower = np.minimum(lower, upper)
         return lower, upper
 
-    def _physics_rows(
+    def physics_rows(
         self, wmap: GroundWrenchMap, poly: SupportPolygon, margin: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction."""
@@ -289,7 +289,7 @@ class FeetPlantedController:
         f_push = push.force_at(t)
         p_push = dyn.push_point_world(push)
         qfrc_push = dyn.push_generalized_force(push, f_push)
-        Jc, bc = self._contact_rows()
+        Jc, bc = self.contact_rows()
         # Stable PD: the torque uses the next step's position and velocity, so stiff gains on
         # light segments stay stable at dt = 0.01 s (damping and stiffness enter the inertia).
         tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self.qidx, self.dt)
@@ -299,8 +299,8 @@ class FeetPlantedController:
 
         wmap = dyn.ground_wrench_map(qfrc_push)
         poly = self.polygon
-        G, g = self._physics_rows(wmap, poly, cfg.zmp_margin_m)
-        lower, upper = self._acc_bounds(q, v)
+        G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
+        lower, upper = self.acc_bounds(q, v)
         ah = a_pd[self.hinges]
         physics_ok = bool(np.all(G @ a_pd <= g + 1e-9))
         bounds_ok = bool(np.all(ah >= lower - 1e-6) and np.all(ah <= upper + 1e-6))
@@ -412,7 +412,7 @@ class FeetPlantedController:
         # eliminate the equalities through an SVD null space and solve the reduced problem.
         E = np.vstack([Jc, np.eye(nv)[follow]])
         e = np.concatenate([bc, a_pd[follow]])
-        a_p, N = _null_space(E, e)
+        a_p, N = null_space(E, e)
         Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
         fn = N.T @ (H @ a_p + f)
         free = np.setdiff1d(self.hinges, follow)

@@ -26,8 +26,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    capture point leaves the new support for ``capture_horizon_s`` (or no valid motion exists),
    another step starts from the frame it left.
 
-Hooks used from :mod:`.balance`: ``FeetPlantedController`` internals ``_contact_rows``,
-``_physics_rows``, ``_acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``_null_space``.
+Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
+``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
 """
 
 import time
@@ -37,7 +37,7 @@ from typing import Any, Literal
 import mujoco
 import numpy as np
 
-from .balance import BalanceConfig, ControlOutput, FeetPlantedController, _null_space, integrate
+from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
 from .ik import IKTask, LegIK, rotation_error
@@ -235,7 +235,7 @@ class PositionContactController(FeetPlantedController):
         self._jp = np.zeros((3, self.character.nv))
         self._jr = np.zeros((3, self.character.nv))
 
-    def _contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+    def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         m, d, p = self.character.model, self.dyn.data, self._pred
         p.qpos[:] = d.qpos
         mujoco.mj_integratePos(m, p.qpos, d.qvel, self.dt)
@@ -333,10 +333,10 @@ class SingleSupportController:
         dyn.update(q, v)
         f_push = push.force_at(t)
         qfrc_push = dyn.push_generalized_force(push, f_push)
-        Jc, bc = base._contact_rows()
+        Jc, bc = base.contact_rows()
         wmap = dyn.ground_wrench_map(qfrc_push)
-        G, g = base._physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
-        lo, hi = base._acc_bounds(q, v)
+        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
+        lo, hi = base.acc_bounds(q, v)
         nv = len(v)
         a_ref = np.zeros(nv)
         # Upper body: a critically damped return to the reference posture (kinematic gains).
@@ -356,7 +356,7 @@ class SingleSupportController:
             else:
                 E = np.vstack([Jc, np.eye(nv)[self.lower]])
                 e = np.concatenate([bc, a_low])
-            a_p, N = _null_space(E, e)
+            a_p, N = null_space(E, e)
             WN = w[:, None] * N
             H = N.T @ WN + 1e-9 * np.eye(N.shape[1])
             f = WN.T @ (a_p - a_ref)

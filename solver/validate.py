@@ -54,8 +54,8 @@ def check_motion(motion: Motion) -> ValidityReport:
     m = character.model
     d = mujoco.MjData(m)
     dt = motion.dt
-    pushed = int(np.argmax(np.linalg.norm(motion.push_force, axis=1)))
-    push_body = _body_at(character, motion, pushed)
+    # The push point is stored in world coordinates; its body only matters for the Jacobian.
+    push_body = character.body_id(motion.summary.get("push", {}).get("body", "pelvis"))
     fz_min, cop_out, fr_max, drift = np.inf, 0.0, 0.0, 0.0
     anchors: dict[str, np.ndarray] = {}
     for k in range(len(motion.time)):
@@ -86,13 +86,3 @@ def check_motion(motion: Motion) -> ValidityReport:
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
     return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift)
-
-
-def _body_at(character, motion: Motion, k: int) -> int:
-    """The body whose frame the push point is rigidly attached to (nearest body, for checks)."""
-    if not np.any(motion.push_force[k]):
-        return 1
-    body = motion.summary.get("push", {}).get("body")
-    if body:
-        return character.body_id(body)
-    return 1

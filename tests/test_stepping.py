@@ -4,15 +4,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from solver.balance import integrate
 from solver.character import default_character
-from solver.dynamics import ground_reaction_from_motion
 from solver.ipm import landing_ankle, simulate_ipm, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
 from solver.support import support_polygon
 from solver.swing import choose_swing_leg
+from solver.validate import check_motion
 
 FRICTION = 0.8
 
@@ -41,35 +40,14 @@ def fig7(character):
 
 def check_physical_validity(character, motion, push):
     """Every frame: GRF by mj_rne unilateral, in friction, ZMP in the planted feet's polygon;
-    planted soles drift <= 1 mm; qvel/qacc consistent with qpos."""
-    m = character.model
-    d = mujoco.MjData(m)
-    bid = character.body_id(push.body)
-    anchor: dict[str, np.ndarray] = {}
-    for k in range(len(motion.time)):
-        f, _, zmp = ground_reaction_from_motion(
-            character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
-            motion.push_force[k], motion.push_point[k], bid,
-        )  # fmt: skip
-        assert f[2] > 0.0, f"frame {k}: pulling ground reaction {f}"
-        assert np.hypot(f[0], f[1]) <= FRICTION * f[2] + 1e-6, f"frame {k}: slipping {f}"
-        d.qpos[:] = motion.qpos[k]
-        mujoco.mj_kinematics(m, d)
-        sup = tuple(bool(x) for x in motion.support[k])
-        poly = support_polygon(character, d, sup)
-        assert poly.signed_distance(zmp[:2]) >= -1e-4, f"frame {k}: ZMP {zmp} outside {sup}"
-        for s, on in zip("lr", sup, strict=True):
-            pos = d.site_xpos[character.feet[s].site].copy()
-            if not on:
-                anchor.pop(s, None)
-                continue
-            anchor.setdefault(s, pos)
-            drift = np.linalg.norm(pos - anchor[s])
-            assert drift <= 1e-3, f"frame {k}: planted {s} sole drifted {drift * 1e3:.2f} mm"
-        if k + 1 < len(motion.time):
-            q1, v1 = integrate(m, motion.qpos[k], motion.qvel[k], motion.qacc[k], motion.dt)
-            assert np.allclose(v1, motion.qvel[k + 1], atol=1e-8), f"frame {k}: qvel jump"
-            assert np.allclose(q1, motion.qpos[k + 1], atol=1e-8), f"frame {k}: qpos jump"
+    planted soles drift <= 1 mm; qvel/qacc consistent with qpos (:func:`check_motion`)."""
+    rep = check_motion(motion)
+    assert rep.min_normal_force > 0.0, rep
+    assert rep.max_friction_ratio <= FRICTION + 1e-9, rep
+    assert rep.max_cop_outside <= 1e-4, rep
+    assert rep.max_foot_drift <= 1e-3, rep
+    assert rep.max_qvel_error < 1e-6, rep
+    assert rep.max_qacc_error < 1e-6, rep
 
 
 def test_ipm_falls_forward_and_keeps_length():
