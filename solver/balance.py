@@ -45,6 +45,7 @@ from typing import Literal
 
 import mujoco
 import numpy as np
+from scipy.linalg import lapack
 
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap
@@ -138,26 +139,24 @@ def null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.nda
 
 
 def _constrained_dynamics(
-    M: np.ndarray, rhs: np.ndarray, J: np.ndarray, b: np.ndarray
+    dyn: Dynamics, diagonal: np.ndarray, rhs: np.ndarray, J: np.ndarray, b: np.ndarray
 ) -> np.ndarray:
-    """``argmin (a - M^-1 rhs)^T M (a - M^-1 rhs)  s.t.  J a = b`` (Gauss's principle).
+    """``argmin (a - a_free)^T M_e (a - a_free)  s.t.  J a = b`` (Gauss's principle), where
+    ``M_e = M + diag(diagonal)`` and ``a_free = M_e^-1 rhs``.
 
-    One KKT solve; if the constraint rows are rank deficient (straight knees), the null-space
-    form with an SVD rank cut takes over.
+    Through the Schur complement: ``a = a_free + M_e^-1 J^T lam`` with
+    ``(J M_e^-1 J^T) lam = b - J a_free``, using MuJoCo's sparse factorisation. If the constraint
+    rows are rank deficient (straight knees), the null-space form with an SVD rank cut takes over.
     """
-    n, k = M.shape[0], J.shape[0]
-    K = np.zeros((n + k, n + k))
-    K[:n, :n] = M
-    K[:n, n:] = J.T
-    K[n:, :n] = J
-    try:
-        sol = np.linalg.solve(K, np.concatenate([rhs, b]))
-        if np.all(np.isfinite(sol)) and np.linalg.norm(J @ sol[:n] - b) < 1e-6 * (
-            1 + np.linalg.norm(b)
-        ):
-            return sol[:n]
-    except np.linalg.LinAlgError:
-        pass
+    X = dyn.solve_inertia(diagonal, np.vstack([rhs, J]))
+    a_free, MiJt = X[0], X[1:].T
+    _, lam, info = lapack.dposv(J @ MiJt, b - J @ a_free)
+    if info == 0:
+        a = a_free + MiJt @ lam
+        r = J @ a - b
+        if r @ r < 1e-12 * (1.0 + b @ b):
+            return a
+    M = dyn.M + np.diag(diagonal)
     a_p, N = null_space(J, b)
     NtM = N.T @ M
     return a_p + N @ np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
@@ -180,9 +179,10 @@ class FeetPlantedController:
         self.dt = float(m.opt.timestep)
         self.qpos_ref = np.array(qpos_ref, dtype=float)
         self.gains = pd_gains(character, self.qpos_ref, self.config.kappa, self.config.zeta)
-        self._pd_inertia = np.diag(self.dt * self.gains.kd + self.dt**2 * self.gains.kp)
+        self._pd_inertia = self.dt * self.gains.kd + self.dt**2 * self.gains.kp
         self.qidx = hinge_qpos_index(character)
         self.hinges = np.flatnonzero(self.qidx >= 0)
+        self._hinge_qadr = self.qidx[self.hinges]
         lo = m.jnt_range[m.dof_jntid[self.hinges], 0].copy()
         hi = m.jnt_range[m.dof_jntid[self.hinges], 1].copy()
         q0 = self.qpos_ref[self.qidx[self.hinges]]
@@ -190,6 +190,11 @@ class FeetPlantedController:
         self.q_lo, self.q_hi = np.minimum(lo, q0), np.maximum(hi, q0)
         self.weights = self._weight_vector(self.config.weights)
         self.planted = planted
+        self._planted_sides = [s for s, on in zip("lr", planted, strict=True) if on]
+        k = 6 * len(self._planted_sides)
+        self._Jc, self._Jdc = np.zeros((k, m.nv)), np.zeros((k, m.nv))
+        self._err, self._quat, self._rot_err = np.zeros(k), np.zeros(4), np.zeros(3)
+        self._rows_cache: tuple | None = None
         self.anchors: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # sole position, quat
         self.mode = "pd"
         self._valid_streak = 0
@@ -229,55 +234,65 @@ class FeetPlantedController:
     # -- pieces of one step -------------------------------------------------------------------
 
     def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(J_c, b_c)``: planted soles' 6-D Jacobians and the accelerations they must have."""
         d = self.dyn.data
+        m = self.dyn.model
         cfg = self.config
-        rows, rhs = [], []
-        quat = np.zeros(4)
-        rot_err = np.zeros(3)
-        for s, on in zip("lr", self.planted, strict=True):
-            if not on:
-                continue
+        J, Jd, err = self._Jc, self._Jdc, self._err
+        quat, rot_err = self._quat, self._rot_err
+        for i, s in enumerate(self._planted_sides):
             site = self.character.feet[s].site
-            J = self.dyn.site_jacobian(site)
+            r = slice(6 * i, 6 * i + 3)
+            w = slice(6 * i + 3, 6 * i + 6)
+            mujoco.mj_jacSite(m, d, J[r], J[w], site)
+            mujoco.mj_jacDot(m, d, Jd[r], Jd[w], d.site_xpos[site], int(m.site_bodyid[site]))
             pos0, quat0 = self.anchors[s]
             mujoco.mju_mat2Quat(quat, d.site_xmat[site])
             mujoco.mju_subQuat(rot_err, quat, quat0)  # body-frame rotation vector quat0 -> quat
-            R = d.site_xmat[site].reshape(3, 3)
-            err = np.concatenate([d.site_xpos[site] - pos0, R @ rot_err])
-            rows.append(J)
-            rhs.append(
-                -self.dyn.site_jacobian_dot_qvel(site)
-                - cfg.contact_kp * err
-                - cfg.contact_kd * (J @ d.qvel)
-            )
-        return np.vstack(rows), np.concatenate(rhs)
+            err[r] = d.site_xpos[site] - pos0
+            err[w] = d.site_xmat[site].reshape(3, 3) @ rot_err
+        vel = J @ d.qvel
+        return J.copy(), -(Jd @ d.qvel) - cfg.contact_kp * err - cfg.contact_kd * vel
 
     def acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hinge acceleration bounds (rad/s^2): eq. 14's ``|qacc| <= max_joint_acc``, tightened
+        so the next step stays inside the joint range (semi-implicit Euler:
+        ``q' = q + dt v + dt^2 qacc``)."""
         dt, amax = self.dt, self.config.max_joint_acc
-        qh, vh = q[self.qidx[self.hinges]], v[self.hinges]
-        lim_lo = (self.q_lo - qh - vh * dt) / dt**2
-        lim_hi = (self.q_hi - qh - vh * dt) / dt**2
-        lower = np.maximum(-amax, lim_lo)
-        upper = np.minimum(amax, lim_hi)
-        lower = np.minimum(lower, upper)
+        free = q[self._hinge_qadr] + v[self.hinges] * dt
+        upper = np.minimum(amax, (self.q_hi - free) / dt**2)
+        lower = np.minimum(np.maximum(-amax, (self.q_lo - free) / dt**2), upper)
         return lower, upper
 
     def physics_rows(
         self, wmap: GroundWrenchMap, poly: SupportPolygon, margin: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction."""
-        A, b = wmap.A, wmap.b
+        P, c = self._row_projection(poly, margin)
+        return P @ wmap.A, c - P @ wmap.b
+
+    def _row_projection(self, poly: SupportPolygon, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(P, c)`` with ``G = P A_w`` and ``g = c - P b_w`` for the ground-wrench rows
+        ``[F_x, F_y, F_z, p_x F_z, p_y F_z]`` (cached: the polygon is fixed while planted).
+
+        ZMP edge (n, h): ``n . (p F_z) - (h - margin) F_z <= 0``; friction direction d:
+        ``d . F_t - mu cos(pi/8) F_z <= 0``; unilateral: ``-F_z <= -f_min``.
+        """
+        key = (id(poly), margin)
+        if self._rows_cache is not None and self._rows_cache[0] == key:
+            return self._rows_cache[1]
         cfg = self.config
-        h = poly.offsets - margin
-        G_zmp = poly.normals @ A[3:5] - h[:, None] * A[2]
-        g_zmp = -(poly.normals @ b[3:5] - h * b[2])
-        mu = cfg.friction * np.cos(np.pi / 8)
-        G_fr = _FRICTION_DIRS @ A[0:2] - mu * A[2]
-        g_fr = -(_FRICTION_DIRS @ b[0:2] - mu * b[2])
-        fmin = cfg.min_normal_fraction * self.mass * GRAVITY
-        G = np.vstack([G_zmp, G_fr, -A[2:3]])
-        g = np.concatenate([g_zmp, g_fr, [b[2] - fmin]])
-        return G, g
+        K = len(poly.offsets)
+        P = np.zeros((K + len(_FRICTION_DIRS) + 1, 5))
+        P[:K, 3:5] = poly.normals
+        P[:K, 2] = -(poly.offsets - margin)
+        P[K:-1, 0:2] = _FRICTION_DIRS
+        P[K:-1, 2] = -cfg.friction * np.cos(np.pi / 8)
+        P[-1, 2] = -1.0
+        c = np.zeros(len(P))
+        c[-1] = -cfg.min_normal_fraction * self.mass * GRAVITY
+        self._rows_cache = (key, (P, c), poly)  # keeps poly alive so its id stays unique
+        return P, c
 
     # -- the step -----------------------------------------------------------------------------
 
@@ -292,18 +307,17 @@ class FeetPlantedController:
         Jc, bc = self.contact_rows()
         # Stable PD: the torque uses the next step's position and velocity, so stiff gains on
         # light segments stay stable at dt = 0.01 s (damping and stiffness enter the inertia).
-        tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self.qidx, self.dt)
+        tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self._hinge_qadr, self.dt)
         rhs = tau + qfrc_push - dyn.bias
-        M_eff = dyn.M + self._pd_inertia
-        a_pd = _constrained_dynamics(M_eff, rhs, Jc, bc)
+        a_pd = _constrained_dynamics(dyn, self._pd_inertia, rhs, Jc, bc)
 
         wmap = dyn.ground_wrench_map(qfrc_push)
         poly = self.polygon
         G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
         lower, upper = self.acc_bounds(q, v)
         ah = a_pd[self.hinges]
-        physics_ok = bool(np.all(G @ a_pd <= g + 1e-9))
-        bounds_ok = bool(np.all(ah >= lower - 1e-6) and np.all(ah <= upper + 1e-6))
+        physics_ok = bool((G @ a_pd - g).max() <= 1e-9)
+        bounds_ok = bool(min((ah - lower).min(), (upper - ah).min()) >= -1e-6)
 
         cp_margin = self._capture_margin(poly)
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s

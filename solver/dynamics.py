@@ -67,6 +67,12 @@ class Dynamics:
         self._jacp = np.zeros((3, nv))
         self._jacr = np.zeros((3, nv))
         self._jcom = np.zeros((3, nv))
+        self.total_mass = float(self.model.body_subtreemass[1])
+        self._body_ids: dict[str, int] = {}
+        # Diagonal entries of MuJoCo's sparse (CSR, lower-triangular rows) mass matrix.
+        self._M_diag = self.model.M_rowadr + self.model.M_rownnz - 1
+        self._wrench_rows = np.zeros((5, 6))
+        self._wrench_rows[:3, :3] = np.eye(3)
 
     def update(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Set the state and compute positions, mass matrix, bias forces and velocities."""
@@ -76,6 +82,22 @@ class Dynamics:
         mujoco.mj_fwdPosition(self.model, d)
         mujoco.mj_fwdVelocity(self.model, d)
         mujoco.mj_fullM(self.model, d, self.M)
+
+    def solve_inertia(self, diagonal: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """``X`` with ``(M + diag(diagonal)) X^T = Y^T`` for the rows of ``Y`` (k, nv).
+
+        Uses MuJoCo's sparse LDL factorisation of the tree-structured mass matrix, with the
+        diagonal added in place and removed again afterwards (``data.qLD`` keeps the factor of
+        the shifted matrix until the next :meth:`update`; nothing here reads it).
+        """
+        m, d = self.model, self.data
+        saved = d.M[self._M_diag]
+        d.M[self._M_diag] = saved + diagonal
+        mujoco.mj_factorM(m, d)
+        X = np.empty_like(Y)
+        mujoco.mj_solveM(m, d, X, Y)
+        d.M[self._M_diag] = saved
+        return X
 
     @property
     def bias(self) -> np.ndarray:
@@ -87,9 +109,9 @@ class Dynamics:
         return self.data.subtree_com[0].copy()
 
     def com_velocity(self) -> np.ndarray:
-        """Whole-body CoM velocity (m/s, world)."""
-        mujoco.mj_jacSubtreeCom(self.model, self.data, self._jcom, 1)
-        return self._jcom @ self.data.qvel
+        """Whole-body CoM velocity (m/s, world): the root's translational rows of ``M qvel``
+        are the total linear momentum (the free joint's linear velocity is in world axes)."""
+        return self.M[:3] @ self.data.qvel / self.total_mass
 
     def com_jacobian(self) -> np.ndarray:
         """d com_world / d qvel (3, nv)."""
@@ -109,8 +131,14 @@ class Dynamics:
         mujoco.mj_jacDot(m, d, self._jacp, self._jacr, d.site_xpos[site], int(m.site_bodyid[site]))
         return np.concatenate([self._jacp @ d.qvel, self._jacr @ d.qvel])
 
+    def _body(self, name: str) -> int:
+        bid = self._body_ids.get(name)
+        if bid is None:
+            bid = self._body_ids[name] = self.character.body_id(name)
+        return bid
+
     def push_point_world(self, push: Push) -> np.ndarray:
-        bid = self.character.body_id(push.body)
+        bid = self._body(push.body)
         d = self.data
         return d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ np.asarray(push.point_body)
 
@@ -118,7 +146,7 @@ class Dynamics:
         """J_push^T f: the generalised force of ``force_world`` (N) at the push point."""
         if not np.any(force_world):
             return np.zeros(self.nv)
-        bid = self.character.body_id(push.body)
+        bid = self._body(push.body)
         mujoco.mj_jac(self.model, self.data, self._jacp, None, self.push_point_world(push), bid)
         return self._jacp.T @ force_world
 
@@ -127,19 +155,14 @@ class Dynamics:
         d = self.data
         R = d.xmat[1].reshape(3, 3)
         o = d.xpos[1]
-        Mr = self.M[:6]
-        wb = self.bias[:6] - qfrc_push[:6]
-        # Root wrench rows -> world force and torque about the root origin.
-        F_A, F_b = Mr[:3], wb[:3]
-        T_A, T_b = R @ Mr[3:6], R @ wb[3:6]
-        A = np.empty((5, self.nv))
-        b = np.empty(5)
-        A[:3], b[:3] = F_A, F_b
-        A[3] = o[0] * F_A[2] - T_A[1] - o[2] * F_A[0]
-        b[3] = o[0] * F_b[2] - T_b[1] - o[2] * F_b[0]
-        A[4] = o[1] * F_A[2] + T_A[0] - o[2] * F_A[1]
-        b[4] = o[1] * F_b[2] + T_b[0] - o[2] * F_b[1]
-        return GroundWrenchMap(A, b)
+        # Rows mapping the root's generalised force (world force; torque about the root origin in
+        # the root frame) to [F, p_x F_z, p_y F_z].
+        L = self._wrench_rows
+        L[3, :3] = (-o[2], 0.0, o[0])
+        L[3, 3:] = -R[1]
+        L[4, :3] = (0.0, -o[2], o[1])
+        L[4, 3:] = R[0]
+        return GroundWrenchMap(L @ self.M[:6], L @ (self.bias[:6] - qfrc_push[:6]))
 
 
 def ground_reaction_from_motion(

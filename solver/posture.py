@@ -125,14 +125,15 @@ def pd_torque(
 ) -> np.ndarray:
     """Generalised PD torques (nv,) at ``qacc = 0``, zero on the root.
 
-    With ``dt > 0`` this is the acceleration-free part of stable PD (Tan, Liu & Turk 2011):
-    ``tau = Kp (q_ref - q - dt qvel) - Kd qvel - (dt Kd + dt^2 Kp) qacc``; the caller adds the last
-    term to the inertia.
+    ``qidx`` is :func:`hinge_qpos_index` (or just the hinge dofs' qpos addresses, with
+    ``qidx[k]`` belonging to dof ``6 + k``). With ``dt > 0`` this is the acceleration-free part of
+    stable PD (Tan, Liu & Turk 2011): ``tau = Kp (q_ref - q - dt qvel) - Kd qvel
+    - (dt Kd + dt^2 Kp) qacc``; the caller adds the last term to the inertia.
     """
+    qa = qidx[6:] if len(qidx) == len(qvel) else qidx
+    vh = qvel[6:]
     tau = np.zeros_like(qvel)
-    h = qidx >= 0
-    err = qpos_ref[qidx[h]] - qpos[qidx[h]] - dt * qvel[h]
-    tau[h] = gains.kp[h] * err - gains.kd[h] * qvel[h]
+    tau[6:] = gains.kp[6:] * (qpos_ref[qa] - qpos[qa] - dt * vh) - gains.kd[6:] * vh
     return tau
 
 
