@@ -129,3 +129,22 @@ def test_static_zmp_is_the_com_projection(character):
     dyn.update(q, np.zeros(character.nv))
     _, zmp = dyn.ground_wrench_map(np.zeros(character.nv)).evaluate(np.zeros(character.nv))
     np.testing.assert_allclose(zmp[:2], dyn.com_world[:2], atol=1e-9)
+
+
+def test_com_velocity_matches_mujoco(character, state):
+    q, v = state
+    dyn = Dynamics(character)
+    dyn.update(q, v)
+    mujoco.mj_subtreeVel(character.model, dyn.data)
+    np.testing.assert_allclose(dyn.com_velocity(), dyn.data.subtree_linvel[0], atol=1e-12)
+
+
+def test_solve_inertia_matches_dense_solve(character, state):
+    q, v = state
+    dyn = Dynamics(character)
+    dyn.update(q, v)
+    rng = np.random.default_rng(4)
+    diag = rng.uniform(0.1, 2.0, character.nv)
+    Y = rng.normal(size=(5, character.nv))
+    X = dyn.solve_inertia(diag, Y)
+    np.testing.assert_allclose(X, np.linalg.solve(dyn.M + np.diag(diag), Y.T).T, atol=1e-10)
