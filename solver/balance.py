@@ -92,8 +92,10 @@ class BalanceConfig:
         recover_frames: Valid PD frames in a row needed to return from ``qp`` to ``pd``.
         com_weight: Weight (s^4) of the capture-point task in the ``qp`` phase (see
             :meth:`FeetPlantedController._com_task`).
-        capture_gain: Convergence rate of the capture point toward the reference CoM, in units of
-            the pendulum's omega = sqrt(g / z_com).
+        capture_gain: Rate at which the capture-point task pulls the capture point back inside,
+            in units of the pendulum's omega = sqrt(g / z_com).
+        capture_task_margin_m: The capture-point task acts while the capture point is less than
+            this far (m) inside the support's edge and pulls it back to that distance.
         qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
     """
 
@@ -112,6 +114,7 @@ class BalanceConfig:
     recover_frames: int = 5
     com_weight: float = 2000.0
     capture_gain: float = 1.0
+    capture_task_margin_m: float = 0.03
     qp_solver: str = "daqp"
 
 
@@ -340,7 +343,10 @@ class FeetPlantedController:
                 phase = "pd"  # only the joint bounds bind
             else:
                 phase = "delay"
-            task = self._com_task(wmap, f_push) if phase == "qp" else None
+            # The capture-point task only acts while the capture point is near or beyond the
+            # support's edge; once it is inside, posture (a_pd) takes over again, so the arms
+            # and trunk are not driven further than the push needs.
+            task = self._com_task(wmap, f_push, poly) if phase == "qp" else None
             qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
         grf, zmp = wmap.evaluate(qacc)
         return ControlOutput(
@@ -362,20 +368,29 @@ class FeetPlantedController:
         self._capture = (com[:2] + vcom[:2] / omega, vcom[:2], omega)
         return poly.signed_distance(self._capture[0])
 
-    def _com_task(self, wmap: GroundWrenchMap, f_push: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Horizontal CoM acceleration as ``C a + c`` and the capture-point-restoring target.
+    def _com_task(
+        self, wmap: GroundWrenchMap, f_push: np.ndarray, poly: SupportPolygon
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Least-squares rows ``C a + c`` asking the CoM acceleration to pull the capture point
+        back to ``capture_task_margin_m`` inside the support; ``None`` while it is inside that.
 
-        The capture point obeys ``dxi/dt = xd + xdd/omega``; asking ``dxi/dt = -k (xi - xi_ref)``
-        (``k = capture_gain * omega``) gives the CoM acceleration the QP should approach. With the
+        The capture point obeys ``dxi/dt = xd + xdd/omega``. Asking ``dxi/dt = k e n`` (``e`` how
+        far it is short of the margin, ``n`` the inward normal of the nearest edge,
+        ``k = capture_gain * omega``) gives the CoM acceleration the QP should approach. With the
         ZMP pinned to the edge of the feet it can do so only by changing the angular momentum
         about the CoM: rotating the arms and bending at the hips and spine.
         """
         xi, vcom, omega = self._capture
+        dist = poly.offsets - poly.normals @ xi
+        edge = int(np.argmin(dist))
+        shortfall = self.config.capture_task_margin_m - dist[edge]
+        if shortfall <= 0.0:
+            return None
         k = self.config.capture_gain * omega
-        target = omega * (-k * (xi - self.com_ref[:2]) - vcom)
+        target = omega * (-k * shortfall * poly.normals[edge] - vcom)
         C = wmap.A[0:2] / self.mass
-        c = (wmap.b[0:2] + f_push[0:2]) / self.mass
-        return C, c - target
+        c = (wmap.b[0:2] + f_push[0:2]) / self.mass - target
+        return C, c
 
     def _solve(
         self,

@@ -72,3 +72,16 @@ def test_motion_is_physically_valid(run, force, duration, direction):
     assert rep.max_qvel_error < 1e-6
     assert rep.max_qacc_error < 1e-6
     assert rep.max_foot_drift <= 0.001
+
+
+def test_whole_body_strategy_beats_ankle_strategy(run):
+    """Between the two strategies' limits (about 348 and 363 N for 0.1 s, bench/thresholds),
+    the ankle strategy alone needs a step while arms and trunk recover the push."""
+    ankle = run(356.0, 0.1, "forward", 2.5, "ankle")
+    full = run(356.0, 0.1, "forward", 2.5, "whole_body")
+    assert ankle.outcome == "needs_step"
+    assert full.outcome == "balanced"
+    peaks, ankle_peaks = full.summary["peak_angles_deg"], ankle.summary["peak_angles_deg"]
+    assert peaks["shoulder_rotation"] > 15.0 > ankle_peaks["shoulder_rotation"]
+    assert peaks["spine_flexion"] > 30.0
+    assert check_motion(full.motion).ok()
