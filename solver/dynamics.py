@@ -173,16 +173,18 @@ def ground_reaction_from_motion(
     push_force: np.ndarray,
     push_point: np.ndarray,
     push_body: int,
+    data: mujoco.MjData | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground reaction recomputed by whole-body Newton–Euler (``mj_rne``) for one frame.
 
-    Independent of the controller's mass-matrix path: used to verify motion files.
+    Independent of the controller's mass-matrix path: used to verify motion files. ``data``
+    (optional, reused between frames) holds the frame's kinematics afterwards.
 
     Returns:
         (force (3,) N, torque about the world origin (3,) N m, zmp (3,) m) in the world frame.
     """
     m = character.model
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m) if data is None else data
     d.qpos[:] = qpos
     d.qvel[:] = qvel
     d.qacc[:] = qacc

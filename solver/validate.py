@@ -61,12 +61,10 @@ def check_motion(motion: Motion) -> ValidityReport:
     for k in range(len(motion.time)):
         force, _tau, zmp = ground_reaction_from_motion(
             character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
-            motion.push_force[k], motion.push_point[k], push_body,
+            motion.push_force[k], motion.push_point[k], push_body, d,
         )  # fmt: skip
         fz_min = min(fz_min, float(force[2]))
         fr_max = max(fr_max, float(np.linalg.norm(force[:2]) / max(force[2], 1e-12)))
-        d.qpos[:] = motion.qpos[k]
-        mujoco.mj_kinematics(m, d)
         planted = tuple(bool(x) for x in motion.support[k])
         if any(planted):
             cop_out = max(cop_out, support_polygon(character, d, planted).outside_distance(zmp))
