@@ -54,6 +54,13 @@ class IPMTrajectory:
         r = self.com - self.pivot
         return np.arctan2(np.linalg.norm(r[:, :2], axis=1), r[:, 2])
 
+    def sample_acc(self, t: float) -> np.ndarray:
+        """CoM acceleration (m/s^2) at ``t``, from the sampled velocities."""
+        if not hasattr(self, "_acc"):
+            self._acc = np.gradient(self.com_vel, self.time, axis=0)
+        t = float(np.clip(t, self.time[0], self.time[-1]))
+        return np.array([np.interp(t, self.time, self._acc[:, i]) for i in range(3)])
+
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(CoM, CoM velocity) at time ``t``, linearly interpolated."""
         t = float(np.clip(t, self.time[0], self.time[-1]))

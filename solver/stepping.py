@@ -11,13 +11,16 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
    not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
    the reach limit (the ratio is then not met, and more steps follow).
-3. **Single support, each frame.** IK (:mod:`.ik`) over the root and both legs: stance sole
-   fixed, CoM on the (dipped) IPM trajectory, swing sole on a B-spline with clearance, pelvis
-   upright; the upper body is held as in the previous frame. The lower-body hinge accelerations
-   that reach the IK pose next frame are equality rows of a QP (paper eq. 11-15) whose free
-   variables are the upper body; it keeps the ZMP inside the stance foot's polygon, the contact
-   unilateral and within friction. If no upper-body motion can (rare), the lower body becomes a
-   heavily weighted soft target for that frame (counted in ``soft_ik_frames``).
+3. **Single support, each frame.** One QP over all joint accelerations (paper eq. 11-15): the
+   stance sole stays on its anchor, the ZMP stays in the stance foot's polygon, the contact is
+   unilateral and within friction, joint bounds hold (the light swing leg gets a larger
+   acceleration bound, ``swing_max_joint_acc``). The lower-body kinematics of Section 4 are
+   weighted acceleration-level IK rows: the swing sole on its B-spline (position-level rows at
+   the predicted next pose), the CoM on the (dipped) IPM, the pelvis upright; the upper body
+   returns to the reference posture at low weight, so its redundancy keeps the ZMP in the foot.
+   While the ratio rule is met, the landing point is corrected each frame for the CoM the body
+   will really have at contact. Contact is declared once the swing sole is on the ground
+   (within ``touch_tol_m``) in the second half of the swing, never while it is in the air.
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
    gives the impact the landing leg absorbs (its peak force and compression are reported); the
    whole-body motion then continues with the feet-planted controller in double support,
@@ -28,6 +31,7 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
+:mod:`.ik` (damped pseudo-inverse, paper Fig. 6) gives the upright recovery reference.
 """
 
 import time
@@ -65,9 +69,22 @@ class StepConfig:
         min_swing_s: Shortest swing when landing earlier for reach (s).
         reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg.
         max_dip_m: How far the CoM may be lowered below the pendulum to let the leg reach (m).
+        max_dip_acc: Peak vertical acceleration of that lowering (m/s^2): a dip of d over a
+            swing of T needs ``6 d / T^2``, and the ground cannot pull, so it stays well below g.
         clearance_m: Swing-foot lift at mid-swing (m).
         min_width_m: The swing ankle stays this far to its own side of the stance ankle (m).
         max_steps: Steps allowed before the outcome is ``fell``.
+        swing_max_joint_acc: Acceleration bound of the swing leg's hinges (rad/s^2); a fast
+            swing's knee reaches a few hundred (the feet-planted bound is for the loaded body).
+        landing_max_joint_acc: The same bound in double support after a contact (rad/s^2).
+        path_fraction: The swing path reaches the ground at this fraction of the swing time, so
+            the tracked foot (which lags its path a little) is down by the planned contact.
+        max_retarget_m: Largest late correction of the landing point during the swing (m).
+        touch_tol_m: Foot contact is declared once the swing sole centre is this close to the
+            ground (m), never while it is higher: a foot is not planted in the air.
+        land_below_m: The swing path ends this far below the ground (m), so the tracked foot
+            reaches it with a small downward speed instead of creeping toward it.
+        max_late_s: How long after the planned contact the swing may keep descending (s).
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -77,9 +94,17 @@ class StepConfig:
     min_swing_s: float = 0.20
     reach_fraction: float = 0.98
     max_dip_m: float = 0.06
+    max_dip_acc: float = 2.5
     clearance_m: float = 0.05
     min_width_m: float = 0.10
     max_steps: int = 4
+    swing_max_joint_acc: float = 250.0
+    landing_max_joint_acc: float = 250.0
+    path_fraction: float = 1.0
+    max_retarget_m: float = 0.05
+    touch_tol_m: float = 5e-4
+    land_below_m: float = 0.0
+    max_late_s: float = 0.1
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -109,15 +134,25 @@ class StepPlan:
     ratio_met: bool
     note: str = ""
 
+    def _dip(self, t: float) -> tuple[float, float, float]:
+        T = self.t_contact - self.t_lift
+        x = (t - self.t_lift) / T
+        if x <= 0.0 or x >= 1.0:
+            return self.dip_m * float(x >= 1.0), 0.0, 0.0
+        return (self.dip_m * x * x * (3.0 - 2.0 * x), self.dip_m * 6.0 * x * (1.0 - x) / T,
+                self.dip_m * (6.0 - 12.0 * x) / T**2)  # fmt: skip
+
     def com_target(self, t: float) -> np.ndarray:
+        """CoM of the plan at ``t`` (the IPM lowered by the dip)."""
         c, _ = self.ipm.sample(t)
-        s = _smooth((t - self.t_lift) / (self.t_contact - self.t_lift))
-        return c - np.array([0.0, 0.0, self.dip_m * s])
+        return c - np.array([0.0, 0.0, self._dip(t)[0]])
 
+    def com_velocity(self, t: float) -> np.ndarray:
+        _, v = self.ipm.sample(t)
+        return v - np.array([0.0, 0.0, self._dip(t)[1]])
 
-def _smooth(x: float) -> float:
-    x = float(np.clip(x, 0.0, 1.0))
-    return x * x * (3.0 - 2.0 * x)
+    def com_acceleration(self, t: float) -> np.ndarray:
+        return self.ipm.sample_acc(t) - np.array([0.0, 0.0, self._dip(t)[2]])
 
 
 def _leg_dofs(character: Character, side: str) -> list[int]:
@@ -173,12 +208,14 @@ def plan_step(
                 break
             # Lower the hip until the ankle is within reach.
             dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
-        if dip <= cfg.max_dip_m:
+        T = float(ipm.time[i] - ipm.time[0])
+        if dip <= min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0):
             chosen = (i, dip, target, th, al, True, "")
             break
     if chosen is None:  # even the shortest swing overreaches: land at the reach limit
         i = n_min
-        dip = cfg.max_dip_m
+        T = float(ipm.time[i] - ipm.time[0])
+        dip = min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
         c_d = ipm.com[i] - np.array([0.0, 0.0, dip])
         target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h)
         hip_c = hip + (c_d - com)
@@ -255,7 +292,27 @@ class PositionContactController(FeetPlantedController):
 
 
 class SingleSupportController:
-    """One frame of single support: IK for the lower body, QP for the upper body."""
+    """One frame of single support: a whole-body QP over joint accelerations with the
+    lower-body kinematic tasks (paper Section 4) as weighted acceleration-level IK rows.
+
+    Hard constraints: the stance sole stays on its anchor (position-level rows), the ground
+    reaction keeps its ZMP inside the stance foot's polygon, unilateral and within friction, and
+    the joint-range/acceleration bounds (eq. 14). Tasks, highest weight first: the swing sole
+    follows its B-spline (position and flat attitude), the CoM follows the (dipped) IPM, the
+    pelvis stays upright; the upper body returns to the reference posture at low weight, so it
+    is what the QP bends first to keep the ZMP in the foot (paper Section 5).
+
+    Why tasks and not a joint-space IK target held exactly: the IK pose of each frame, reached
+    in one step, demanded accelerations the ground could not supply in about half of the frames,
+    and the fallback then let the swing foot lag its path and land in the air. As weighted rows
+    with PD feedback each task degrades gracefully and recovers its error in later frames.
+    """
+
+    #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2).
+    SWING_W, SWING_ROT_W = 30.0, 1.0
+    COM_KP, COM_W, COM_Z_W = 100.0, 30.0, 30.0
+    PELVIS_KP, PELVIS_W = 200.0, 10.0
+    POSTURE_W0 = 6.0
 
     def __init__(
         self,
@@ -275,7 +332,11 @@ class SingleSupportController:
         self.base.plant(qpos)
         if anchors and plan.stance in anchors:  # the stance foot stays where it was planted
             self.base.anchors[plan.stance] = anchors[plan.stance]
+        # plant() leaves the reference pose in dyn.data: read the feet at the current pose.
+        self.base.dyn.update(qpos, np.zeros(character.nv))
         d = self.base.dyn.data
+        m = character.model
+        self.model = m
         self.dt = self.base.dt
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
@@ -285,98 +346,148 @@ class SingleSupportController:
         self.stance_site_rot = d.site_xmat[st.site].reshape(3, 3).copy()
         self.swing_site = sw.site
         pelvis = character.body_id("pelvis")
-        yaw = np.arctan2(d.xmat[pelvis].reshape(3, 3)[1, 0], d.xmat[pelvis].reshape(3, 3)[0, 0])
+        R_p = d.xmat[pelvis].reshape(3, 3)
+        yaw = np.arctan2(R_p[1, 0], R_p[0, 0])
         c, s = np.cos(yaw), np.sin(yaw)
         self.pelvis_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.pelvis = pelvis
         lower = _leg_dofs(character, "l") + _leg_dofs(character, "r")
         self.lower = np.array(sorted(lower))
         self.upper = np.array([i for i in self.base.hinges if i not in set(lower)])
-        self.ik = LegIK(character.model, np.concatenate([np.arange(6), self.lower]))
+        self.swing_dofs = np.array(_leg_dofs(character, plan.swing))
+        self._swing_pos = np.searchsorted(self.base.hinges, self.swing_dofs)
         self.path = SwingPath(
             d.site_xpos[sw.site].copy(),
-            plan.landing_site,
+            plan.landing_site - np.array([0.0, 0.0, cfg.land_below_m]),
             plan.t_lift,
-            plan.t_contact - plan.t_lift,
+            cfg.path_fraction * (plan.t_contact - plan.t_lift),
             cfg.clearance_m,
             self.stance_site_pos[:2],
             self.stance_site_rot[:2, 1],
             plan.swing,
             cfg.min_width_m,
         )
-        self.soft_frames = 0
-        self._qtmp = np.zeros(character.model.nq)
+        nv = m.nv
+        w = np.zeros(nv)
+        w[self.upper] = self.base.weights[self.upper]
+        w[self.lower] = 0.01
+        w[:6] = 1e-4
+        self.w_post = w
+        self._jr = np.zeros((3, nv))
+        self._jp = np.zeros((3, nv))
+        self._jdp = np.zeros((3, nv))
+        self._jdr = np.zeros((3, nv))
+        self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
+        self.max_swing_error = 0.0
+
+    def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray) -> None:
+        """Move the landing point so ``alpha_c = r theta_c`` holds for the CoM the body will
+        really have at contact: the plan's, offset by the current deviation from it (position
+        and velocity, extrapolated to the contact)."""
+        plan = self.plan
+        rest = max(plan.t_contact - t, 0.0)
+        c_pred = plan.com_target(plan.t_contact) + (com - plan.com_target(t))
+        c_pred = c_pred + (vcom - plan.com_velocity(t)) * rest
+        target, _, _ = landing_ankle(c_pred, plan.ipm.pivot, self.cfg.alpha_ratio,
+                                     float(plan.landing_ankle[2]))  # fmt: skip
+        delta = np.zeros(3)
+        delta[:2] = target[:2] - plan.landing_ankle[:2]
+        n = float(np.linalg.norm(delta))
+        if n > self.cfg.max_retarget_m:
+            delta *= self.cfg.max_retarget_m / n
+        self.path.shift = delta
+
+    def swing_height(self) -> float:
+        """Height (m) of the swing sole centre above the ground in the last ``step`` state."""
+        return float(self.base.dyn.data.site_xpos[self.swing_site][2])
 
     def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
         """Accelerations for state ``(q, v)`` at time ``t`` (s)."""
-        base, dt = self.base, self.dt
-        t1 = t + dt
-        tasks = [
-            IKTask(
-                "site_pos", self.stance_site_pos, 10.0, self.character.feet[self.plan.stance].site
-            ),
-            IKTask(
-                "site_rot", self.stance_site_rot, 3.0, self.character.feet[self.plan.stance].site
-            ),
-            IKTask("com", self.plan.com_target(t1), 5.0),
-            IKTask("site_pos", self.path(t1), 3.0, self.swing_site),
-            IKTask("site_rot", self.stance_site_rot, 0.5, self.swing_site),
-            IKTask("body_rot", self.pelvis_rot, 0.3, self.pelvis),
-        ]
-        guess = q.copy()
-        mujoco.mj_integratePos(self.character.model, guess, v, dt)
-        q_ik, _ = self.ik.solve(guess, tasks, iterations=2)
-        qi = base.qidx[self.lower]
-        a_low = ((q_ik[qi] - q[qi]) / dt - v[self.lower]) / dt
-
+        base, m = self.base, self.model
         dyn = base.dyn
         dyn.update(q, v)
+        d = dyn.data
         f_push = push.force_at(t)
         qfrc_push = dyn.push_generalized_force(push, f_push)
         Jc, bc = base.contact_rows()
         wmap = dyn.ground_wrench_map(qfrc_push)
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
         lo, hi = base.acc_bounds(q, v)
-        nv = len(v)
-        a_ref = np.zeros(nv)
-        # Upper body: a critically damped return to the reference posture (kinematic gains).
-        w0 = 6.0
-        qu = base.qidx[self.upper]
-        a_ref[self.upper] = w0**2 * (self.qpos_ref[qu] - q[qu]) - 2 * w0 * v[self.upper]
-        a_ref[self.lower] = a_low
-        pos_low = np.searchsorted(base.hinges, self.lower)
-        lo[pos_low] = np.minimum(lo[pos_low], a_low)
-        hi[pos_low] = np.maximum(hi[pos_low], a_low)
-        qacc = None
-        for soft in (False, True):
-            w = base.weights.copy()
-            if soft:
-                E, e = Jc, bc
-                w[self.lower] = 1e3
-            else:
-                E = np.vstack([Jc, np.eye(nv)[self.lower]])
-                e = np.concatenate([bc, a_low])
-            a_p, N = null_space(E, e)
-            WN = w[:, None] * N
-            H = N.T @ WN + 1e-9 * np.eye(N.shape[1])
-            f = WN.T @ (a_p - a_ref)
-            Bh = N[base.hinges]
-            ah_p = a_p[base.hinges]
-            A = np.vstack([G @ N, Bh])
-            up = np.concatenate([g - G @ a_p, hi - ah_p])
-            low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
-            sol = solve_qp(QPProblem(H, f, A, low, up), base.config.qp_solver)
-            # Accept only a solution that really meets the ground-physics rows.
-            if sol.found and np.all(G @ (a_p + N @ sol.x) <= g + 1e-6 * (1 + np.abs(g))):
-                qacc = a_p + N @ sol.x
-                self.soft_frames += int(soft)
-                break
-        if qacc is None:
-            raise QPInfeasibleError(f"single-support QP infeasible at t={t:.2f} s")
-        grf, zmp = wmap.evaluate(qacc)
+        # The swing leg is light and moves fast: it gets its own (larger) acceleration bound.
+        sl = self._swing_pos
+        qh, vh = q[base.qidx[self.swing_dofs]], v[self.swing_dofs]
+        amax = self.cfg.swing_max_joint_acc
+        lo[sl] = np.maximum(-amax, (base.q_lo[sl] - qh - vh * self.dt) / self.dt**2)
+        hi[sl] = np.minimum(amax, (base.q_hi[sl] - qh - vh * self.dt) / self.dt**2)
+        lo[sl] = np.minimum(lo[sl], hi[sl])
+        rows, rhs, wts = [], [], []
+        # Swing sole: on its B-spline and flat at the next frame (position-level rows at the
+        # predicted pose q (+) dt qvel, like the stance contact rows: no overshoot, no lag when
+        # feasible).
+        sw = self.swing_site
         com = dyn.com_world
+        vcom = dyn.com_velocity()
+        if self.plan.ratio_met:
+            self._retarget(t, com, vcom)
+        pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
+        mujoco.mj_jacSite(m, pr, self._jp, self._jr, sw)
+        p_next = self.path(t + self.dt)
+        dt2 = self.dt**2
+        rows.append(self._jp.copy())
+        rhs.append((p_next - pr.site_xpos[sw]) / dt2)
+        wts.append(np.full(3, self.SWING_W))
+        self.max_swing_error = max(
+            self.max_swing_error, float(np.linalg.norm(self.path(t) - d.site_xpos[sw]))
+        )
+        err = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
+        rows.append(self._jr.copy())
+        rhs.append(err / dt2)
+        wts.append(np.full(3, self.SWING_ROT_W))
+        # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
+        c_t, v_t = self.plan.com_target(t), self.plan.com_velocity(t)
+        a_t = self.plan.com_acceleration(t)
+        kc = self.COM_KP
+        mass = base.mass
+        rows.append(wmap.A[:3] / mass)
+        c0 = (wmap.b[:3] + f_push) / mass - np.array([0.0, 0.0, 9.81])
+        rhs.append(a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0)
+        wts.append(np.array([self.COM_W, self.COM_W, self.COM_Z_W]))
+        # Pelvis upright.
+        mujoco.mj_jacBody(m, d, None, self._jr, self.pelvis)
+        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
+        kq = self.PELVIS_KP
+        err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
+        rows.append(self._jr.copy())
+        rhs.append(kq * err - 2.0 * np.sqrt(kq) * (self._jr @ v) - self._jdr @ v)
+        wts.append(np.full(3, self.PELVIS_W))
+        T = np.vstack(rows)
+        tt = np.concatenate(rhs)
+        wt = np.concatenate(wts)
+        # Posture: upper body back to the reference, everything damped.
+        w0 = self.POSTURE_W0
+        a_ref = -2.0 * w0 * v
+        qu = base.qidx[self.upper]
+        a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
+        WT = T.T * wt
+        H = WT @ T + np.diag(self.w_post)
+        f = -(WT @ tt) - self.w_post * a_ref
+        a_p, N = null_space(Jc, bc)
+        Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
+        fn = N.T @ (H @ a_p + f)
+        Bh = N[base.hinges]
+        ah_p = a_p[base.hinges]
+        A = np.vstack([G @ N, Bh])
+        up = np.concatenate([g - G @ a_p, hi - ah_p])
+        low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
+        sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
+        if not sol.found:
+            raise QPInfeasibleError(f"single-support QP infeasible at t={t:.2f} s")
+        qacc = a_p + N @ sol.x
+        if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
+            raise QPInfeasibleError(f"single-support QP violates ground rows at t={t:.2f} s")
+        grf, zmp = wmap.evaluate(qacc)
         omega = np.sqrt(9.81 / max(com[2], 1e-3))
-        cp = com[:2] + dyn.com_velocity()[:2] / omega
+        cp = com[:2] + vcom[:2] / omega
         return ControlOutput(
             qacc=qacc,
             phase="step",
@@ -388,6 +499,12 @@ class SingleSupportController:
             push_point=dyn.push_point_world(push),
             qp_iterations=sol.iterations,
         )
+
+
+def _site_height(model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray, site: int) -> float:
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    return float(data.site_xpos[site][2])
 
 
 def recovery_reference(character: Character, qpos: np.ndarray, stand: np.ndarray) -> np.ndarray:
@@ -470,6 +587,9 @@ def simulate_stepping(
     q, v = mot.qpos[k_start].copy(), mot.qvel[k_start].copy()
     k = k_start
     bal = replace(config.balance, delay_s=config.delay_s)
+    # After foot contact the legs absorb the landing: joint accelerations of a few hundred rad/s^2
+    # (the knee flexing under the impact), more than the feet-planted bound for quiet standing.
+    bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc))
     contacts: list[dict[str, Any]] = []
     failure: str | None = None
     fail_frame: int | None = None
@@ -504,9 +624,22 @@ def simulate_stepping(
         lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
         ss = SingleSupportController(character, q, stand, plan, bal, step, anchors)
         sup = (plan.stance == "l", plan.stance == "r")
-        k_contact = k + round((plan.t_contact - plan.t_lift) / dt)
+        k_lift = k
+        k_plan = k + round((plan.t_contact - plan.t_lift) / dt)
+        k_late = k_plan + round(step.max_late_s / dt)
+        sw_site = character.feet[plan.swing].site
         try:
-            while k < min(k_contact, n_total):
+            while k < n_total:
+                if (
+                    2 * (k - k_lift) >= k_plan - k_lift
+                    and _site_height(m, data, q, sw_site) <= step.touch_tol_m
+                ):
+                    break  # the swing sole is on the ground: foot contact
+                if k >= k_late:
+                    raise QPInfeasibleError(
+                        f"swing foot still {_site_height(m, data, q, sw_site) * 1e3:.1f} mm above "
+                        f"the ground {step.max_late_s:.2f} s after the planned contact"
+                    )
                 t0 = time.perf_counter()
                 out = ss.step(q, v, k * dt, push)
                 step_times.append(time.perf_counter() - t0)
@@ -518,6 +651,7 @@ def simulate_stepping(
             break
         if k >= n_total:
             break
+        k_contact = k
         # -- contact ------------------------------------------------------------------------
         data.qpos[:] = q
         data.qvel[:] = v
@@ -546,7 +680,7 @@ def simulate_stepping(
         })  # fmt: skip
         # -- double support and recovery ----------------------------------------------------
         ref = recovery_reference(character, q, stand)
-        ds = PositionContactController(character, ref, bal, planted=(True, True))
+        ds = PositionContactController(character, ref, bal_land, planted=(True, True))
         ds.plant(q)
         ds.anchors[plan.stance] = anchors[plan.stance]
         anchors = dict(ds.anchors)

@@ -68,8 +68,8 @@ def within_reach(ankle: np.ndarray, hip: np.ndarray, reach: float) -> bool:
 class SwingPath:
     """Cubic B-spline (scipy) of the swing foot's sole centre from lift-off to contact.
 
-    Starts and ends at rest (clamped zero velocity), passes ``clearance`` (m) above the straight
-    line at mid-swing; its lateral course stays ``min_width`` on the swing side of the stance foot.
+    Starts and ends at rest (clamped zero velocity, knots on a minimum-jerk profile), passes
+    ``clearance`` (m) above the straight line at mid-swing; its lateral course stays ``min_width`` on the swing side of the stance foot.
     """
 
     def __init__(
@@ -86,17 +86,34 @@ class SwingPath:
     ):
         self.t0, self.t1 = float(t0), float(t0 + duration_s)
         start, end = np.asarray(start, float), np.asarray(end, float)
-        fr = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
-        lift = np.array([0.0, 0.8, 1.0, 0.6, 0.0]) * clearance
-        pts = start + fr[:, None] * (end - start)
-        pts[:, 2] += lift
-        for i in range(1, 4):
+        # Knots on a minimum-jerk profile (zero velocity and acceleration at both ends), so the
+        # foot leaves and reaches the ground at rest; the lift 16 x^2 (1 - x)^2 peaks at mid-swing.
+        fr = np.linspace(0.0, 1.0, 11)
+        prog = fr**3 * (10.0 - 15.0 * fr + 6.0 * fr**2)
+        pts = start + prog[:, None] * (end - start)
+        pts[:, 2] += clearance * 16.0 * fr**2 * (1.0 - fr) ** 2
+        for i in range(1, len(fr) - 1):
             pts[i, :2], _ = keep_on_side(pts[i, :2], stance_xy, left_axis_xy, swing, min_width)
         self.spline = make_interp_spline(
             self.t0 + fr * duration_s, pts, k=3, bc_type=([(1, np.zeros(3))], [(1, np.zeros(3))])
         )
         self.end = end
+        self.shift = np.zeros(3)  # a late correction of the landing point, blended in by progress
+        self._d1 = self.spline.derivative(1)
+        self._d2 = self.spline.derivative(2)
+
+    def progress(self, t: float) -> float:
+        """Minimum-jerk progress 0..1 of the swing at ``t``."""
+        x = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
+        return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
     def __call__(self, t: float) -> np.ndarray:
-        """Sole-centre position (m, world) at time ``t`` (s), held at the ends."""
-        return self.spline(float(np.clip(t, self.t0, self.t1)))
+        """Sole-centre position (m, world) at time ``t`` (s), held at the ends; ``shift`` (the
+        landing correction) is added in proportion to the progress."""
+        return self.spline(float(np.clip(t, self.t0, self.t1))) + self.progress(t) * self.shift
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position m, velocity m/s, acceleration m/s^2) at ``t``; at rest outside the swing."""
+        if t <= self.t0 or t >= self.t1:
+            return self(t), np.zeros(3), np.zeros(3)
+        return self.spline(t), self._d1(t), self._d2(t)

@@ -113,11 +113,6 @@ def test_fig9_physically_valid(character, fig9):
     check_physical_validity(character, res.motion, push)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Fig. 7 (120 N s) needs a second step, which does not work yet: the first swing lags its "
-    "B-spline in soft-IK frames, lands 1-3 cm high, and the next single support is infeasible",
-)
 def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
     res7, push7 = fig7
     assert res7.summary["steps"] >= 1
@@ -128,8 +123,9 @@ def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="Fig. 7 (120 N s) needs a second step, which does not work yet: the first swing lags its "
-    "B-spline in soft-IK frames, lands 1-3 cm high, and the next single support is infeasible",
+    reason="Fig. 7 (120 N s): the first step (0.67 m, at the leg's reach) lands on the ground at rest, "
+    "but the double-support QP right after contact cannot keep the ZMP in the feet (the CoM moves "
+    "at 1.6 m/s) and the next single support is infeasible at once",
 )
 def test_fig7_stepped(fig7):
     res, _ = fig7
