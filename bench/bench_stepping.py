@@ -1,0 +1,54 @@
+"""Stepping controller speed on the paper's Fig. 7 (300 N, 0.4 s, ``auto``) and Fig. 9 pushes.
+
+Run: ``.venv/bin/python bench/bench_stepping.py``. Prints, per scenario, the outcome, the total
+controller time of the simulation, the median/p90 per frame over all frames and over the
+stepping (single-support) frames. Target (issue 3): <= 300 us median per stepping frame.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from solver.character import default_character
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.stepping import StepConfig, simulate_stepping
+
+SCENARIOS = (("Fig. 7", 0.4, "auto"), ("Fig. 9", 0.1, "immediate"))
+
+
+def main() -> None:
+    character = default_character()
+    for name, dur, timing in SCENARIOS:
+        push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=dur)
+        runs = 3
+        all_t, step_t, total = [], [], 0.0
+        for _ in range(runs):
+            r = simulate_stepping(
+                character, push, SimulationConfig(total_s=3.0), StepConfig(timing=timing)
+            )
+            st = r.step_times_s
+            is_step = r.motion.phase[: len(st)] == "step"
+            all_t.append(st)
+            step_t.append(st[is_step])
+            total += st.sum()
+        st, sp = np.concatenate(all_t), np.concatenate(step_t)
+        step_txt = (
+            f"stepping median {np.median(sp) * 1e6:7.1f} us  p90 {np.percentile(sp, 90) * 1e6:7.1f} us"
+            f" ({len(sp) // runs} frames)"
+            if len(sp)
+            else "no stepping frames"
+        )
+        print(
+            f"{name}: outcome={r.outcome:8s} steps={r.summary['steps']}  "
+            f"step median {np.median(st) * 1e6:7.1f} us  p90 {np.percentile(st, 90) * 1e6:7.1f} us  "
+            f"{step_txt}  {r.summary['duration_s']:.2f} s simulation {total / runs:.3f} s "
+            "controller time"
+        )
+
+
+if __name__ == "__main__":
+    main()
