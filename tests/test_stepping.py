@@ -123,10 +123,28 @@ def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="Fig. 7 (120 N s): the first step (0.67 m, at the leg's reach) lands on the ground at rest, "
-    "but the double-support QP right after contact cannot keep the ZMP in the feet (the CoM moves "
-    "at 1.6 m/s) and the next single support is infeasible at once",
+    reason="Fig. 7 (120 N s): in the first (0.2 s, reach-clamped) swing the body is nearly unloaded "
+    "(F_z near its bound, ZMP on the toe edge), the swing foot lags its path and is still ~2 cm up "
+    "at the planned contact, and the single-support QP is infeasible at 0.59 s",
 )
 def test_fig7_stepped(fig7):
     res, _ = fig7
     assert res.outcome == "stepped", res.summary.get("reason")
+
+
+@pytest.mark.parametrize("direction, leg", [("left", "l"), ("right", "r")])
+def test_sideways_push_steps_with_that_leg(character, direction, leg):
+    res, push = _run(character, 0.1, "immediate", direction=direction)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    first = res.summary["contacts"][0]
+    assert first["swing"] == leg
+    # The foot moves out to the pushed side, away from the stance foot (no crossing).
+    side = 1.0 if leg == "l" else -1.0
+    m = res.motion
+    k = first["frame"]
+    foot = m.body_names.index(f"foot_{leg}")
+    assert side * (m.body_pos[k][foot][1] - m.body_pos[0][foot][1]) > 0.1
+    if first["ratio_met"]:
+        assert first["ratio"] == pytest.approx(1.20, abs=0.02)
+    check_physical_validity(character, m, push)
+    assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
