@@ -124,8 +124,9 @@ def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
 @pytest.mark.xfail(
     strict=True,
     reason="Fig. 7 (120 N s): in the first (0.2 s, reach-clamped) swing the body is nearly unloaded "
-    "(F_z near its bound, ZMP on the toe edge), the swing foot lags its path and is still ~2 cm up "
-    "at the planned contact, and the single-support QP is infeasible at 0.59 s",
+    "(F_z near its bound, ZMP on the toe edge), so the swing foot lags its path and reaches the "
+    "ground at 0.59 s still moving ~2 m/s; double support cannot then keep the ZMP in the feet "
+    "and the next single support is infeasible at once",
 )
 def test_fig7_stepped(fig7):
     res, _ = fig7
