@@ -227,8 +227,6 @@ class FeetPlantedController:
                 self.anchors[s] = (d.site_xpos[site].copy(), quat)
         Jc = np.vstack([self.dyn.site_jacobian(self.character.feet[s].site) for s in self.anchors])
         self.tau_hold = holding_torque(self.character, self.qpos_ref, Jc)
-        self.dyn.update(self.qpos_ref, np.zeros(self.character.nv))
-        self.com_ref = self.dyn.com_world
         # Planted feet do not move (to within the drift feedback), so neither does the polygon.
         self.polygon = support_polygon(
             self.character, d, self.planted, self.config.support_front_fraction
