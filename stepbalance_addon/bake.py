@@ -25,6 +25,7 @@ from .solver_api import (
     build_character,
     qpos_from_pose,
     simulate_module,
+    stepping_module,
 )
 
 HELPER_PROP = "stepbalance_helper"  # marks objects the add-on created (safe to replace)
@@ -134,13 +135,14 @@ def prepare(scene: Any, obj: Any, s: BakeSettings) -> tuple[rig.RigModel, Any, P
 
 
 def run_solver(character: Any, push: Push, s: BakeSettings, q0: np.ndarray) -> Any:
-    """Run ``solver.simulate`` with the settings it supports (``step_timing`` once it exists)."""
+    """Run the solver: feet-planted balance, or balance with stepping per ``s.step_timing``."""
     sim = simulate_module()
-    names = {f.name for f in dataclasses.fields(sim.SimulationConfig)}
-    kw: dict[str, Any] = {"total_s": s.total_s, "delay_s": s.delay_s}
-    if "step_timing" in names:
-        kw["step_timing"] = s.step_timing
-    return sim.simulate(character, push, sim.SimulationConfig(**kw), initial_qpos=q0)
+    config = sim.SimulationConfig(total_s=s.total_s, delay_s=s.delay_s)
+    if s.step_timing == "off":
+        return sim.simulate(character, push, config, initial_qpos=q0)
+    stepping = stepping_module()
+    step = stepping.StepConfig(timing=s.step_timing)
+    return stepping.simulate_stepping(character, push, config, step, initial_qpos=q0)
 
 
 def bake_armature(scene: Any, obj: Any, s: BakeSettings) -> BakeResult:

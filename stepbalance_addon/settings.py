@@ -6,7 +6,7 @@ from typing import Any
 
 from .solver_api import InvalidInputError
 
-STEP_TIMINGS = ("auto", "early", "late")
+STEP_TIMINGS = ("auto", "immediate", "off")
 PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "DETECT", "CUSTOM")
 
 
@@ -29,7 +29,9 @@ class BakeSettings:
         start_frame: Scene frame at which the push starts; the bake starts here too.
         duration_s: Push duration (s).
         delay_s: Reaction delay before the balance controller responds (s).
-        step_timing: Passed to the solver when it supports stepping.
+        step_timing: ``auto`` (step when feet-planted balance is predicted to fail),
+            ``immediate`` (step right after the reaction delay) or ``off`` (feet stay planted; the
+            motion ends where a step would be needed).
         total_s: Simulated time after the push start (s).
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.

@@ -28,6 +28,11 @@ def simulate_module():
     return __import__(solver.__name__ + ".simulate", fromlist=["simulate"])
 
 
+def stepping_module():
+    """``solver.stepping`` (imported late, like :func:`simulate_module`)."""
+    return __import__(solver.__name__ + ".stepping", fromlist=["simulate_stepping"])
+
+
 __all__ = [
     "REQUIRED_LANDMARKS",
     "Character",
@@ -40,4 +45,5 @@ __all__ = [
     "qpos_from_pose",
     "simulate_module",
     "solver",
+    "stepping_module",
 ]

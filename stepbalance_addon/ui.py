@@ -73,8 +73,11 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                              description="Frame the push starts; the bake starts here")  # type: ignore[valid-type]  # fmt: skip
     duration_s: FloatProperty(name="Duration (s)", default=0.4, min=0.0, soft_max=2.0)  # type: ignore[valid-type]
     delay_s: FloatProperty(name="Reaction delay (s)", default=0.2, min=0.0, soft_max=1.0)  # type: ignore[valid-type]
-    step_timing: EnumProperty(items=[("auto", "Auto", ""), ("early", "Early", ""),
-                                     ("late", "Late", "")], name="Step timing")  # type: ignore[valid-type]  # fmt: skip
+    step_timing: EnumProperty(items=[
+        ("auto", "Auto", "Step when balance with planted feet is predicted to fail"),
+        ("immediate", "Immediate", "Step right after the reaction delay"),
+        ("off", "Off", "Keep the feet planted; the bake ends where a step would be needed"),
+    ], name="Step timing")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]

@@ -176,3 +176,20 @@ def test_rigify_generated_rig_bakes_onto_fk_controls():
     assert res.frame_end - res.frame_start >= 15
     assert err <= 0.01
     assert obj.pose.bones["thigh_parent.L"]["IK_FK"] == pytest.approx(1.0)
+
+
+def test_stepping_bake_roundtrip():
+    """The paper's Fig. 9 push with an immediate step, baked onto the metarig: the step lands,
+    and Blender's evaluation still follows the solver within 1 cm at every baked frame."""
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=1.5,
+                     step_timing="immediate")  # fmt: skip
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    assert res.summary["steps"] >= 1
+    support = res.motion.support
+    assert not support.all(), "a foot must leave the ground"
+    err, _travel = check_roundtrip(obj, res, 30.0)
+    print(f"metarig stepping bake: max joint error {1000 * err:.3f} mm")
+    assert err <= 0.01
