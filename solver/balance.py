@@ -314,10 +314,13 @@ class FeetPlantedController:
 
         wmap = dyn.ground_wrench_map(qfrc_push)
         poly = self.polygon
-        G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
+        # Check PD motion through its 5 ground-wrench numbers; the full rows G (len x nv) are
+        # only formed when a QP is needed.
+        P, c = self._row_projection(poly, cfg.zmp_margin_m)
+        y_pd = wmap.A @ a_pd + wmap.b
+        physics_ok = bool((P @ y_pd - c).max() <= 1e-9)
         lower, upper = self.acc_bounds(q, v)
         ah = a_pd[self.hinges]
-        physics_ok = bool((G @ a_pd - g).max() <= 1e-9)
         bounds_ok = bool(min((ah - lower).min(), (upper - ah).min()) >= -1e-6)
 
         cp_margin = self._capture_margin(poly)
@@ -345,6 +348,7 @@ class FeetPlantedController:
             # support's edge; once it is inside, posture (a_pd) takes over again, so the arms
             # and trunk are not driven further than the push needs.
             task = self._com_task(wmap, f_push, poly) if phase == "qp" else None
+            G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
             qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
         grf, zmp = wmap.evaluate(qacc)
         return ControlOutput(
