@@ -9,9 +9,9 @@ SCENARIOS = [
     (0.0, 0.1, "forward"),
     (25.0, 0.1, "forward"),
     (300.0, 0.1, "forward"),
-    (250.0, 0.1, "backward"),
-    (250.0, 0.1, "left"),
-    (250.0, 0.1, "right"),
+    (290.0, 0.1, "backward"),
+    (290.0, 0.1, "left"),
+    (290.0, 0.1, "right"),
     (300.0, 0.4, "forward"),
     (800.0, 0.1, "forward"),
 ]
@@ -42,8 +42,9 @@ def test_fig8_300n_01s_balanced_with_qp(run):
 
 @pytest.mark.parametrize("direction", ["backward", "left", "right"])
 def test_other_directions_balanced(run, direction):
-    # The heel is closer to the CoM than the toes are, so 250 N rather than 300 N (see README).
-    r = run(250.0, 0.1, direction)
+    # Limits (experiments/feet_planted_sweep.py): about 319 N forward, 300 N backward, 341 N
+    # sideways; 290 N is within all of them.
+    r = run(290.0, 0.1, direction)
     assert r.outcome == "balanced"
     assert np.linalg.norm(r.motion.com[-1, :2] - r.motion.com[0, :2]) < 0.02
 
@@ -75,10 +76,11 @@ def test_motion_is_physically_valid(run, force, duration, direction):
 
 
 def test_whole_body_strategy_beats_ankle_strategy(run):
-    """Between the two strategies' limits (about 348 and 363 N for 0.1 s, bench/thresholds),
-    the ankle strategy alone needs a step while arms and trunk recover the push."""
-    ankle = run(356.0, 0.1, "forward", 2.5, "ankle")
-    full = run(356.0, 0.1, "forward", 2.5, "whole_body")
+    """Between the two strategies' forward limits (about 309 and 319 N for 0.1 s, see
+    experiments/feet_planted_sweep.py) the ankle strategy alone needs a step while arms and trunk
+    recover the push."""
+    ankle = run(314.0, 0.1, "forward", 2.5, "ankle")
+    full = run(314.0, 0.1, "forward", 2.5, "whole_body")
     assert ankle.outcome == "needs_step"
     assert full.outcome == "balanced"
     peaks, ankle_peaks = full.summary["peak_angles_deg"], ankle.summary["peak_angles_deg"]

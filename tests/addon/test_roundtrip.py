@@ -10,8 +10,9 @@ from stepbalance_addon import bonemap as bm
 from stepbalance_addon.bake import bake_armature
 from stepbalance_addon.settings import BakeSettings
 
-# A moderate push the feet-planted controller survives: a long, fully balanced motion.
-PUSH = {"force_n": 150.0, "duration_s": 0.3, "total_s": 1.2, "delay_s": 0.1}
+# A moderate push the feet-planted controller survives (feet stay planted): a long, fully
+# balanced motion.
+PUSH = {"force_n": 120.0, "duration_s": 0.3, "total_s": 1.2, "delay_s": 0.1, "step_timing": "off"}
 
 
 def joint_bones(obj) -> dict[str, str]:
