@@ -19,15 +19,21 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    the predicted next pose), the CoM on the (dipped) IPM, the pelvis upright; the upper body
    returns to the reference posture at low weight, so its redundancy keeps the ZMP in the foot.
    While the ratio rule is met, the landing point is corrected each frame for the CoM the body
-   will really have at contact. Contact is declared once the swing sole is on the ground
-   (within ``touch_tol_m``) in the second half of the swing, never while it is in the air.
+   will really have at contact. Touchdown: hard rows keep every swing-sole corner at
+   ``z' >= rho z`` (never below the ground, descent slowing geometrically near it), and once the
+   sole is within ``touchdown_height_m`` it stops horizontally where it is and levels. Contact is
+   declared once the swing sole is on the ground (within ``touch_tol_m``) and at rest (corners
+   slower than ``touch_speed_mps``) in the second half of the swing, never while it is in the
+   air, so planting it does not demand a one-frame stop the joints and ground cannot supply.
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
    gives the impact the landing leg absorbs (its peak force and compression are reported); the
    whole-body motion then continues with the feet-planted controller in double support,
    re-planted where the feet are, with a reference pose that is upright over the new support
    (IK: both soles fixed, CoM over their midpoint, pelvis upright, standing upper body). If the
    capture point leaves the new support for ``capture_horizon_s`` (or no valid motion exists),
-   another step starts from the frame it left.
+   another step starts from the frame it left; a fall still mostly along the previous step is
+   caught by the other foot (running steps). The recovery reference also raises the CoM toward
+   the standing height as far as the stance allows.
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
@@ -85,6 +91,14 @@ class StepConfig:
         land_below_m: The swing path ends this far below the ground (m), so the tracked foot
             reaches it with a small downward speed instead of creeping toward it.
         max_late_s: How long after the planned contact the swing may keep descending (s).
+        touchdown_ratio: Hard rule on the swing sole's height each frame, ``z' >= rho z``
+            (dimensionless, 0..1): never below the ground, and the descent speed decays near it,
+            so the foot arrives at ``(1 - rho) touch_tol_m / dt`` or slower instead of being
+            stopped by the contact in one frame.
+        touchdown_height_m: Below this sole-centre height (m), in the swing's second half, the
+            swing foot stops horizontally where it is and levels (high weight on its attitude).
+        touch_speed_mps: Foot contact also needs every sole corner slower than this (m/s): the
+            contact then removes at most this much velocity in one frame.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -105,6 +119,9 @@ class StepConfig:
     touch_tol_m: float = 5e-4
     land_below_m: float = 0.0
     max_late_s: float = 0.1
+    touchdown_ratio: float = 0.4
+    touchdown_height_m: float = 0.01
+    touch_speed_mps: float = 0.2
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -168,14 +185,20 @@ def plan_step(
     push: Push,
     cfg: StepConfig,
     support: tuple[bool, bool] = (True, True),
+    last_swing: str | None = None,
 ) -> StepPlan:
-    """Plan a step from the state held in ``data`` (kinematics and CoM computed) at time ``t``."""
+    """Plan a step from the state held in ``data`` (kinematics and CoM computed) at time ``t``.
+
+    ``last_swing`` is the foot that made the previous contact: a fall that is still mostly along
+    the previous step (lateral part below 0.7 of the heading) is caught by the other foot, as
+    in running, rather than by lifting the foot that has just landed again."""
     feet = character.feet
     ankle = {s: data.xpos[feet[s].body].copy() for s in "lr"}
     heading = com_vel[:2] if np.linalg.norm(com_vel[:2]) > 0.05 else np.asarray(push.force_world)
     left_axis = data.xmat[feet["l"].body].reshape(3, 3)[:2, 1]
     if all(support):
-        swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis)
+        lateral = 0.3 if last_swing is None else 0.7
+        swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
     else:  # only the planted foot can be the stance
         swing = "r" if support[0] else "l"
     stance = "r" if swing == "l" else "l"
@@ -397,6 +420,22 @@ class SingleSupportController:
             delta *= self.cfg.max_retarget_m / n
         self.path.shift = delta
 
+    def _touchdown_rows(self, G: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Append ``z' >= rho z`` for each swing sole corner: ``z' = z(q_pred) + dt^2 J_z qacc``
+        at the predicted pose (computed by ``contact_rows``), ``z`` its height now (m). On all
+        four corners, so the sole also arrives flat, not rotating onto its heel or toe."""
+        m, pr, d = self.model, self.base._pred, self.base.dyn.data
+        foot = self.character.feet[self.plan.swing]
+        now = d.xpos[foot.body] + foot.corners_body @ d.xmat[foot.body].reshape(3, 3).T
+        R = pr.xmat[foot.body].reshape(3, 3)
+        rows, lims = [], []
+        for c_body, c_now in zip(foot.corners_body, now, strict=True):
+            p = pr.xpos[foot.body] + R @ c_body
+            mujoco.mj_jac(m, pr, self._jp, None, p, foot.body)
+            rows.append(-(self.dt**2) * self._jp[2])
+            lims.append(float(p[2]) - self.cfg.touchdown_ratio * max(float(c_now[2]), 0.0))
+        return np.vstack([G, *rows]), np.concatenate([g, lims])
+
     def swing_height(self) -> float:
         """Height (m) of the swing sole centre above the ground in the last ``step`` state."""
         return float(self.base.dyn.data.site_xpos[self.swing_site][2])
@@ -412,6 +451,7 @@ class SingleSupportController:
         Jc, bc = base.contact_rows()
         wmap = dyn.ground_wrench_map(qfrc_push)
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
+        G, g = self._touchdown_rows(G, g)
         lo, hi = base.acc_bounds(q, v)
         # The swing leg is light and moves fast: it gets its own (larger) acceleration bound.
         sl = self._swing_pos
@@ -432,6 +472,14 @@ class SingleSupportController:
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
         mujoco.mj_jacSite(m, pr, self._jp, self._jr, sw)
         p_next = self.path(t + self.dt)
+        # Touchdown: once the sole is nearly down, it stops where it is (no sliding back to the
+        # planned point while skimming the ground) and levels, so the contact that plants it
+        # has little velocity left to remove in one frame.
+        touchdown = self.swing_height() < self.cfg.touchdown_height_m and (
+            t >= 0.5 * (self.plan.t_lift + self.plan.t_contact)
+        )
+        if touchdown:
+            p_next = np.array([*d.site_xpos[sw][:2], p_next[2]])
         dt2 = self.dt**2
         rows.append(self._jp.copy())
         rhs.append((p_next - pr.site_xpos[sw]) / dt2)
@@ -442,7 +490,7 @@ class SingleSupportController:
         err = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
         rows.append(self._jr.copy())
         rhs.append(err / dt2)
-        wts.append(np.full(3, self.SWING_ROT_W))
+        wts.append(np.full(3, self.SWING_W if touchdown else self.SWING_ROT_W))
         # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
         c_t, v_t = self.plan.com_target(t), self.plan.com_velocity(t)
         a_t = self.plan.com_acceleration(t)
@@ -501,10 +549,38 @@ class SingleSupportController:
         )
 
 
+def _sole_speed(
+    character: Character, data: mujoco.MjData, q: np.ndarray, v: np.ndarray, side: str
+) -> float:
+    """Largest sole-corner speed (m/s) of foot ``side`` in state ``(q, v)``."""
+    m = character.model
+    data.qpos[:] = q
+    data.qvel[:] = v
+    mujoco.mj_kinematics(m, data)
+    mujoco.mj_comPos(m, data)
+    foot = character.feet[side]
+    R = data.xmat[foot.body].reshape(3, 3)
+    jp = np.zeros((3, m.nv))
+    speed = 0.0
+    for c in foot.corners_body:
+        mujoco.mj_jac(m, data, jp, None, data.xpos[foot.body] + R @ c, foot.body)
+        speed = max(speed, float(np.linalg.norm(jp @ v)))
+    return speed
+
+
 def _site_height(model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray, site: int) -> float:
     data.qpos[:] = q
     mujoco.mj_kinematics(model, data)
     return float(data.site_xpos[site][2])
+
+
+def stand_com_z(model: mujoco.MjModel, stand: np.ndarray) -> float:
+    """CoM height (m) of the standing pose ``stand``."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = stand
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    return float(d.subtree_com[1][2])
 
 
 def recovery_reference(character: Character, qpos: np.ndarray, stand: np.ndarray) -> np.ndarray:
@@ -524,7 +600,10 @@ def recovery_reference(character: Character, qpos: np.ndarray, stand: np.ndarray
     pel = d.xmat[1].reshape(3, 3)
     yaw = np.arctan2(pel[1, 0], pel[0, 0])
     c, s = np.cos(yaw), np.sin(yaw)
-    tasks = [IKTask("com_xy", mid, 1.0), IKTask("body_rot", np.array(
+    # Stand up as far as the stance allows: the CoM toward the standing height (low weight, so
+    # the feet and the CoM over the support come first).
+    com_z = np.array([*mid[:2], stand_com_z(m, stand)])
+    tasks = [IKTask("com_xy", mid, 1.0), IKTask("com", com_z, 0.3), IKTask("body_rot", np.array(
         [[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), 1.0, 1)]  # fmt: skip
     for f in feet.values():
         tasks.append(IKTask("site_pos", d.site_xpos[f.site].copy(), 10.0, f.site))
@@ -620,7 +699,8 @@ def simulate_stepping(
         jc = np.zeros((3, m.nv))
         mujoco.mj_jacSubtreeCom(m, data, jc, 1)
         com, vcom = data.subtree_com[1].copy(), jc @ v
-        plan = plan_step(character, data, com, vcom, k * dt, push, step, support)
+        last = contacts[-1]["swing"] if contacts else None
+        plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
         lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
         ss = SingleSupportController(character, q, stand, plan, bal, step, anchors)
         sup = (plan.stance == "l", plan.stance == "r")
@@ -633,8 +713,9 @@ def simulate_stepping(
                 if (
                     2 * (k - k_lift) >= k_plan - k_lift
                     and _site_height(m, data, q, sw_site) <= step.touch_tol_m
+                    and _sole_speed(character, data, q, v, plan.swing) <= step.touch_speed_mps
                 ):
-                    break  # the swing sole is on the ground: foot contact
+                    break  # the swing sole is on the ground and at rest: foot contact
                 if k >= k_late:
                     raise QPInfeasibleError(
                         f"swing foot still {_site_height(m, data, q, sw_site) * 1e3:.1f} mm above "

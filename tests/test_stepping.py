@@ -91,8 +91,9 @@ def test_fig9_immediate_step(character, fig9):
             assert c["lean_gap"] <= 0.10
 
 
-def test_fig9_ends_upright_and_still(character, fig9):
-    res, _ = fig9
+def assert_upright_and_still(character, res):
+    """CoM speed < 0.05 m/s 2 s after the last contact, CoM height >= 90 % of standing, CoM
+    projection inside the final support polygon."""
     m = res.motion
     last_contact = res.summary["contacts"][-1]["frame"]
     k = min(last_contact + round(2.0 / m.dt), len(m.time) - 1)
@@ -103,8 +104,12 @@ def test_fig9_ends_upright_and_still(character, fig9):
     d.qpos[:] = m.qpos[-1]
     mujoco.mj_kinematics(character.model, d)
     mujoco.mj_comPos(character.model, d)
-    poly = support_polygon(character, d, (True, True))
+    poly = support_polygon(character, d, tuple(bool(x) for x in m.support[-1]))
     assert poly.signed_distance(d.subtree_com[1][:2]) > 0.0
+
+
+def test_fig9_ends_upright_and_still(character, fig9):
+    assert_upright_and_still(character, fig9[0])
 
 
 def test_fig9_physically_valid(character, fig9):
@@ -121,16 +126,17 @@ def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
     check_physical_validity(character, res7.motion, push7)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Fig. 7 (120 N s): in the first (0.2 s, reach-clamped) swing the body is nearly unloaded "
-    "(F_z near its bound, ZMP on the toe edge), so the swing foot lags its path and reaches the "
-    "ground at 0.59 s still moving ~2 m/s; double support cannot then keep the ZMP in the feet "
-    "and the next single support is infeasible at once",
-)
-def test_fig7_stepped(fig7):
-    res, _ = fig7
+def test_fig7_stepped(character, fig7):
+    """Fig. 7 (120 N s): stepped, ends upright and still; every contact whose landing was not
+    clamped to the leg's reach meets the ratio rule and the IPM lean criterion."""
+    res, push = fig7
     assert res.outcome == "stepped", res.summary.get("reason")
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, res.motion, push)
+    for c in res.summary["contacts"]:
+        if c["ratio_met"]:
+            assert c["ratio"] == pytest.approx(1.20, abs=0.02)
+            assert c["lean_gap"] <= 0.10
 
 
 @pytest.mark.parametrize("direction, leg", [("left", "l"), ("right", "r")])
