@@ -99,6 +99,8 @@ class StepConfig:
             swing foot stops horizontally where it is and levels (high weight on its attitude).
         touch_speed_mps: Foot contact also needs every sole corner slower than this (m/s): the
             contact then removes at most this much velocity in one frame.
+        stand_up_weight: IK weight (per m of CoM height error, against 10 on the soles) of the
+            recovery reference's CoM height toward the standing height; 0 keeps the crouch.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -122,6 +124,7 @@ class StepConfig:
     touchdown_ratio: float = 0.4
     touchdown_height_m: float = 0.01
     touch_speed_mps: float = 0.2
+    stand_up_weight: float = 0.1
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -583,7 +586,9 @@ def stand_com_z(model: mujoco.MjModel, stand: np.ndarray) -> float:
     return float(d.subtree_com[1][2])
 
 
-def recovery_reference(character: Character, qpos: np.ndarray, stand: np.ndarray) -> np.ndarray:
+def recovery_reference(
+    character: Character, qpos: np.ndarray, stand: np.ndarray, stand_up_weight: float = 0.1
+) -> np.ndarray:
     """Upright pose over the current feet: both soles where they are, CoM over their midpoint,
     pelvis upright (current yaw), upper body as in ``stand``."""
     m = character.model
@@ -603,7 +608,7 @@ def recovery_reference(character: Character, qpos: np.ndarray, stand: np.ndarray
     # Stand up as far as the stance allows: the CoM toward the standing height (low weight, so
     # the feet and the CoM over the support come first).
     com_z = np.array([*mid[:2], stand_com_z(m, stand)])
-    tasks = [IKTask("com_xy", mid, 1.0), IKTask("com", com_z, 0.3), IKTask("body_rot", np.array(
+    tasks = [IKTask("com_xy", mid, 1.0), IKTask("com", com_z, stand_up_weight), IKTask("body_rot", np.array(
         [[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), 1.0, 1)]  # fmt: skip
     for f in feet.values():
         tasks.append(IKTask("site_pos", d.site_xpos[f.site].copy(), 10.0, f.site))
@@ -760,7 +765,7 @@ def simulate_stepping(
             "spring_compression_m": round(spring.max_compression_m, 4),
         })  # fmt: skip
         # -- double support and recovery ----------------------------------------------------
-        ref = recovery_reference(character, q, stand)
+        ref = recovery_reference(character, q, stand, step.stand_up_weight)
         ds = PositionContactController(character, ref, bal_land, planted=(True, True))
         ds.plant(q)
         ds.anchors[plan.stance] = anchors[plan.stance]

@@ -35,7 +35,8 @@ def fig9(character):
 
 @pytest.fixture(scope="module")
 def fig7(character):
-    return _run(character, 0.4, "auto")
+    # 4 s: the last of Fig. 7's steps lands at about 1.5 s, and stillness is judged 2 s later.
+    return _run(character, 0.4, "auto", total_s=4.0)
 
 
 def check_physical_validity(character, motion, push):
