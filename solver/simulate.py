@@ -91,7 +91,7 @@ def simulate(
     v = np.zeros(m.nv)
     rec: dict[str, list] = {k: [] for k in (
         "qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin", "com",
-        "push_force", "push_point", "body_pos", "body_quat", "iters")}  # fmt: skip
+        "push_force", "push_point", "body_pos", "body_quat")}  # fmt: skip
     step_times = []
     exit_frame: int | None = None
     failure: str | None = None
@@ -113,7 +113,6 @@ def simulate(
             ("cp_margin", out.capture_margin), ("com", d.subtree_com[0].copy()),
             ("push_force", out.push_force), ("push_point", out.push_point),
             ("body_pos", d.xpos[1:].copy()), ("body_quat", d.xquat[1:].copy()),
-            ("iters", out.qp_iterations),
         ):  # fmt: skip
             rec[key].append(val)
         if out.capture_margin < 0.0:
@@ -126,7 +125,8 @@ def simulate(
             exit_frame = None
         q, v = integrate(m, q, v, out.qacc, dt)
     outcome = "balanced" if failure is None else "needs_step"
-    keep = len(rec["qpos"]) if failure is None else max(exit_frame, 0) + 1
+    recorded = len(rec["qpos"])
+    keep = recorded if failure is None else min(max(exit_frame, 0) + 1, recorded)
     arr = {k: np.asarray(v_[:keep]) for k, v_ in rec.items()}
     time_s = np.arange(keep) * dt
     motion = Motion(
