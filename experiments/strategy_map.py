@@ -3,7 +3,8 @@
 Directions forward, backward, left, right; 50-600 N; 0.1, 0.2 and 0.4 s; ``auto`` timing. Prints
 one line per push (outcome, steps, step lengths) and writes a PNG grid when ``--png`` is given.
 
-Usage: ``PYTHONPATH=. python experiments/strategy_map.py [--png FILE] [--step N] [--total S]``
+Usage: ``PYTHONPATH=. python experiments/strategy_map.py [--png FILE] [--step N] [--total S]
+[--directions D ...] [--durations S ...] [--set NAME=VALUE ...]`` (``--set``: StepConfig overrides).
 """
 
 import argparse
@@ -21,16 +22,16 @@ DURATIONS = (0.1, 0.2, 0.4)
 CODE = {"balanced": 0, "stepped": 1, "fell": 2}
 
 
-def run(magnitudes, total_s: float) -> dict:
+def run(magnitudes, total_s: float, directions=DIRECTIONS, durations=DURATIONS, **step_kw) -> dict:
     ch = default_character()
     out = {}
-    for direction in DIRECTIONS:
-        for dur in DURATIONS:
+    for direction in directions:
+        for dur in durations:
             for f in magnitudes:
                 push = Push.from_heading(float(f), direction, start_s=0.2, duration_s=dur)
                 try:
                     res = simulate_stepping(
-                        ch, push, SimulationConfig(total_s=total_s), StepConfig()
+                        ch, push, SimulationConfig(total_s=total_s), StepConfig(**step_kw)
                     )
                     oc, s = res.outcome, res.summary
                 except Exception as err:  # a crash is a result to report, not to hide
@@ -45,27 +46,42 @@ def run(magnitudes, total_s: float) -> dict:
     return out
 
 
-def plot(results: dict, magnitudes, path: Path) -> None:
+def print_grid(results: dict, magnitudes, directions, durations) -> None:
+    """One row per direction and duration: B balanced, S<n> stepped n times, F fell, E error."""
+    letter = {"balanced": "B", "stepped": "S", "fell": "F"}
+    print("force (N):      " + " ".join(f"{f:>3.0f}" for f in magnitudes))
+    for direction in directions:
+        for d in durations:
+            cells = []
+            for f in magnitudes:
+                oc, n = results[(direction, d, f)]
+                c = letter.get(oc, "E")
+                cells.append(f"{c + (str(n) if c == 'S' else ''):>3}")
+            print(f"{direction:>8} {d:.1f}s: " + " ".join(cells))
+
+
+def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations=DURATIONS) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
-    fig, axes = plt.subplots(1, len(DIRECTIONS), figsize=(4 * len(DIRECTIONS), 2.6), sharey=True)
+    fig, axes = plt.subplots(1, len(directions), figsize=(4 * len(directions), 2.6), sharey=True)
+    axes = np.atleast_1d(axes)
     cmap = ListedColormap(["tab:green", "tab:orange", "tab:red", "0.6"])
-    for ax, direction in zip(axes, DIRECTIONS, strict=True):
+    for ax, direction in zip(axes, directions, strict=True):
         grid = np.array(
-            [[CODE.get(results[(direction, d, f)][0], 3) for f in magnitudes] for d in DURATIONS]
+            [[CODE.get(results[(direction, d, f)][0], 3) for f in magnitudes] for d in durations]
         )
         ax.imshow(grid, cmap=cmap, vmin=0, vmax=3, aspect="auto", origin="lower")
-        for i, d in enumerate(DURATIONS):
+        for i, d in enumerate(durations):
             for j, f in enumerate(magnitudes):
                 n = results[(direction, d, f)][1]
                 if n:
                     ax.text(j, i, str(n), ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(magnitudes)), [str(int(f)) for f in magnitudes], fontsize=6)
-        ax.set_yticks(range(len(DURATIONS)), [f"{d} s" for d in DURATIONS])
+        ax.set_yticks(range(len(durations)), [f"{d} s" for d in durations])
         ax.set_title(direction)
         ax.set_xlabel("force (N)")
     fig.suptitle("green balanced, orange stepped (number = steps), red fell, grey error")
@@ -78,11 +94,18 @@ def main() -> None:
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
     ap.add_argument("--total", type=float, default=3.0, help="simulated time per push (s)")
+    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=DIRECTIONS)
+    ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))
+    ap.add_argument(
+        "--set", nargs="*", default=[], metavar="NAME=VALUE", help="StepConfig overrides (floats)"
+    )
     args = ap.parse_args()
     magnitudes = np.arange(50.0, 600.0 + 1e-9, args.step)
-    results = run(magnitudes, args.total)
+    step_kw = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    results = run(magnitudes, args.total, args.directions, args.durations, **step_kw)
+    print_grid(results, magnitudes, args.directions, args.durations)
     if args.png:
-        plot(results, magnitudes, args.png)
+        plot(results, magnitudes, args.png, args.directions, args.durations)
 
 
 if __name__ == "__main__":

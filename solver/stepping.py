@@ -101,6 +101,9 @@ class StepConfig:
             contact then removes at most this much velocity in one frame.
         stand_up_weight: IK weight (per m of CoM height error, against 10 on the soles) of the
             recovery reference's CoM height toward the standing height; 0 keeps the crouch.
+        brake_at_limits: Bound joint accelerations so every joint can still stop before its
+            range limit (:func:`braking_bounds`), in single support and after a landing. Off by
+            default: on, Fig. 7 falls after its second contact and the sideways QP failures stay.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -125,6 +128,7 @@ class StepConfig:
     touchdown_height_m: float = 0.01
     touch_speed_mps: float = 0.2
     stand_up_weight: float = 0.1
+    brake_at_limits: bool = False
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -153,6 +157,7 @@ class StepPlan:
     alpha_plan: float
     ratio_met: bool
     note: str = ""
+    shortfall_m: float = 0.0
 
     def _dip(self, t: float) -> tuple[float, float, float]:
         T = self.t_contact - self.t_lift
@@ -238,7 +243,18 @@ def plan_step(
         if dip <= min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0):
             chosen = (i, dip, target, th, al, True, "")
             break
+    shortfall = 0.0
     if chosen is None:  # even the shortest swing overreaches: land at the reach limit
+        # How much longer than the leg the rule's landing is at best (over every contact time,
+        # with the deepest dip allowed there): the evidence that the rule cannot be met.
+        shortfall = np.inf
+        for j in range(n_min, len(ipm.time)):
+            T = float(ipm.time[j] - ipm.time[0])
+            c_d = ipm.com[j] - np.array(
+                [0.0, 0.0, min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)]
+            )
+            tgt, _, _ = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h)
+            shortfall = min(shortfall, float(np.linalg.norm(tgt - (hip + c_d - com))) - reach)
         i = n_min
         T = float(ipm.time[i] - ipm.time[0])
         dip = min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
@@ -271,7 +287,34 @@ def plan_step(
         alpha_plan=float(al),
         ratio_met=bool(ok),
         note=note,
+        shortfall_m=float(shortfall),
     )
+
+
+def braking_bounds(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_lo: np.ndarray,
+    q_hi: np.ndarray,
+    amax: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tighten hinge acceleration bounds ``lo <= qacc <= hi`` so that each joint can still stop
+    before its range limit with deceleration ``amax`` (rad/s^2): after the step (semi-implicit
+    Euler, ``v' = v + dt a``, ``q' = q + dt v'``) ``v' <= sqrt(2 amax (q_hi - q'))``, likewise at
+    ``q_lo``. The one-step range bound alone lets a joint arrive at its limit still moving, and
+    stopping it then needs more than ``amax`` in one frame: the QP is infeasible there. Never
+    widens a bound; where braking would need more than ``amax``, ``-amax`` (``+amax``) is kept.
+    """
+    ad = amax * dt
+    v_up = -ad + np.sqrt(ad * ad + 2.0 * amax * np.maximum(q_hi - q, 0.0))
+    v_dn = ad - np.sqrt(ad * ad + 2.0 * amax * np.maximum(q - q_lo, 0.0))
+    hi2 = np.minimum(hi, np.maximum((v_up - v) / dt, -amax))
+    lo2 = np.maximum(lo, np.minimum((v_dn - v) / dt, amax))
+    lo2 = np.minimum(lo2, hi2)
+    return lo2, hi2
 
 
 def _anchor_matrix(rot0) -> np.ndarray:
@@ -292,11 +335,22 @@ class PositionContactController(FeetPlantedController):
     discretisation error ~ dt^2 Jdot qvel per step, which the fast swing makes exceed 1 mm.
     """
 
+    #: Apply :func:`braking_bounds` to the hinge acceleration bounds.
+    brake = False
+
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
         self._jp = np.zeros((3, self.character.nv))
         self._jr = np.zeros((3, self.character.nv))
+
+    def acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = super().acc_bounds(q, v)
+        if not self.brake:
+            return lo, hi
+        amax = np.full(len(lo), self.config.max_joint_acc)
+        return braking_bounds(lo, hi, q[self.qidx[self.hinges]], v[self.hinges], self.q_lo,
+                              self.q_hi, amax, self.dt)  # fmt: skip
 
     def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         m, d, p = self.character.model, self.dyn.data, self._pred
@@ -355,6 +409,7 @@ class SingleSupportController:
         self.cfg = cfg
         planted = (plan.stance == "l", plan.stance == "r")
         self.base = PositionContactController(character, qpos_ref, balance, planted=planted)
+        self.base.brake = cfg.brake_at_limits
         self.base.plant(qpos)
         if anchors and plan.stance in anchors:  # the stance foot stays where it was planted
             self.base.anchors[plan.stance] = anchors[plan.stance]
@@ -463,6 +518,11 @@ class SingleSupportController:
         lo[sl] = np.maximum(-amax, (base.q_lo[sl] - qh - vh * self.dt) / self.dt**2)
         hi[sl] = np.minimum(amax, (base.q_hi[sl] - qh - vh * self.dt) / self.dt**2)
         lo[sl] = np.minimum(lo[sl], hi[sl])
+        if self.cfg.brake_at_limits:
+            am = np.full(len(lo), base.config.max_joint_acc)
+            am[sl] = amax
+            lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges], base.q_lo,
+                                    base.q_hi, am, self.dt)  # fmt: skip
         rows, rhs, wts = [], [], []
         # Swing sole: on its B-spline and flat at the next frame (position-level rows at the
         # predicted pose q (+) dt qvel, like the stance contact rows: no overshoot, no lag when
@@ -753,20 +813,22 @@ def simulate_stepping(
         spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
                                          step.leg_stiffness)  # fmt: skip
         contacts.append({
-            "frame": k, "time_s": round(k * dt, 3), "swing": plan.swing,
+            "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
             "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
             "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
             "theta_ipm": round(theta_ipm, 5),
             "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
             "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
             "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
-            "ratio_met": plan.ratio_met, "note": plan.note, "soft_ik_frames": ss.soft_frames,
+            "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
+            "note": plan.note, "soft_ik_frames": ss.soft_frames,
             "spring_peak_force_n": round(spring.max_force_n, 1),
             "spring_compression_m": round(spring.max_compression_m, 4),
         })  # fmt: skip
         # -- double support and recovery ----------------------------------------------------
         ref = recovery_reference(character, q, stand, step.stand_up_weight)
         ds = PositionContactController(character, ref, bal_land, planted=(True, True))
+        ds.brake = step.brake_at_limits
         ds.plant(q)
         ds.anchors[plan.stance] = anchors[plan.stance]
         anchors = dict(ds.anchors)

@@ -8,7 +8,7 @@ from solver.character import default_character
 from solver.ipm import landing_ankle, simulate_ipm, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
-from solver.stepping import StepConfig, simulate_stepping
+from solver.stepping import StepConfig, braking_bounds, simulate_stepping
 from solver.support import support_polygon
 from solver.swing import choose_swing_leg
 from solver.validate import check_motion
@@ -63,6 +63,16 @@ def test_ipm_falls_forward_and_keeps_length():
     assert tilt(traj.com[-1] - target) == pytest.approx(al)
 
 
+def test_braking_bounds_stop_before_the_limit():
+    # 3.5 rad/s toward a limit 0.1 rad away, 80 rad/s^2: must brake now, never widen the box.
+    lo, hi = braking_bounds(np.array([-80.0]), np.array([80.0]), np.array([0.3]),
+                            np.array([3.5]), np.array([-0.4]), np.array([0.4]),
+                            np.array([80.0]), 0.01)  # fmt: skip
+    assert -80.0 <= lo[0] <= hi[0] < 0.0
+    v1 = 3.5 + 0.01 * hi[0]
+    assert v1**2 <= 2 * 80.0 * (0.4 - 0.3 - 0.01 * v1) + 1e-9
+
+
 def test_swing_leg_follows_the_push():
     l, r = np.array([0.0, 0.085, 0.07]), np.array([0.0, -0.085, 0.07])
     axis = np.array([0.0, 1.0])
@@ -86,10 +96,10 @@ def test_fig9_immediate_step(character, fig9):
     # The step starts right after the reaction delay.
     first = int(np.flatnonzero(res.motion.phase == "step")[0])
     assert first * res.motion.dt == pytest.approx(push.start_s + 0.2, abs=0.011)
-    for c in res.summary["contacts"]:
-        if c["ratio_met"]:
-            assert c["alpha_c"] / c["theta_c"] == pytest.approx(1.20, abs=0.02)
-            assert c["lean_gap"] <= 0.10
+    assert res.summary["contacts"]
+    for c in res.summary["contacts"]:  # every contact, not only where the plan met the rule
+        assert c["alpha_c"] / c["theta_c"] == pytest.approx(1.20, abs=0.02)
+        assert c["lean_gap"] <= 0.10
 
 
 def assert_upright_and_still(character, res):
@@ -128,16 +138,20 @@ def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
 
 
 def test_fig7_stepped(character, fig7):
-    """Fig. 7 (120 N s): stepped, ends upright and still; every contact whose landing was not
-    clamped to the leg's reach meets the ratio rule and the IPM lean criterion."""
+    """Fig. 7 (120 N s): stepped, ends upright and still; every contact meets the IPM lean
+    criterion, and the ratio rule unless the planner showed the rule's landing out of the leg's
+    reach at every contact time it may choose (then ``rule_shortfall_m`` > 0 says by how much:
+    the issue's requirement is NOT met at such a contact, see the report)."""
     res, push = fig7
     assert res.outcome == "stepped", res.summary.get("reason")
     assert_upright_and_still(character, res)
     check_physical_validity(character, res.motion, push)
     for c in res.summary["contacts"]:
-        if c["ratio_met"]:
+        assert c["lean_gap"] <= 0.10
+        if c["rule_shortfall_m"] > 0.0:
+            assert not c["ratio_met"] and "reach" in c["note"]
+        else:
             assert c["ratio"] == pytest.approx(1.20, abs=0.02)
-            assert c["lean_gap"] <= 0.10
 
 
 @pytest.mark.parametrize("direction, leg", [("left", "l"), ("right", "r")])
@@ -152,7 +166,7 @@ def test_sideways_push_steps_with_that_leg(character, direction, leg):
     k = first["frame"]
     foot = m.body_names.index(f"foot_{leg}")
     assert side * (m.body_pos[k][foot][1] - m.body_pos[0][foot][1]) > 0.1
-    if first["ratio_met"]:
-        assert first["ratio"] == pytest.approx(1.20, abs=0.02)
+    for c in res.summary["contacts"]:
+        assert c["ratio"] == pytest.approx(1.20, abs=0.02)
     check_physical_validity(character, m, push)
     assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
