@@ -60,12 +60,15 @@ class SimulationResult:
         outcome: ``"balanced"`` or ``"needs_step"``.
         summary: JSON-ready summary (the CLI prints it).
         step_times_s: Controller wall time of each frame (s).
+        zmp_margin_m: Signed distance of each frame's ZMP inside the controller's support
+            polygon (m; NaN where a frame has none).
     """
 
     motion: Motion
     outcome: str
     summary: dict[str, Any]
     step_times_s: np.ndarray
+    zmp_margin_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def simulate(
@@ -150,7 +153,7 @@ def simulate(
     st = np.asarray(step_times)
     summary = _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config)
     motion.summary = summary
-    return SimulationResult(motion, outcome, summary, st)
+    return SimulationResult(motion, outcome, summary, st, arr["zmp_margin"])
 
 
 def _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config):

@@ -724,7 +724,7 @@ def simulate_stepping(
                          ("push_point", mot.push_point), ("body_pos", mot.body_pos),
                          ("body_quat", mot.body_quat)):  # fmt: skip
             rec[key].append(src[k])
-        rec["zmp_margin"].append(np.nan)
+        rec["zmp_margin"].append(pre.zmp_margin_m[k])
         rec["cp_margin"].append(np.nan)
         rec["support"].append((True, True))
     step_times = list(pre.step_times_s[:k_start])
@@ -890,6 +890,8 @@ def _result(character, push, config, rec, step_times, outcome, failure, fail_fra
     s: dict[str, Any] = {
         "outcome": outcome,
         "strategies": list(dict.fromkeys(motion.phase.tolist())),
+        "min_zmp_margin_m": round(float(np.nanmin(arr["zmp_margin"])), 5)
+        if np.any(np.isfinite(arr["zmp_margin"])) else None,
         "steps": len(contacts),
         "step_lengths_m": [c["step_length_m"] for c in contacts],
         "contacts": contacts,
@@ -912,4 +914,4 @@ def _result(character, push, config, rec, step_times, outcome, failure, fail_fra
                                                / motion.dt), 4)  # fmt: skip
         s["final_com_height_ratio"] = round(float(motion.com[-1, 2] / motion.com[0, 2]), 4)
     motion.summary = s
-    return SimulationResult(motion, outcome, s, st)
+    return SimulationResult(motion, outcome, s, st, arr["zmp_margin"])

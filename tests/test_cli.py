@@ -53,3 +53,15 @@ def test_simulate_writes_motion_file_and_summary(tmp_path):
     f = m.push_force[np.linalg.norm(m.push_force, axis=1) > 0][0]
     np.testing.assert_allclose(f / np.linalg.norm(f), [np.sqrt(0.5), np.sqrt(0.5), 0], atol=1e-12)
     assert png.stat().st_size > 10_000
+
+
+def test_stepping_summary_has_the_common_keys(tmp_path):
+    p = _cli("--force", "300", "--duration", "0.1", "--step-timing", "immediate", "--total", "1.5",
+             "--out", str(tmp_path / "s.npz"))  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "stepped"
+    assert summary["steps"] == len(summary["step_lengths_m"]) >= 1
+    assert 0.0 < summary["min_zmp_margin_m"] < 0.2
+    for c in summary["contacts"]:
+        assert {"theta_c", "alpha_c"} <= set(c)
