@@ -9,9 +9,12 @@ and a stick-figure strip PNG (every 0.08 s, as in the paper) into DIR when given
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from solver.character import default_character
 from solver.push import Push

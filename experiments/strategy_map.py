@@ -8,9 +8,12 @@ Usage: ``PYTHONPATH=. python experiments/strategy_map.py [--png FILE] [--step N]
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from solver.character import default_character
 from solver.push import Push
