@@ -87,7 +87,9 @@ def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations
         ax.set_yticks(range(len(durations)), [f"{d} s" for d in durations])
         ax.set_title(direction)
         ax.set_xlabel("force (N)")
-    fig.suptitle("green balanced, orange stepped (number = steps), red fell, grey error")
+    fig.suptitle(
+        "green balanced, orange stepped, red fell (number = steps taken), grey error", y=1.06
+    )
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
