@@ -43,11 +43,20 @@ def rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
 class LegIK:
     """Solves the tasks over a chosen set of dofs, the others held."""
 
-    def __init__(self, model: mujoco.MjModel, dofs: np.ndarray, damping: float = 1e-4):
+    def __init__(
+        self, model: mujoco.MjModel, dofs: np.ndarray, damping: float = 1e-4, limits: bool = False
+    ):
         self.model = model
         self.data = mujoco.MjData(model)
         self.dofs = np.asarray(dofs)
         self.damping = damping
+        # With ``limits``, each iteration clips the limited hinges among ``dofs`` to their range
+        # (a projected step): a reference pose outside a range would widen it in the controller.
+        hinge = [i for i in self.dofs if model.jnt_type[model.dof_jntid[i]] == mujoco.mjtJoint.mjJNT_HINGE
+                 and model.jnt_limited[model.dof_jntid[i]]] if limits else []  # fmt: skip
+        self._clip_adr = np.array([model.jnt_qposadr[model.dof_jntid[i]] for i in hinge], int)
+        self._clip_lo = np.array([model.jnt_range[model.dof_jntid[i], 0] for i in hinge])
+        self._clip_hi = np.array([model.jnt_range[model.dof_jntid[i], 1] for i in hinge])
         nv = model.nv
         self._jp = np.zeros((3, nv))
         self._jr = np.zeros((3, nv))
@@ -102,4 +111,6 @@ class LegIK:
             dq[:] = 0.0
             dq[self.dofs] = np.linalg.solve(H, JW @ e)
             mujoco.mj_integratePos(m, q, dq, 1.0)
+            if len(self._clip_adr):
+                q[self._clip_adr] = np.clip(q[self._clip_adr], self._clip_lo, self._clip_hi)
         return q, err

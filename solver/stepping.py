@@ -7,7 +7,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    delay; ``immediate`` steps right after the delay (paper Fig. 9).
 2. **Plan** (:mod:`.ipm`, :mod:`.swing`). Swing leg from the fall direction; the stance ankle is
    the pendulum's pivot; the pendulum is forward-simulated (push included) for the swing time; the
-   landing ankle follows from ``alpha_c = r theta_c``. The stepping leg must reach: the CoM is
+   landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
+   ankle's predicted roll is inside its range. The stepping leg must reach: the CoM is
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
    not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
    the reach limit (the ratio is then not met, and more steps follow).
@@ -27,13 +28,16 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    air, so planting it does not demand a one-frame stop the joints and ground cannot supply.
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
    gives the impact the landing leg absorbs (its peak force and compression are reported); the
-   whole-body motion then continues with the feet-planted controller in double support,
-   re-planted where the feet are, with a reference pose that is upright over the new support
-   (IK: both soles fixed, CoM over their midpoint, pelvis upright, standing upper body). If the
-   capture point leaves the new support for ``capture_horizon_s`` (or no valid motion exists),
-   another step starts from the frame it left; a fall still mostly along the previous step is
-   caught by the other foot (running steps). The recovery reference also raises the CoM toward
-   the standing height as far as the stance allows.
+   whole-body motion then continues in double support, re-planted where the feet are, with a
+   reference pose that is upright over the new support (IK within the joint ranges: both soles
+   fixed, CoM over their midpoint, pelvis upright, standing upper body). First
+   :class:`LandingController` brakes the CoM (capture point driven to the middle of the
+   support, height held, pelvis upright), then, once the body is nearly still, the feet-planted
+   controller settles it. If the capture point leaves the new support for
+   ``capture_horizon_s`` (or no valid motion exists, or the body sinks below 60 % of its
+   standing height while it is out), another step starts from the frame it left; a fall still
+   mostly along the previous step is caught by the other foot (running steps). The recovery
+   reference also raises the CoM toward the standing height as far as the stance allows.
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
@@ -104,6 +108,14 @@ class StepConfig:
         brake_at_limits: Bound joint accelerations so every joint can still stop before its
             range limit (:func:`braking_bounds`), in single support and after a landing. Off by
             default: on, Fig. 7 falls after its second contact and the sideways QP failures stay.
+        roll_margin_rad: The planned contact comes while the stance ankle's predicted roll,
+            plus the distance to stop it at ``roll_stop_acc`` (rad/s^2), is this far (rad)
+            inside its range (:func:`_last_contact_within_roll`).
+        brake_after_landing: After each contact, brake the CoM with :class:`LandingController`
+            (CoM and pelvis tasks in a whole-body QP) before the feet-planted controller settles
+            the body; off, the feet-planted controller takes over at contact.
+        settle_speed_mps: The feet-planted controller takes over once the CoM is slower than
+            this (m/s) with the capture point inside the support, for 5 frames.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -129,6 +141,10 @@ class StepConfig:
     touch_speed_mps: float = 0.2
     stand_up_weight: float = 0.1
     brake_at_limits: bool = False
+    roll_margin_rad: float = 0.05
+    roll_stop_acc: float = 80.0
+    brake_after_landing: bool = True
+    settle_speed_mps: float = 0.1
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -224,8 +240,12 @@ def plan_step(
     ipm = simulate_ipm(pivot, com, com_vel, mass, t, cfg.swing_s, push.force_at)
     dt = float(character.model.opt.timestep)
     n_min = round(cfg.min_swing_s / dt)
+    # The stance ankle's roll follows the stance leg's sideways tilt: the contact must come
+    # while the roll is still inside its range, with room to stop it (paper: the IPM's lean
+    # must stay one the stance foot can support; a flat foot cannot roll onto its edge here).
+    i_roll = _last_contact_within_roll(character, data, com, ipm, stance, R_st, cfg)
     chosen = None
-    for i in range(len(ipm.time) - 1, n_min - 1, -1):
+    for i in range(min(len(ipm.time) - 1, max(i_roll, n_min)), n_min - 1, -1):
         c_c = ipm.com[i]
         dip = 0.0
         for _ in range(4):  # landing point and dip depend on each other
@@ -289,6 +309,43 @@ def plan_step(
         note=note,
         shortfall_m=float(shortfall),
     )
+
+
+def _last_contact_within_roll(
+    character: Character,
+    data: mujoco.MjData,
+    com: np.ndarray,
+    ipm: IPMTrajectory,
+    stance: str,
+    R_st: np.ndarray,
+    cfg: StepConfig,
+) -> int:
+    """Index of the last IPM sample at which the stance ankle's predicted roll (plus the
+    distance to stop it at ``roll_stop_acc``) is still ``roll_margin_rad`` inside its range.
+
+    With the pelvis upright the stance leg (ankle to hip) tilts sideways as the CoM moves: the
+    hip follows the CoM at the offset it has now, so the leg's tilt toward the stance foot's +Y
+    at CoM ``c`` is ``atan2((c - o - ankle) . y, (c - o - ankle) . z)``, ``o = com - hip``; the
+    roll joint (axis along the foot's +X, in the foot body) turns by that tilt's change."""
+    m = character.model
+    jid = m.joint(f"ankle_{stance}_x").id
+    axis = data.xaxis[jid]
+    sgn = 1.0 if float(axis @ R_st[:, 0]) >= 0.0 else -1.0
+    q0 = float(data.qpos[m.jnt_qposadr[jid]])
+    lo, hi = (float(x) for x in m.jnt_range[jid])
+    hip = data.xpos[character.body_id(f"thigh_{stance}")]
+    leg = ipm.com - (com - hip) - ipm.pivot
+    y = R_st[:, 1]
+    tilt_y = np.arctan2(leg @ y, leg[:, 2])
+    q = q0 + sgn * (tilt_y - tilt_y[0])
+    dt = float(ipm.time[1] - ipm.time[0]) if len(ipm.time) > 1 else 0.01
+    w = np.gradient(q, dt) if len(q) > 1 else np.zeros(1)
+    stop = w * np.abs(w) / (2.0 * cfg.roll_stop_acc)  # signed stopping distance
+    reach_q = q + stop
+    ok = (reach_q <= hi - cfg.roll_margin_rad) & (reach_q >= lo + cfg.roll_margin_rad)
+    ok[0] = True
+    bad = np.flatnonzero(~ok)
+    return int(bad[0] - 1) if len(bad) else len(q) - 1
 
 
 def braking_bounds(
@@ -571,31 +628,13 @@ class SingleSupportController:
         rows.append(self._jr.copy())
         rhs.append(kq * err - 2.0 * np.sqrt(kq) * (self._jr @ v) - self._jdr @ v)
         wts.append(np.full(3, self.PELVIS_W))
-        T = np.vstack(rows)
-        tt = np.concatenate(rhs)
-        wt = np.concatenate(wts)
         # Posture: upper body back to the reference, everything damped.
         w0 = self.POSTURE_W0
         a_ref = -2.0 * w0 * v
         qu = base.qidx[self.upper]
         a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
-        WT = T.T * wt
-        H = WT @ T + np.diag(self.w_post)
-        f = -(WT @ tt) - self.w_post * a_ref
-        a_p, N = null_space(Jc, bc)
-        Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
-        fn = N.T @ (H @ a_p + f)
-        Bh = N[base.hinges]
-        ah_p = a_p[base.hinges]
-        A = np.vstack([G @ N, Bh])
-        up = np.concatenate([g - G @ a_p, hi - ah_p])
-        low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
-        sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
-        if not sol.found:
-            raise QPInfeasibleError(f"single-support QP infeasible at t={t:.2f} s")
-        qacc = a_p + N @ sol.x
-        if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
-            raise QPInfeasibleError(f"single-support QP violates ground rows at t={t:.2f} s")
+        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, rows, rhs, wts, self.w_post, a_ref,
+                               f"single-support QP at t={t:.2f} s")  # fmt: skip
         grf, zmp = wmap.evaluate(qacc)
         omega = np.sqrt(9.81 / max(com[2], 1e-3))
         cp = com[:2] + vcom[:2] / omega
@@ -608,7 +647,159 @@ class SingleSupportController:
             capture_margin=self.polygon.signed_distance(cp),
             push_force=f_push,
             push_point=dyn.push_point_world(push),
-            qp_iterations=sol.iterations,
+            qp_iterations=iters,
+        )
+
+
+def _task_qp(
+    base: FeetPlantedController,
+    Jc: np.ndarray,
+    bc: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rows: list,
+    rhs: list,
+    wts: list,
+    w_post: np.ndarray,
+    a_ref: np.ndarray,
+    what: str,
+) -> tuple[np.ndarray, int]:
+    """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
+    contact equalities ``Jc a = bc`` (eliminated through their null space), the ground rows
+    ``G a <= g`` and the hinge bounds ``lo <= a_h <= hi``. Returns (qacc, QP iterations)."""
+    T = np.vstack(rows)
+    tt = np.concatenate(rhs)
+    wt = np.concatenate(wts)
+    WT = T.T * wt
+    H = WT @ T + np.diag(w_post)
+    f = -(WT @ tt) - w_post * a_ref
+    a_p, N = null_space(Jc, bc)
+    Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
+    fn = N.T @ (H @ a_p + f)
+    Bh = N[base.hinges]
+    ah_p = a_p[base.hinges]
+    A = np.vstack([G @ N, Bh])
+    up = np.concatenate([g - G @ a_p, hi - ah_p])
+    low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
+    sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
+    if not sol.found:
+        raise QPInfeasibleError(f"{what} infeasible")
+    qacc = a_p + N @ sol.x
+    if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
+        raise QPInfeasibleError(f"{what} violates ground rows")
+    return qacc, sol.iterations
+
+
+class LandingController:
+    """Double support right after a foot contact: a whole-body QP that brakes the CoM.
+
+    Hard constraints as in single support, over both soles (position-level contact rows, ZMP in
+    both feet's polygon, unilateral, friction, joint bounds). Tasks: the CoM's horizontal
+    acceleration is the linear inverted pendulum's about a virtual ZMP that drives the capture
+    point to the middle of the support (``xi' = -k (xi - s)``), its height holds (then rises
+    toward) the recovery reference's, the pelvis stays upright, the upper body returns to the
+    reference posture. The feet-planted controller, which follows PD toward a pose and has no
+    CoM task while the capture point is inside, let the body fold at the hips and knees here
+    (the ZMP pinned on the front edge, the ground force dropping) instead of stopping it.
+    """
+
+    COM_W, COM_Z_W, COM_KZ, CP_GAIN = 30.0, 30.0, 50.0, 1.5
+    PELVIS_KP, PELVIS_W = 200.0, 10.0
+    POSTURE_W0 = 6.0
+
+    def __init__(
+        self,
+        character: Character,
+        qpos: np.ndarray,
+        qpos_ref: np.ndarray,
+        balance: BalanceConfig,
+        cfg: StepConfig,
+        anchors: dict,
+    ):
+        self.character = character
+        self.cfg = cfg
+        m = character.model
+        self.model = m
+        self.base = PositionContactController(character, qpos_ref, balance, planted=(True, True))
+        self.base.brake = cfg.brake_at_limits
+        self.base.plant(qpos)
+        self.base.anchors.update({s: a for s, a in anchors.items() if s in "lr"})
+        self.base.dyn.update(qpos, np.zeros(character.nv))
+        d = self.base.dyn.data
+        self.dt = self.base.dt
+        self.qpos_ref = np.asarray(qpos_ref, float)
+        self.polygon = support_polygon(character, d, (True, True),
+                                       balance.support_front_fraction)  # fmt: skip
+        feet = character.feet
+        self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
+        self.com_z = stand_com_z(m, self.qpos_ref)
+        pelvis = character.body_id("pelvis")
+        R_p = d.xmat[pelvis].reshape(3, 3)
+        yaw = np.arctan2(R_p[1, 0], R_p[0, 0])
+        c, s = np.cos(yaw), np.sin(yaw)
+        self.pelvis_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.pelvis = pelvis
+        lower = _leg_dofs(character, "l") + _leg_dofs(character, "r")
+        self.upper = np.array([i for i in self.base.hinges if i not in set(lower)])
+        w = np.zeros(m.nv)
+        w[self.upper] = self.base.weights[self.upper]
+        w[np.array(sorted(lower))] = 0.01
+        w[:6] = 1e-4
+        self.w_post = w
+        self._jr = np.zeros((3, m.nv))
+        self._jdp = np.zeros((3, m.nv))
+        self._jdr = np.zeros((3, m.nv))
+
+    def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
+        base, m = self.base, self.model
+        dyn = base.dyn
+        dyn.update(q, v)
+        d = dyn.data
+        f_push = push.force_at(t)
+        qfrc_push = dyn.push_generalized_force(push, f_push)
+        Jc, bc = base.contact_rows()
+        wmap = dyn.ground_wrench_map(qfrc_push)
+        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
+        lo, hi = base.acc_bounds(q, v)
+        com = dyn.com_world
+        vcom = dyn.com_velocity()
+        omega = np.sqrt(9.81 / max(com[2], 1e-3))
+        xi = com[:2] + vcom[:2] / omega
+        p_v = xi + self.CP_GAIN / omega * (xi - self.centre)  # virtual ZMP
+        a_xy = omega**2 * (com[:2] - p_v)
+        kz = self.COM_KZ
+        a_z = kz * (self.com_z - com[2]) - 2.0 * np.sqrt(kz) * vcom[2]
+        mass = base.mass
+        c0 = (wmap.b[:3] + f_push) / mass - np.array([0.0, 0.0, 9.81])
+        rows = [wmap.A[:3] / mass]
+        rhs = [np.array([*a_xy, a_z]) - c0]
+        wts = [np.array([self.COM_W, self.COM_W, self.COM_Z_W])]
+        mujoco.mj_jacBody(m, d, None, self._jr, self.pelvis)
+        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
+        kq = self.PELVIS_KP
+        err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
+        rows.append(self._jr.copy())
+        rhs.append(kq * err - 2.0 * np.sqrt(kq) * (self._jr @ v) - self._jdr @ v)
+        wts.append(np.full(3, self.PELVIS_W))
+        w0 = self.POSTURE_W0
+        a_ref = -2.0 * w0 * v
+        qu = base.qidx[self.upper]
+        a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
+        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, rows, rhs, wts, self.w_post, a_ref,
+                               f"landing QP at t={t:.2f} s")  # fmt: skip
+        grf, zmp = wmap.evaluate(qacc)
+        return ControlOutput(
+            qacc=qacc,
+            phase="qp",
+            grf=grf,
+            zmp=zmp,
+            zmp_margin=self.polygon.signed_distance(zmp[:2]),
+            capture_margin=self.polygon.signed_distance(xi),
+            push_force=f_push,
+            push_point=dyn.push_point_world(push),
+            qp_iterations=iters,
         )
 
 
@@ -673,7 +864,8 @@ def recovery_reference(
     for f in feet.values():
         tasks.append(IKTask("site_pos", d.site_xpos[f.site].copy(), 10.0, f.site))
         tasks.append(IKTask("site_rot", d.site_xmat[f.site].reshape(3, 3).copy(), 5.0, f.site))
-    ik = LegIK(m, np.concatenate([np.arange(6), np.array(sorted(lower))]), damping=1e-3)
+    ik = LegIK(m, np.concatenate([np.arange(6), np.array(sorted(lower))]), damping=1e-3,
+               limits=True)  # fmt: skip
     q, _ = ik.solve(q, tasks, iterations=40)
     # Keep the knees bent a little: straight knees make the two-foot contact rank deficient.
     return q
@@ -832,19 +1024,36 @@ def simulate_stepping(
         ds.plant(q)
         ds.anchors[plan.stance] = anchors[plan.stance]
         anchors = dict(ds.anchors)
+        # First brake the CoM (a QP with CoM tasks), then settle with the feet-planted
+        # controller once the body is nearly still over the support.
+        braking = LandingController(character, q, ref, bal_land, step, anchors) if (
+            step.brake_after_landing) else None  # fmt: skip
+        settled = 0
         support = (True, True)
         exit_frame: int | None = None
         redo = False
         while k < n_total:
             t0 = time.perf_counter()
+            ctrl = braking if braking is not None else ds
             try:
-                out = ds.step(q, v, k * dt, push)
+                out = ctrl.step(q, v, k * dt, push)
             except QPInfeasibleError:
                 exit_frame = k if exit_frame is None else exit_frame
                 redo = True
                 break
             step_times.append(time.perf_counter() - t0)
-            record(out, ds.dyn.data, support)
+            record(out, ctrl.base.dyn.data if ctrl is braking else ds.dyn.data, support)
+            if braking is not None:
+                speed = float(np.linalg.norm(braking.base.dyn.com_velocity()))
+                settled = settled + 1 if (speed < step.settle_speed_mps and
+                                          out.capture_margin > 0.02) else 0  # fmt: skip
+                if settled >= 5:
+                    braking = None
+                    ref = recovery_reference(character, q, stand, step.stand_up_weight)
+                    ds = PositionContactController(character, ref, bal_land, planted=(True, True))
+                    ds.brake = step.brake_at_limits
+                    ds.plant(q)
+                    ds.anchors.update(anchors)
             if out.capture_margin < 0.0:
                 if exit_frame is None:
                     exit_frame = k
@@ -854,6 +1063,9 @@ def simulate_stepping(
             else:
                 exit_frame = None
             if rec["com"][-1][2] < 0.6 * com_stand:
+                if exit_frame is not None:  # the capture point had left: step from there
+                    redo = True
+                    break
                 failure, fail_frame = "CoM fell below 60 % of standing height", k
                 break
             q, v = integrate(m, q, v, out.qacc, dt)
