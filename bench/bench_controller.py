@@ -1,6 +1,10 @@
-"""Controller speed: time per control step and per 3 s simulation, DAQP vs SciPy SLSQP.
+"""Controller speed: time per control step and per 3 s simulation (paper Fig. 8 push).
 
-Run: ``.venv/bin/python bench/bench_controller.py``. Prints one line per QP backend.
+Run: ``.venv/bin/python bench/bench_controller.py``. Prints one line per variant: DAQP with the
+compiled PD frame and QP assembly (:mod:`solver.kernels`, the default), DAQP with the numpy path
+(what runs inside Blender, which has no numba), and SciPy SLSQP as the QP baseline. Times are
+wall-clock per ``FeetPlantedController.step`` call; the first run of each variant is a warm-up
+(numba's cached compilation, caches) and is not counted.
 """
 
 import sys
@@ -14,26 +18,30 @@ from solver.character import default_character
 from solver.push import Push
 from solver.simulate import SimulationConfig, simulate
 
+VARIANTS = (("daqp", True, 5), ("daqp", False, 3), ("slsqp", True, 1))
+
 
 def main() -> None:
     character = default_character()
     push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.1)
-    for solver in ("daqp", "slsqp"):
-        runs = 3 if solver == "daqp" else 1
+    for solver, compiled, runs in VARIANTS:
         times, qp_times = [], []
-        for _ in range(runs):
+        for i in range(runs + 1):
             cfg = SimulationConfig(total_s=3.0)
             cfg.balance.qp_solver = solver
+            cfg.balance.compiled = compiled
             r = simulate(character, push, cfg)
+            if i == 0:
+                continue
             times.append(r.step_times_s)
-            qp = r.step_times_s[np.isin(r.motion.phase, ["qp", "delay"])]
-            qp_times.append(qp)
+            qp_times.append(r.step_times_s[np.isin(r.motion.phase, ["qp", "delay"])])
         st = np.concatenate(times)
         qt = np.concatenate(qp_times)
+        path = "compiled" if compiled else "numpy"
         print(
-            f"{solver:6s} outcome={r.outcome:10s} step median {np.median(st) * 1e6:7.1f} us"
-            f"  p90 {np.percentile(st, 90) * 1e6:7.1f} us  QP-frame median {np.median(qt) * 1e6:7.1f} us"
-            f"  3 s simulation {st.sum() / runs:.3f} s controller time"
+            f"{solver:6s} {path:8s} outcome={r.outcome:9s} step median {np.median(st) * 1e6:6.1f} us"
+            f"  p90 {np.percentile(st, 90) * 1e6:7.1f} us  QP-frame median"
+            f" {np.median(qt) * 1e6:7.1f} us  3 s simulation {st.sum() / runs:.3f} s controller time"
         )
 
 

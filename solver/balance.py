@@ -40,17 +40,18 @@ Straight knees make the contact rows rank deficient; the null space is taken fro
 rank tolerance, so the problem stays well posed, and the knee range is a hard bound.
 """
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 import mujoco
 import numpy as np
-from scipy.linalg import lapack
 
+from . import kernels
 from .character import Character
-from .dynamics import GRAVITY, Dynamics, GroundWrenchMap
+from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
 from .errors import QPInfeasibleError
-from .posture import hinge_qpos_index, holding_torque, pd_gains, pd_torque
+from .posture import hinge_qpos_index, holding_torque, pd_gains
 from .push import Push
 from .qp import QPProblem, solve_qp
 from .support import SupportPolygon, support_polygon
@@ -97,6 +98,8 @@ class BalanceConfig:
         capture_task_margin_m: The capture-point task acts while the capture point is less than
             this far (m) inside the support's edge and pulls it back to that distance.
         qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
+        compiled: Run the PD frame's algebra compiled (:mod:`.kernels`) when numba is
+            installed; the numpy path gives the same result.
     """
 
     delay_s: float = 0.2
@@ -116,6 +119,7 @@ class BalanceConfig:
     capture_gain: float = 1.0
     capture_task_margin_m: float = 0.03
     qp_solver: str = "daqp"
+    compiled: bool = True
 
 
 @dataclass
@@ -141,30 +145,6 @@ def null_space(E: np.ndarray, e: np.ndarray, rtol: float = 1e-6) -> tuple[np.nda
     return a_p, Vt[r:].T
 
 
-def _constrained_dynamics(
-    dyn: Dynamics, diagonal: np.ndarray, rhs: np.ndarray, J: np.ndarray, b: np.ndarray
-) -> np.ndarray:
-    """``argmin (a - a_free)^T M_e (a - a_free)  s.t.  J a = b`` (Gauss's principle), where
-    ``M_e = M + diag(diagonal)`` and ``a_free = M_e^-1 rhs``.
-
-    Through the Schur complement: ``a = a_free + M_e^-1 J^T lam`` with
-    ``(J M_e^-1 J^T) lam = b - J a_free``, using MuJoCo's sparse factorisation. If the constraint
-    rows are rank deficient (straight knees), the null-space form with an SVD rank cut takes over.
-    """
-    X = dyn.solve_inertia(diagonal, np.vstack([rhs, J]))
-    a_free, MiJt = X[0], X[1:].T
-    _, lam, info = lapack.dposv(J @ MiJt, b - J @ a_free)
-    if info == 0:
-        a = a_free + MiJt @ lam
-        r = J @ a - b
-        if r @ r < 1e-12 * (1.0 + b @ b):
-            return a
-    M = dyn.M + np.diag(diagonal)
-    a_p, N = null_space(J, b)
-    NtM = N.T @ M
-    return a_p + N @ np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
-
-
 class FeetPlantedController:
     """The feet-planted balance controller; one instance per simulation (it keeps the mode)."""
 
@@ -177,31 +157,86 @@ class FeetPlantedController:
     ):
         self.character = character
         self.config = config or BalanceConfig()
-        self.dyn = Dynamics(character)
         m = character.model
         self.dt = float(m.opt.timestep)
         self.qpos_ref = np.array(qpos_ref, dtype=float)
         self.gains = pd_gains(character, self.qpos_ref, self.config.kappa, self.config.zeta)
+        # Stable PD (Tan, Liu & Turk 2011) evaluates the torque at the next step's position and
+        # velocity: tau = Kp (q_ref - q - dt v) - Kd v - (dt Kd + dt^2 Kp) qacc. The last term is
+        # an added inertia, so stiff gains on light segments stay stable at dt = 0.01 s; it goes
+        # into the mass matrix as armature, and MuJoCo's factorisation then solves the PD motion.
         self._pd_inertia = self.dt * self.gains.kd + self.dt**2 * self.gains.kp
+        self.dyn = Dynamics(character, armature=self._pd_inertia)
         self.qidx = hinge_qpos_index(character)
         self.hinges = np.flatnonzero(self.qidx >= 0)
+        if not np.array_equal(self.hinges, np.arange(6, m.nv)):
+            raise ValueError("the controller expects a free root followed by hinge dofs only")
         self._hinge_qadr = self.qidx[self.hinges]
+        self._kp = self.gains.kp[6:]
+        self._kv = self.gains.kd[6:] + self.dt * self.gains.kp[6:]
+        self._rhs_const = self._kp * self.qpos_ref[self._hinge_qadr]  # + tau_hold in plant()
+        self.contact_lambda: np.ndarray | None = None
+        self._chol_mindiag = 1e-12
         lo = m.jnt_range[m.dof_jntid[self.hinges], 0].copy()
         hi = m.jnt_range[m.dof_jntid[self.hinges], 1].copy()
         q0 = self.qpos_ref[self.qidx[self.hinges]]
         # A reference pose outside a range (a rig resting with locked knees) widens that range.
         self.q_lo, self.q_hi = np.minimum(lo, q0), np.maximum(hi, q0)
+        nh = len(self.hinges)
+        self._bound_buf = np.zeros(2 * nh)
+        self._bound_centre = np.concatenate([0.5 * (self.q_lo + self.q_hi), np.zeros(nh)])
+        amax_dt2 = np.full(nh, self.config.max_joint_acc * self.dt**2)
+        self._bound_radius = np.concatenate([0.5 * (self.q_hi - self.q_lo), amax_dt2])
         self.weights = self._weight_vector(self.config.weights)
         self.planted = planted
         self._planted_sides = [s for s, on in zip("lr", planted, strict=True) if on]
         k = 6 * len(self._planted_sides)
-        self._Jc, self._Jdc = np.zeros((k, m.nv)), np.zeros((k, m.nv))
+        # Row 0 of _Y is the right-hand side of the PD dynamics, rows 1..k the contact Jacobian J
+        # and rows k+1.. its derivative Jdot: one sparse solve of the first 1 + k rows gives
+        # M^-1 rhs and M^-1 J^T (rows of _X), one product with qvel gives J v and Jdot v.
+        self._Y, self._X = np.zeros((1 + 2 * k, m.nv)), np.zeros((1 + k, m.nv))
+        self._Jc, self._Jdc, self._Jboth = self._Y[1 : 1 + k], self._Y[1 + k :], self._Y[1:]
+        self._k = k
+        self._S = np.zeros((k, k))
+        self._q_h = np.zeros(m.nv - 6)
+        self._Jc_root = self._Jc[:, :6]
         self._err, self._quat, self._rot_err = np.zeros(k), np.zeros(4), np.zeros(3)
+        self._bc, self._tmp_h = np.zeros(k), np.zeros(m.nv - 6)
         self._rows_cache: tuple | None = None
+        d = self.dyn.data
+        self._foot_views = []  # per planted foot: Jacobian rows, site, data views (see contact_rows)
+        for i, s in enumerate(self._planted_sides):
+            site = character.feet[s].site
+            r, w = slice(6 * i, 6 * i + 3), slice(6 * i + 3, 6 * i + 6)
+            self._foot_views.append(
+                (s, site, int(m.site_bodyid[site]), self._Jc[r], self._Jc[w], self._Jdc[r],
+                 self._Jdc[w], d.site_xpos[site], d.site_xmat[site], self._err[r], self._err[w])
+            )  # fmt: skip
         self.anchors: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # sole position, quat
         self.mode = "pd"
         self._valid_streak = 0
         self.mass = character.total_mass
+        self._zero_force = np.zeros(m.nv)
+        # The compiled PD frame serves this class's own contact rows, bounds and PD motion.
+        base = FeetPlantedController
+        self._use_kernel = (
+            kernels.AVAILABLE
+            and self.config.compiled
+            and type(self).contact_rows is base.contact_rows
+            and type(self).acc_bounds is base.acc_bounds
+            and type(self).pd_motion is base.pd_motion
+        )
+        self._dof_parent = np.asarray(m.dof_parentid, dtype=np.int64)
+        self._weights_cache: dict[str, tuple] = {}
+        self._qp_bufs: tuple | None = None
+        cfg = self.config
+        self._task = np.zeros(12)
+        self._task[1:7] = (cfg.com_weight, cfg.capture_gain, cfg.capture_task_margin_m,
+                           character.total_mass, self.dt, cfg.max_joint_acc)  # fmt: skip
+        self._sites = np.array([character.feet[s].site for s in self._planted_sides], np.int64)
+        self._site_xpos, self._site_xmat = self.dyn.data.site_xpos, self.dyn.data.site_xmat
+        self._anchor_arrays: tuple = ([], None, None)
+        self._work = np.zeros(m.nv * (m.nv + k + 1) + 2 * k * k + k)
         self.upper_dofs = np.array(character.dofs(*UPPER_BODY))
         self.hip_dofs = np.array(character.dofs("hip"))
         self.knee_dofs = np.array(character.dofs("knee"))
@@ -227,6 +262,15 @@ class FeetPlantedController:
                 self.anchors[s] = (d.site_xpos[site].copy(), quat)
         Jc = np.vstack([self.dyn.site_jacobian(self.character.feet[s].site) for s in self.anchors])
         self.tau_hold = holding_torque(self.character, self.qpos_ref, Jc)
+        self._rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
+        self._pd_const = np.vstack([self._kp, self._kv, self._rhs_const])
+        # Rank cut of the Schur complement J M_e^-1 J^T: relative to its size at the planted pose.
+        Mi_Jt = np.linalg.solve(self.dyn.M, Jc.T)
+        self._chol_mindiag = 1e-9 * float(np.trace(Jc @ Mi_Jt)) / max(len(Jc), 1)
+        cfg = self.config
+        self._kernel_scalars = np.array(
+            [cfg.contact_kp, cfg.contact_kd, self.dt, self.mass, self._chol_mindiag, GRAVITY]
+        )
         # Planted feet do not move (to within the drift feedback), so neither does the polygon.
         self.polygon = support_polygon(
             self.character, d, self.planted, self.config.support_front_fraction
@@ -235,35 +279,59 @@ class FeetPlantedController:
     # -- pieces of one step -------------------------------------------------------------------
 
     def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(J_c, b_c)``: planted soles' 6-D Jacobians and the accelerations they must have."""
-        d = self.dyn.data
-        m = self.dyn.model
-        cfg = self.config
-        J, Jd, err = self._Jc, self._Jdc, self._err
+        """``(J_c, b_c)``: planted soles' 6-D Jacobians and the accelerations they must have.
+
+        The arrays are the controller's buffers, valid until the next call."""
+        self._contact_kinematics()
+        cfg, bc, k = self.config, self._bc, self._k
+        vel = self._Jboth @ self.dyn.qvel  # [J v, Jdot v]
+        np.multiply(self._err, -cfg.contact_kp, out=bc)
+        bc -= vel[k:]
+        vel[:k] *= cfg.contact_kd
+        bc -= vel[:k]
+        return self._Jc, bc
+
+    def _contact_kinematics(self) -> None:
+        """Planted soles' Jacobians, their derivatives and pose errors into the buffers."""
+        d, m = self.dyn.data, self.dyn.model
         quat, rot_err = self._quat, self._rot_err
-        for i, s in enumerate(self._planted_sides):
-            site = self.character.feet[s].site
-            r = slice(6 * i, 6 * i + 3)
-            w = slice(6 * i + 3, 6 * i + 6)
-            mujoco.mj_jacSite(m, d, J[r], J[w], site)
-            mujoco.mj_jacDot(m, d, Jd[r], Jd[w], d.site_xpos[site], int(m.site_bodyid[site]))
+        for s, site, body, Jp, Jr, Jdp, Jdr, xpos, xmat, e_pos, e_rot in self._foot_views:
+            mujoco.mj_jacSite(m, d, Jp, Jr, site)
+            mujoco.mj_jacDot(m, d, Jdp, Jdr, xpos, body)
             pos0, quat0 = self.anchors[s]
-            mujoco.mju_mat2Quat(quat, d.site_xmat[site])
+            np.subtract(xpos, pos0, out=e_pos)
+            mujoco.mju_mat2Quat(quat, xmat)
             mujoco.mju_subQuat(rot_err, quat, quat0)  # body-frame rotation vector quat0 -> quat
-            err[r] = d.site_xpos[site] - pos0
-            err[w] = d.site_xmat[site].reshape(3, 3) @ rot_err
-        vel = J @ d.qvel
-        return J.copy(), -(Jd @ d.qvel) - cfg.contact_kp * err - cfg.contact_kd * vel
+            mujoco.mju_mulMatVec3(e_rot, xmat, rot_err)  # to world
 
     def acc_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hinge acceleration bounds (rad/s^2): eq. 14's ``|qacc| <= max_joint_acc``, tightened
         so the next step stays inside the joint range (semi-implicit Euler:
         ``q' = q + dt v + dt^2 qacc``)."""
         dt, amax = self.dt, self.config.max_joint_acc
-        free = q[self._hinge_qadr] + v[self.hinges] * dt
+        free = q[self._hinge_qadr] + dt * v[6:]
         upper = np.minimum(amax, (self.q_hi - free) / dt**2)
         lower = np.minimum(np.maximum(-amax, (self.q_lo - free) / dt**2), upper)
         return lower, upper
+
+    def _within_bounds(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> bool:
+        """Whether ``a`` satisfies :meth:`acc_bounds` (to 1e-6 rad/s^2), tested in position
+        units: ``|dt^2 a_j| <= dt^2 max_joint_acc`` and the next step's hinge angle
+        ``q + dt v + dt^2 a`` inside its range. Needs :meth:`pd_motion` at ``q`` first."""
+        if type(self).acc_bounds is not FeetPlantedController.acc_bounds:
+            lower, upper = self.acc_bounds(q, v)
+            ah = a[6:]
+            return bool((ah >= lower - 1e-6).all() and (ah <= upper + 1e-6).all())
+        n, dt2, buf = len(self._q_h), self.dt**2, self._bound_buf
+        nxt, acc = buf[:n], buf[n:]
+        np.multiply(a[6:], dt2, out=acc)
+        np.multiply(v[6:], self.dt, out=nxt)
+        nxt += self._q_h
+        nxt += acc
+        buf -= self._bound_centre
+        np.abs(buf, out=buf)
+        buf -= self._bound_radius
+        return max(buf.tolist()) <= 1e-6 * dt2
 
     def physics_rows(
         self, wmap: GroundWrenchMap, poly: SupportPolygon, margin: float
@@ -293,9 +361,123 @@ class FeetPlantedController:
         c = np.zeros(len(P))
         c[-1] = -cfg.min_normal_fraction * self.mass * GRAVITY
         self._rows_cache = (key, (P, c), poly)  # keeps poly alive so its id stays unique
+        self._edges = np.column_stack([poly.normals, poly.offsets])
         return P, c
 
     # -- the step -----------------------------------------------------------------------------
+
+    def pd_motion(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        qfrc_push: np.ndarray | None,
+        J: np.ndarray,
+        b: np.ndarray,
+    ) -> np.ndarray:
+        """The motion PD control alone makes, with the contact ``J a = b`` (Gauss's principle):
+        ``argmin (a - a_free)^T M_e (a - a_free)  s.t.  J a = b``, ``M_e`` the mass matrix with
+        the stable-PD inertia, ``a_free = M_e^-1 (tau_hold + tau_pd + qfrc_push - c)``.
+
+        Through the Schur complement: ``a = a_free + M_e^-1 J^T lam`` with
+        ``(J M_e^-1 J^T) lam = b - J a_free``, from MuJoCo's sparse factor; ``lam`` (the contact
+        wrenches in the rows' coordinates) is kept in ``self.contact_lambda``. If the rows are
+        rank deficient (straight knees), the null-space form with an SVD rank cut takes over
+        (``contact_lambda`` is then None). Needs :meth:`Dynamics.update` at ``(q, v)``.
+        """
+        dyn, Y, X, tmp, k = self.dyn, self._Y, self._X, self._tmp_h, self._k
+        rhs = Y[0]
+        np.take(q, self._hinge_qadr, out=self._q_h)
+        np.multiply(self._kp, self._q_h, out=tmp)
+        np.subtract(self._rhs_const, tmp, out=rhs[6:])  # tau_hold + Kp q_ref - Kp q
+        np.multiply(self._kv, v[6:], out=tmp)
+        rhs[6:] -= tmp
+        rhs[:6] = 0.0
+        rhs -= dyn.bias
+        if qfrc_push is not None:
+            rhs += qfrc_push
+        if J is not self._Jc:
+            Y[1 : 1 + k] = J
+        dyn.solve_mass(X, Y[: 1 + k])
+        a_free, MiJt = X[0], X[1:]
+        S, lam, a = self._S, np.empty(k), np.empty(len(v))
+        mujoco.mju_mulMatMatT(S, J, MiJt)
+        mujoco.mju_mulMatVec(lam, J, a_free)
+        np.subtract(b, lam, out=lam)
+        if mujoco.mju_cholFactor(S, self._chol_mindiag) == k:
+            mujoco.mju_cholSolve(lam, S, lam)
+            self.contact_lambda = lam
+            mujoco.mju_mulMatTVec(a, MiJt, lam)
+            a += a_free
+            return a
+        self.contact_lambda = None
+        a_p, N = null_space(J, b)
+        NtM = N.T @ dyn.M
+        return a_p + N @ np.linalg.solve(NtM @ N, N.T @ rhs - NtM @ a_p)
+
+    def _pd_frame(self, q: np.ndarray, v: np.ndarray, qfrc_push: np.ndarray | None) -> tuple:
+        """Contact rows, PD motion, its ground rows and the frame's checks:
+        ``(J_c, b_c, a_pd, y_pd, physics_ok, bounds_ok, capture_margin)``."""
+        if self._use_kernel:
+            out = self._pd_frame_compiled(q, v, qfrc_push)
+            if out is not None:
+                return out
+        return self._pd_frame_numpy(q, v, qfrc_push)
+
+    def _pd_frame_compiled(self, q, v, qfrc_push) -> tuple | None:
+        dyn, cfg, m, d = self.dyn, self.config, self.dyn.model, self.dyn.data
+        for _s, site, body, Jp, Jr, Jdp, Jdr, xpos, *_ in self._foot_views:
+            mujoco.mj_jacSite(m, d, Jp, Jr, site)
+            mujoco.mj_jacDot(m, d, Jdp, Jdr, xpos, body)
+        if self._anchor_arrays[0] != [id(a) for a in self.anchors.values()]:
+            self._set_anchor_arrays()
+        P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
+        nv = dyn.nv
+        out = np.empty(nv + 13)
+        status = kernels.pd_frame(
+            dyn.M, self._dof_parent, dyn.bias, q, v, self._hinge_qadr, self._pd_const,
+            self._zero_force if qfrc_push is None else qfrc_push, self._Y, self._site_xpos,
+            self._site_xmat, self._sites, self._anchor_arrays[1], self._anchor_arrays[2],
+            self._kernel_scalars, P, c, dyn._root_pos, dyn._root_mat, self._bound_centre,
+            self._bound_radius, self._edges, dyn._com, out, self._err, self._bc, self._work,
+        )  # fmt: skip
+        if status == kernels.RANK_DEFICIENT:
+            return None
+        cap = out[nv + 5 :]
+        omega = math.sqrt(GRAVITY / max(float(dyn._com[2]), 1e-3))
+        self._capture = (cap[0:2], cap[2:4], omega)
+        self._pd_zmp = (np.array([cap[5], cap[6], 0.0]), float(cap[7]))
+        return (self._Jc, self._bc, out[:nv], out[nv : nv + 5], bool(status & kernels.PHYSICS_OK),
+                bool(status & kernels.BOUNDS_OK), float(cap[4]))  # fmt: skip
+
+    def _set_anchor_arrays(self) -> None:
+        pos = np.array([self.anchors[s][0] for s in self._planted_sides], float)
+        mats = np.zeros((len(pos), 9))
+        for i, s in enumerate(self._planted_sides):
+            mujoco.mju_quat2Mat(mats[i], self.anchors[s][1])
+        self._anchor_arrays = ([id(a) for a in self.anchors.values()], pos, mats)
+
+    def _pd_frame_numpy(self, q, v, qfrc_push) -> tuple:
+        dyn, cfg = self.dyn, self.config
+        self._pd_zmp = None
+        Jc, bc = self.contact_rows()
+        a_pd = self.pd_motion(q, v, qfrc_push, Jc, bc)
+        # The 5 ground-wrench numbers of the PD motion; the full rows G (len x nv) are only
+        # formed when a QP is needed. The root's generalised force the ground supplies,
+        # M[:6] a + c[:6] - f_push[:6], is the root part of J_c^T lam.
+        lam = self.contact_lambda
+        if lam is not None and Jc is self._Jc:
+            w_root = lam @ self._Jc_root
+        else:
+            w_root = dyn.M[:6] @ a_pd + dyn.bias[:6]
+            if qfrc_push is not None:
+                w_root -= qfrc_push[:6]
+        y_pd = dyn.root_force_to_wrench_rows(w_root)
+        P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
+        viol = P @ y_pd
+        viol -= c
+        physics_ok = max(viol.tolist()) <= 1e-9
+        bounds_ok = self._within_bounds(q, v, a_pd)
+        return Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, self._capture_margin(self.polygon)
 
     def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
         """Accelerations for state ``(q, v)`` at time ``t`` (s)."""
@@ -304,26 +486,9 @@ class FeetPlantedController:
         dyn.update(q, v)
         f_push = push.force_at(t)
         p_push = dyn.push_point_world(push)
-        qfrc_push = dyn.push_generalized_force(push, f_push)
-        Jc, bc = self.contact_rows()
-        # Stable PD: the torque uses the next step's position and velocity, so stiff gains on
-        # light segments stay stable at dt = 0.01 s (damping and stiffness enter the inertia).
-        tau = self.tau_hold + pd_torque(self.gains, q, v, self.qpos_ref, self._hinge_qadr, self.dt)
-        rhs = tau + qfrc_push - dyn.bias
-        a_pd = _constrained_dynamics(dyn, self._pd_inertia, rhs, Jc, bc)
-
-        wmap = dyn.ground_wrench_map(qfrc_push)
+        qfrc_push = dyn.push_generalized_force(push, f_push) if push.acts_at(t) else None
         poly = self.polygon
-        # Check PD motion through its 5 ground-wrench numbers; the full rows G (len x nv) are
-        # only formed when a QP is needed.
-        P, c = self._row_projection(poly, cfg.zmp_margin_m)
-        y_pd = wmap.A @ a_pd + wmap.b
-        physics_ok = bool((P @ y_pd - c).max() <= 1e-9)
-        lower, upper = self.acc_bounds(q, v)
-        ah = a_pd[self.hinges]
-        bounds_ok = bool(min((ah - lower).min(), (upper - ah).min()) >= -1e-6)
-
-        cp_margin = self._capture_margin(poly)
+        Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, cp_margin = self._pd_frame(q, v, qfrc_push)
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -336,7 +501,7 @@ class FeetPlantedController:
 
         iterations = 0
         if self.mode == "pd" and physics_ok and bounds_ok:
-            qacc, phase = a_pd, "pd"
+            qacc, phase, y = a_pd, "pd", y_pd
         else:
             if self.mode == "qp":
                 phase = "qp"
@@ -344,19 +509,30 @@ class FeetPlantedController:
                 phase = "pd"  # only the joint bounds bind
             else:
                 phase = "delay"
-            # The capture-point task only acts while the capture point is near or beyond the
-            # support's edge; once it is inside, posture (a_pd) takes over again, so the arms
-            # and trunk are not driven further than the push needs.
-            task = self._com_task(wmap, f_push, poly) if phase == "qp" else None
-            G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
-            qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
-        grf, zmp = wmap.evaluate(qacc)
+            qfrc = self._zero_force if qfrc_push is None else qfrc_push
+            if self._pd_zmp is not None:  # the PD frame ran compiled: so does the QP's assembly
+                qacc, iterations, y = self._solve_compiled(phase, a_pd, q, v, f_push, qfrc)
+            else:
+                wmap = dyn.ground_wrench_map(qfrc)
+                # The capture-point task only acts while the capture point is near or beyond
+                # the support's edge; once it is inside, posture (a_pd) takes over again, so
+                # the arms and trunk are not driven further than the push needs.
+                task = self._com_task(wmap, f_push, poly) if phase == "qp" else None
+                G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
+                lower, upper = self.acc_bounds(q, v)
+                qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
+                y = wmap.A @ qacc + wmap.b
+        if phase == "pd" and qacc is a_pd and self._pd_zmp is not None:
+            grf, (zmp, zmp_margin) = y[:3].copy(), self._pd_zmp
+        else:
+            grf, zmp = wrench_force_zmp(y)
+            zmp_margin = poly.signed_distance(zmp)
         return ControlOutput(
             qacc=qacc,
             phase=phase,
             grf=grf,
             zmp=zmp,
-            zmp_margin=poly.signed_distance(zmp[:2]),
+            zmp_margin=zmp_margin,
             capture_margin=cp_margin,
             push_force=f_push,
             push_point=p_push,
@@ -364,11 +540,14 @@ class FeetPlantedController:
         )
 
     def _capture_margin(self, poly: SupportPolygon) -> float:
-        com = self.dyn.com_world
-        vcom = self.dyn.com_velocity()
-        omega = np.sqrt(GRAVITY / max(com[2], 1e-3))
-        self._capture = (com[:2] + vcom[:2] / omega, vcom[:2], omega)
-        return poly.signed_distance(self._capture[0])
+        dyn = self.dyn
+        cx, cy, cz = dyn._com.tolist()
+        vx, vy = (dyn.M[:2] @ dyn.qvel).tolist()  # linear momentum
+        omega = math.sqrt(GRAVITY / max(cz, 1e-3))
+        vx, vy = vx / self.mass, vy / self.mass
+        xi = (cx + vx / omega, cy + vy / omega)
+        self._capture = (np.array(xi), np.array([vx, vy]), omega)
+        return poly.signed_distance(xi)
 
     def _com_task(
         self, wmap: GroundWrenchMap, f_push: np.ndarray, poly: SupportPolygon
@@ -394,6 +573,70 @@ class FeetPlantedController:
         c = (wmap.b[0:2] + f_push[0:2]) / self.mass - target
         return C, c
 
+    def _phase_weights(self, phase: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(weights, follow dofs, follow mask)`` of the QP in ``phase``: during the reaction
+        delay (and always for the ankle strategy) the upper body (and for the ankle strategy
+        the hips) follow PD exactly, hips and knees are penalised, ankles and root are free."""
+        cached = self._weights_cache.get(phase)
+        if cached is not None:
+            return cached
+        cfg = self.config
+        w = self.weights.copy()
+        follow = np.array([], dtype=int)
+        if phase == "delay" or cfg.strategy == "ankle":
+            follow = self.upper_dofs
+            if cfg.strategy == "ankle":
+                follow = np.concatenate([follow, self.hip_dofs])
+            else:
+                w[self.hip_dofs] = 100.0
+            w[self.knee_dofs] = 100.0
+            w[self.ankle_dofs] = 1e-3
+            w[:6] = 1e-3
+        mask = np.zeros(len(w), dtype=np.int64)
+        mask[follow] = 1
+        self._weights_cache[phase] = (w, follow, mask)
+        return w, follow, mask
+
+    def _solve_compiled(
+        self,
+        phase: str,
+        a_pd: np.ndarray,
+        q: np.ndarray,
+        v: np.ndarray,
+        f_push: np.ndarray,
+        qfrc_push: np.ndarray,
+    ) -> tuple[np.ndarray, int, np.ndarray]:
+        """:meth:`_solve` with the arrays assembled by :func:`.kernels.qp_arrays`; also returns
+        the ground rows ``y`` of the solution."""
+        cfg, dyn, nv = self.config, self.dyn, self.dyn.nv
+        P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
+        k, R = self._k, len(P)
+        bufs = self._qp_bufs
+        if bufs is None or bufs[2].shape[0] != k + R:
+            bufs = self._qp_bufs = (
+                np.zeros((nv, nv)), np.zeros(nv), np.zeros((k + R, nv)), np.zeros(nv + k + R),
+                np.zeros(nv + k + R), np.zeros(nv + k + R, dtype=np.int32), np.zeros((5, nv)),
+                np.zeros(5),
+            )  # fmt: skip
+        H, f, A, lower, upper, sense, Aw, bw = bufs
+        w, follow, mask = self._phase_weights(phase)
+        xi, vcom, omega = self._capture
+        task = self._task
+        task[0] = 1.0 if phase == "qp" else 0.0
+        task[7:9], task[9:11], task[11] = xi, vcom, omega
+        kernels.qp_arrays(
+            dyn.M, dyn.bias, qfrc_push, f_push, dyn._root_pos, dyn._root_mat, P, c, self._Jc,
+            self._bc, w, mask, a_pd, q, v, self._hinge_qadr, self.q_lo, self.q_hi, task,
+            self._edges, H, f, A, lower, upper, sense, Aw, bw,
+        )  # fmt: skip
+        # The fallback reads the hinge bounds of the free (not pinned) dofs only.
+        G, g, lo, up = A[k:], upper[nv + k :], lower[6:nv], upper[6:nv]
+        problem = QPProblem(H, f, A, lower, upper, sense)
+        qacc, it = self._solve_assembled(
+            phase, problem, a_pd, self._Jc, self._bc, G, g, lo, up, follow
+        )
+        return qacc, it, Aw @ qacc + bw
+
     def _solve(
         self,
         phase: str,
@@ -408,17 +651,7 @@ class FeetPlantedController:
     ) -> tuple[np.ndarray, int]:
         cfg = self.config
         nv = len(a_pd)
-        w = self.weights.copy()
-        follow = np.array([], dtype=int)
-        if phase == "delay" or cfg.strategy == "ankle":
-            follow = self.upper_dofs
-            if cfg.strategy == "ankle":
-                follow = np.concatenate([follow, self.hip_dofs])
-            else:
-                w[self.hip_dofs] = 100.0
-            w[self.knee_dofs] = 100.0
-            w[self.ankle_dofs] = 1e-3
-            w[:6] = 1e-3
+        w, follow, _ = self._phase_weights(phase)
         # Variable bounds: hinge ranges/eq. 14; dofs that follow PD are pinned to it.
         lo = np.full(nv, -1e30)
         up = np.full(nv, 1e30)
@@ -436,7 +669,16 @@ class FeetPlantedController:
         sense = np.zeros(len(bu), dtype=np.int32)
         sense[follow] = 5
         sense[nv : nv + len(bc)] = 5
-        sol = solve_qp(QPProblem(H, f, A, bl, bu, sense), cfg.qp_solver)
+        return self._solve_assembled(
+            phase, QPProblem(H, f, A, bl, bu, sense), a_pd, Jc, bc, G, g, lower, upper, follow
+        )
+
+    def _solve_assembled(
+        self, phase: str, problem: QPProblem, a_pd, Jc, bc, G, g, lower, upper, follow
+    ) -> tuple[np.ndarray, int]:
+        """Solve the assembled QP; if DAQP fails, the same problem in the contact null space."""
+        cfg, nv, H, f = self.config, len(a_pd), problem.H, problem.f
+        sol = solve_qp(problem, cfg.qp_solver)
         if sol.found:
             return sol.x, sol.iterations
         # Rank-deficient contact rows (straight knees) can defeat the equality handling:

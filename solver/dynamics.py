@@ -21,6 +21,7 @@ Both sides are linear in ``qacc``, so "ZMP inside a convex polygon" is a set of 
 inequalities (paper eq. 15): for each edge with outward normal n and offset h, n·(p F_z) <= h F_z.
 """
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -45,21 +46,37 @@ class GroundWrenchMap:
 
     def evaluate(self, qacc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(force (3,) N, zmp (3,) m with z = 0) for ``qacc``."""
-        y = self.A @ qacc + self.b
-        fz = y[2]
-        zmp = np.array([y[3] / fz, y[4] / fz, 0.0]) if abs(fz) > 1e-9 else np.full(3, np.nan)
-        return y[:3].copy(), zmp
+        return wrench_force_zmp(self.A @ qacc + self.b)
+
+
+def wrench_force_zmp(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(force (3,) N, zmp (3,) m with z = 0) from the rows ``[F_x, F_y, F_z, P_x, P_y]``;
+    the ZMP is NaN when there is no normal force."""
+    fz = float(y[2])
+    zmp = np.array([y[3] / fz, y[4] / fz, 0.0]) if abs(fz) > 1e-9 else np.full(3, np.nan)
+    return y[:3].copy(), zmp
 
 
 class Dynamics:
     """MuJoCo queries at one state of a :class:`~.character.Character`.
 
     Call :meth:`update` with a state, then read the attributes (all world frame, SI units).
+
+    ``armature`` (nv,), optional, adds to the diagonal of the mass matrix (MuJoCo's
+    ``dof_armature``, on a private copy of the model): the stable-PD controller uses it for the
+    acceleration-dependent part of its torques, so the factorisation MuJoCo makes anyway solves
+    its dynamics. It changes only the hinge diagonal: the root rows ``M[:6]`` (ground reaction,
+    momentum) and the bias forces stay the body's own.
     """
 
-    def __init__(self, character: Character):
+    def __init__(self, character: Character, armature: np.ndarray | None = None):
         self.character = character
         self.model = character.model
+        if armature is not None:
+            self.model = copy.copy(character.model)
+            self.model.dof_armature[:] = character.model.dof_armature + np.asarray(armature)
+            if np.any(self.model.dof_armature[:6] != character.model.dof_armature[:6]):
+                raise ValueError("armature must be zero on the free root's six dofs")
         self.data = mujoco.MjData(self.model)
         nv = self.model.nv
         self.nv = nv
@@ -69,49 +86,40 @@ class Dynamics:
         self._jcom = np.zeros((3, nv))
         self.total_mass = float(self.model.body_subtreemass[1])
         self._body_ids: dict[str, int] = {}
-        # Diagonal entries of MuJoCo's sparse (CSR, lower-triangular rows) mass matrix.
-        self._M_diag = self.model.M_rowadr + self.model.M_rownnz - 1
+        self._push_views: dict[tuple, tuple] = {}
         self._wrench_rows = np.zeros((5, 6))
         self._wrench_rows[:3, :3] = np.eye(3)
+        # Views into data (valid for its lifetime): attribute access makes a new array each time.
+        self._root_pos = self.data.xpos[1]
+        self._root_mat = self.data.xmat[1]
+        self._qpos, self.qvel = self.data.qpos, self.data.qvel
+        #: c(q, qvel): gravity + Coriolis/centrifugal generalised forces (``M qacc + c = tau``).
+        self.bias = self.data.qfrc_bias
+        self._com = self.data.subtree_com[0]
 
     def update(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Set the state and compute positions, mass matrix, bias forces and velocities."""
+        """Set the state and compute positions, mass matrix (and its factor), bias forces and
+        velocities."""
         d = self.data
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
+        self._qpos[:] = qpos
+        self.qvel[:] = qvel
         mujoco.mj_fwdPosition(self.model, d)
         mujoco.mj_fwdVelocity(self.model, d)
         mujoco.mj_fullM(self.model, d, self.M)
 
-    def solve_inertia(self, diagonal: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        """``X`` with ``(M + diag(diagonal)) X^T = Y^T`` for the rows of ``Y`` (k, nv).
-
-        Uses MuJoCo's sparse LDL factorisation of the tree-structured mass matrix, with the
-        diagonal added in place and removed again afterwards (``data.qLD`` keeps the factor of
-        the shifted matrix until the next :meth:`update`; nothing here reads it).
-        """
-        m, d = self.model, self.data
-        saved = d.M[self._M_diag]
-        d.M[self._M_diag] = saved + diagonal
-        mujoco.mj_factorM(m, d)
-        X = np.empty_like(Y)
-        mujoco.mj_solveM(m, d, X, Y)
-        d.M[self._M_diag] = saved
-        return X
-
-    @property
-    def bias(self) -> np.ndarray:
-        """c(q, qvel): gravity + Coriolis/centrifugal generalised forces (``M qacc + c = tau``)."""
-        return self.data.qfrc_bias
+    def solve_mass(self, X: np.ndarray, Y: np.ndarray) -> None:
+        """``X`` with ``M X^T = Y^T`` for the rows of ``Y`` (k, nv), armature included, from the
+        sparse factor MuJoCo made in :meth:`update`. ``X`` and ``Y`` are C-contiguous."""
+        mujoco.mj_solveM(self.model, self.data, X, Y)
 
     @property
     def com_world(self) -> np.ndarray:
-        return self.data.subtree_com[0].copy()
+        return self._com.copy()
 
     def com_velocity(self) -> np.ndarray:
         """Whole-body CoM velocity (m/s, world): the root's translational rows of ``M qvel``
         are the total linear momentum (the free joint's linear velocity is in world axes)."""
-        return self.M[:3] @ self.data.qvel / self.total_mass
+        return self.M[:3] @ self.qvel / self.total_mass
 
     def com_jacobian(self) -> np.ndarray:
         """d com_world / d qvel (3, nv)."""
@@ -138,9 +146,18 @@ class Dynamics:
         return bid
 
     def push_point_world(self, push: Push) -> np.ndarray:
-        bid = self._body(push.body)
-        d = self.data
-        return d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ np.asarray(push.point_body)
+        """World position (m) of the push's point on its body."""
+        key = (push.body, push.point_body)
+        views = self._push_views.get(key)
+        if views is None:
+            bid = self._body(push.body)
+            views = (self.data.xpos[bid], self.data.xmat[bid], np.asarray(push.point_body, float))
+            self._push_views[key] = views
+        xpos, xmat, point = views
+        p = np.empty(3)
+        mujoco.mju_mulMatVec3(p, xmat, point)
+        p += xpos
+        return p
 
     def push_generalized_force(self, push: Push, force_world: np.ndarray) -> np.ndarray:
         """J_push^T f: the generalised force of ``force_world`` (N) at the push point."""
@@ -150,18 +167,33 @@ class Dynamics:
         mujoco.mj_jac(self.model, self.data, self._jacp, None, self.push_point_world(push), bid)
         return self._jacp.T @ force_world
 
-    def ground_wrench_map(self, qfrc_push: np.ndarray) -> GroundWrenchMap:
-        """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
-        d = self.data
-        R = d.xmat[1].reshape(3, 3)
-        o = d.xpos[1]
-        # Rows mapping the root's generalised force (world force; torque about the root origin in
-        # the root frame) to [F, p_x F_z, p_y F_z].
+    def wrench_rows(self) -> np.ndarray:
+        """(5, 6) rows mapping the root's generalised force (world force; torque about the root
+        origin in the root frame) to ``[F_x, F_y, F_z, p_x F_z, p_y F_z]`` (a buffer, refilled
+        by each call)."""
+        R = self._root_mat  # row-major 3x3, flat
+        o = self._root_pos
         L = self._wrench_rows
         L[3, :3] = (-o[2], 0.0, o[0])
-        L[3, 3:] = -R[1]
+        L[3, 3:] = -R[3:6]
         L[4, :3] = (0.0, -o[2], o[1])
-        L[4, 3:] = R[0]
+        L[4, 3:] = R[0:3]
+        return L
+
+    def root_force_to_wrench_rows(self, w_root: np.ndarray) -> np.ndarray:
+        """``[F_x, F_y, F_z, p_x F_z, p_y F_z]`` (5,) for the root generalised force ``w_root``
+        (6,) the ground supplies: :meth:`wrench_rows` applied, in scalar arithmetic (cheaper than
+        filling the rows for one vector)."""
+        fx, fy, fz, tx, ty, tz = w_root.tolist()
+        r = self._root_mat.tolist()
+        ox, oy, oz = self._root_pos.tolist()
+        wx = r[0] * tx + r[1] * ty + r[2] * tz  # torque about the root origin, world frame
+        wy = r[3] * tx + r[4] * ty + r[5] * tz
+        return np.array([fx, fy, fz, ox * fz - wy - oz * fx, oy * fz + wx - oz * fy])
+
+    def ground_wrench_map(self, qfrc_push: np.ndarray) -> GroundWrenchMap:
+        """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
+        L = self.wrench_rows()
         return GroundWrenchMap(L @ self.M[:6], L @ (self.bias[:6] - qfrc_push[:6]))
 
 

@@ -115,28 +115,6 @@ def hinge_qpos_index(character: Character) -> np.ndarray:
     return idx
 
 
-def pd_torque(
-    gains: PDGains,
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    qpos_ref: np.ndarray,
-    qidx: np.ndarray,
-    dt: float = 0.0,
-) -> np.ndarray:
-    """Generalised PD torques (nv,) at ``qacc = 0``, zero on the root.
-
-    ``qidx`` is :func:`hinge_qpos_index` (or just the hinge dofs' qpos addresses, with
-    ``qidx[k]`` belonging to dof ``6 + k``). With ``dt > 0`` this is the acceleration-free part of
-    stable PD (Tan, Liu & Turk 2011): ``tau = Kp (q_ref - q - dt qvel) - Kd qvel
-    - (dt Kd + dt^2 Kp) qacc``; the caller adds the last term to the inertia.
-    """
-    qa = qidx[6:] if len(qidx) == len(qvel) else qidx
-    vh = qvel[6:]
-    tau = np.zeros_like(qvel)
-    tau[6:] = gains.kp[6:] * (qpos_ref[qa] - qpos[qa] - dt * vh) - gains.kd[6:] * vh
-    return tau
-
-
 def place_on_ground(character: Character, qpos: np.ndarray) -> np.ndarray:
     """``qpos`` with the root moved vertically so the lowest sole corner touches z = 0."""
     m = character.model

@@ -81,11 +81,13 @@ class Push:
         f = magnitude_n * heading_to_unit(direction)
         return cls(body, tuple(f), start_s, duration_s, point_body)
 
+    def acts_at(self, t: float) -> bool:
+        """Whether the push acts at time ``t`` (s): ``start_s <= t < start_s + duration_s``."""
+        return self.start_s <= t < self.start_s + self.duration_s - 1e-9
+
     def force_at(self, t: float) -> np.ndarray:
         """Force (N, world) acting at time ``t`` (s)."""
-        if self.start_s <= t < self.start_s + self.duration_s - 1e-9:
-            return np.asarray(self.force_world)
-        return np.zeros(3)
+        return np.array(self.force_world) if self.acts_at(t) else np.zeros(3)
 
     @property
     def end_s(self) -> float:

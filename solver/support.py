@@ -22,6 +22,12 @@ class SupportPolygon:
     normals: np.ndarray
     offsets: np.ndarray
 
+    def __post_init__(self) -> None:
+        # Edges as Python floats: a handful of scalar operations beats numpy's per-call cost
+        # for the per-frame distance queries.
+        edges = tuple(zip(*self.normals.T.tolist(), self.offsets.tolist(), strict=True))
+        object.__setattr__(self, "_edges", edges)
+
     @classmethod
     def from_points(cls, points_xy: np.ndarray) -> "SupportPolygon":
         hull = ConvexHull(points_xy)
@@ -34,7 +40,8 @@ class SupportPolygon:
         Outside, this is the largest edge violation, a lower bound on the true (Euclidean) distance
         that equals it wherever the nearest boundary point is on an edge rather than a corner.
         """
-        return float(np.min(self.offsets - self.normals @ np.asarray(p_xy)[:2]))
+        x, y = float(p_xy[0]), float(p_xy[1])
+        return min(h - nx * x - ny * y for nx, ny, h in self._edges)
 
     def outside_distance(self, p_xy: np.ndarray) -> float:
         """Euclidean distance (m) from ``p_xy`` to the polygon; 0 inside."""

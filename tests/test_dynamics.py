@@ -139,12 +139,22 @@ def test_com_velocity_matches_mujoco(character, state):
     np.testing.assert_allclose(dyn.com_velocity(), dyn.data.subtree_linvel[0], atol=1e-12)
 
 
-def test_solve_inertia_matches_dense_solve(character, state):
+def test_armature_solve_matches_dense_solve(character, state):
+    """The controller's inertia shift (armature) enters only the hinge diagonal, on a private
+    copy of the model, and MuJoCo's factor then solves the shifted system."""
     q, v = state
-    dyn = Dynamics(character)
-    dyn.update(q, v)
+    plain = Dynamics(character)
+    plain.update(q, v)
     rng = np.random.default_rng(4)
-    diag = rng.uniform(0.1, 2.0, character.nv)
+    diag = np.concatenate([np.zeros(6), rng.uniform(0.1, 2.0, character.nv - 6)])
+    dyn = Dynamics(character, armature=diag)
+    dyn.update(q, v)
+    assert not np.any(character.model.dof_armature), "the character's own model is unchanged"
+    np.testing.assert_allclose(dyn.M, plain.M + np.diag(diag), atol=1e-12)
+    np.testing.assert_allclose(dyn.bias, plain.bias, atol=1e-12)
     Y = rng.normal(size=(5, character.nv))
-    X = dyn.solve_inertia(diag, Y)
-    np.testing.assert_allclose(X, np.linalg.solve(dyn.M + np.diag(diag), Y.T).T, atol=1e-10)
+    X = np.empty_like(Y)
+    dyn.solve_mass(X, Y)
+    np.testing.assert_allclose(X, np.linalg.solve(plain.M + np.diag(diag), Y.T).T, atol=1e-10)
+    with pytest.raises(ValueError, match="root"):
+        Dynamics(character, armature=np.ones(character.nv))

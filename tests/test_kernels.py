@@ -1,0 +1,75 @@
+"""The compiled PD frame and QP assembly (:mod:`solver.kernels`) against the numpy path."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from solver import kernels
+from solver.balance import BalanceConfig
+from solver.dynamics import Dynamics
+from solver.posture import standing_pose
+from solver.push import Push
+from solver.simulate import SimulationConfig, simulate
+
+
+def test_numba_is_installed():
+    """numba is a pinned dependency: without it the controller silently runs the slow path."""
+    assert kernels.AVAILABLE
+
+
+def test_tree_factorisation_solves_the_mass_matrix(character):
+    rng = np.random.default_rng(0)
+    q = standing_pose(character)
+    q[7:] += rng.uniform(-0.3, 0.3, character.model.nq - 7)
+    dyn = Dynamics(character)
+    dyn.update(q, np.zeros(character.nv))
+    nv = character.nv
+    LD = np.zeros((nv, nv))
+    parent = np.asarray(character.model.dof_parentid, dtype=np.int64)
+    kernels._tree_ldl(dyn.M, parent, LD)
+    Y = rng.normal(size=(4, nv))
+    X = Y.copy()
+    kernels._tree_solve_rows(LD, parent, X)
+    np.testing.assert_allclose(X, np.linalg.solve(dyn.M, Y.T).T, rtol=1e-9, atol=1e-10)
+
+
+def test_pose_error_matches_mujoco_quaternion_difference():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        q0 = rng.normal(size=4)
+        q0 /= np.linalg.norm(q0)
+        q1 = q0.copy()
+        mujoco.mju_quatIntegrate(q1, rng.normal(scale=0.3, size=3), 1.0)
+        R0, R1 = np.zeros(9), np.zeros(9)
+        mujoco.mju_quat2Mat(R0, q0)
+        mujoco.mju_quat2Mat(R1, q1)
+        expected_body = np.zeros(3)
+        mujoco.mju_subQuat(expected_body, q1, q0)
+        expected = R1.reshape(3, 3) @ expected_body
+        pos0, pos1 = rng.normal(size=3), rng.normal(size=3)
+        e = np.zeros(6)
+        kernels._pose_error(pos1, R1, pos0, R0, e)
+        np.testing.assert_allclose(e[:3], pos1 - pos0, atol=1e-15)
+        np.testing.assert_allclose(e[3:], expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "push, strategy",
+    [
+        (Push.from_heading(300.0, "forward", duration_s=0.1), "whole_body"),  # Fig. 8: QP frames
+        (Push.from_heading(290.0, "left", duration_s=0.1), "whole_body"),
+        (Push.from_heading(250.0, "backward", duration_s=0.1), "ankle"),
+    ],
+)
+def test_compiled_and_numpy_paths_make_the_same_motion(character, push, strategy):
+    runs = {}
+    for compiled in (True, False):
+        balance = BalanceConfig(strategy=strategy, compiled=compiled)
+        runs[compiled] = simulate(character, push, SimulationConfig(total_s=1.5, balance=balance))
+    fast, slow = runs[True].motion, runs[False].motion
+    assert (fast.phase == slow.phase).all()
+    assert {"qp", "delay"} & set(fast.phase.tolist()), "the QP path is exercised"
+    np.testing.assert_allclose(fast.qpos, slow.qpos, atol=1e-9)
+    np.testing.assert_allclose(fast.qacc, slow.qacc, atol=1e-6)
+    np.testing.assert_allclose(fast.zmp, slow.zmp, atol=1e-9)
+    np.testing.assert_allclose(runs[True].zmp_margin_m, runs[False].zmp_margin_m, atol=1e-9)
