@@ -217,14 +217,13 @@ class FeetPlantedController:
         self._valid_streak = 0
         self.mass = character.total_mass
         self._zero_force = np.zeros(m.nv)
-        # The compiled PD frame serves this class's own contact rows, bounds and PD motion.
+        # The compiled PD frame computes this class's own contact rows and joint bounds; a
+        # subclass's rows are handed to it, a subclass's bounds checked in Python.
         base = FeetPlantedController
+        self._own_contact_rows = type(self).contact_rows is base.contact_rows
+        self._own_bounds = type(self).acc_bounds is base.acc_bounds
         self._use_kernel = (
-            kernels.AVAILABLE
-            and self.config.compiled
-            and type(self).contact_rows is base.contact_rows
-            and type(self).acc_bounds is base.acc_bounds
-            and type(self).pd_motion is base.pd_motion
+            kernels.AVAILABLE and self.config.compiled and type(self).pd_motion is base.pd_motion
         )
         self._dof_parent = np.asarray(m.dof_parentid, dtype=np.int64)
         self._weights_cache: dict[str, tuple] = {}
@@ -235,7 +234,7 @@ class FeetPlantedController:
                            character.total_mass, self.dt, cfg.max_joint_acc)  # fmt: skip
         self._sites = np.array([character.feet[s].site for s in self._planted_sides], np.int64)
         self._site_xpos, self._site_xmat = self.dyn.data.site_xpos, self.dyn.data.site_xmat
-        self._anchor_arrays: tuple = ([], None, None)
+        self._anchor_arrays: tuple = ([], np.zeros((0, 3)), np.zeros((0, 9)))
         self._work = np.zeros(m.nv * (m.nv + k + 1) + 2 * k * k + k)
         self.upper_dofs = np.array(character.dofs(*UPPER_BODY))
         self.hip_dofs = np.array(character.dofs("hip"))
@@ -425,18 +424,26 @@ class FeetPlantedController:
 
     def _pd_frame_compiled(self, q, v, qfrc_push) -> tuple | None:
         dyn, cfg, m, d = self.dyn, self.config, self.dyn.model, self.dyn.data
-        for _s, site, body, Jp, Jr, Jdp, Jdr, xpos, *_ in self._foot_views:
-            mujoco.mj_jacSite(m, d, Jp, Jr, site)
-            mujoco.mj_jacDot(m, d, Jdp, Jdr, xpos, body)
-        if self._anchor_arrays[0] != [id(a) for a in self.anchors.values()]:
-            self._set_anchor_arrays()
+        sites = self._sites
+        if self._own_contact_rows:
+            for _s, site, body, Jp, Jr, Jdp, Jdr, xpos, *_ in self._foot_views:
+                mujoco.mj_jacSite(m, d, Jp, Jr, site)
+                mujoco.mj_jacDot(m, d, Jdp, Jdr, xpos, body)
+            if self._anchor_arrays[0] != [id(a) for a in self.anchors.values()]:
+                self._set_anchor_arrays()
+        else:  # a subclass's rows, given to the kernel
+            Jc, bc = self.contact_rows()
+            if Jc is not self._Jc:
+                self._Jc[:] = Jc
+            self._bc[:] = bc
+            sites = self._sites[:0]
         P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
         nv = dyn.nv
         out = np.empty(nv + 13)
         status = kernels.pd_frame(
             dyn.M, self._dof_parent, dyn.bias, q, v, self._hinge_qadr, self._pd_const,
             self._zero_force if qfrc_push is None else qfrc_push, self._Y, self._site_xpos,
-            self._site_xmat, self._sites, self._anchor_arrays[1], self._anchor_arrays[2],
+            self._site_xmat, sites, self._anchor_arrays[1], self._anchor_arrays[2],
             self._kernel_scalars, P, c, dyn._root_pos, dyn._root_mat, self._bound_centre,
             self._bound_radius, self._edges, dyn._com, out, self._err, self._bc, self._work,
         )  # fmt: skip
@@ -446,8 +453,12 @@ class FeetPlantedController:
         omega = math.sqrt(GRAVITY / max(float(dyn._com[2]), 1e-3))
         self._capture = (cap[0:2], cap[2:4], omega)
         self._pd_zmp = (np.array([cap[5], cap[6], 0.0]), float(cap[7]))
-        return (self._Jc, self._bc, out[:nv], out[nv : nv + 5], bool(status & kernels.PHYSICS_OK),
-                bool(status & kernels.BOUNDS_OK), float(cap[4]))  # fmt: skip
+        a = out[:nv]
+        bounds_ok = (
+            bool(status & kernels.BOUNDS_OK) if self._own_bounds else self._within_bounds(q, v, a)
+        )
+        return (self._Jc, self._bc, a, out[nv : nv + 5], bool(status & kernels.PHYSICS_OK),
+                bounds_ok, float(cap[4]))  # fmt: skip
 
     def _set_anchor_arrays(self) -> None:
         pos = np.array([self.anchors[s][0] for s in self._planted_sides], float)
@@ -629,6 +640,9 @@ class FeetPlantedController:
             self._bc, w, mask, a_pd, q, v, self._hinge_qadr, self.q_lo, self.q_hi, task,
             self._edges, H, f, A, lower, upper, sense, Aw, bw,
         )  # fmt: skip
+        if not self._own_bounds:  # a subclass's bounds replace eq. 14's; followers stay pinned
+            lower[6:nv], upper[6:nv] = self.acc_bounds(q, v)
+            lower[follow] = upper[follow] = a_pd[follow]
         # The fallback reads the hinge bounds of the free (not pinned) dofs only.
         G, g, lo, up = A[k:], upper[nv + k :], lower[6:nv], upper[6:nv]
         problem = QPProblem(H, f, A, lower, upper, sense)

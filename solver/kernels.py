@@ -183,7 +183,8 @@ def pd_frame(
         qfrc_push: (nv,) generalised push force (zeros when none acts).
         rows: (1 + 2k, nv) with the soles' Jacobians J in rows 1..k, Jdot in rows k+1..2k.
         site_xpos, site_xmat: MuJoCo's site poses; ``sites`` (f,) the soles' site ids;
-            ``anchor_pos`` (f, 3), ``anchor_mat`` (f, 9) where they were planted.
+            ``anchor_pos`` (f, 3), ``anchor_mat`` (f, 9) where they were planted. With ``sites``
+            empty the contact rows are given: J in ``rows`` and b in ``out_bc``.
         scalars: ``[contact_kp, contact_kd, dt, mass, schur_mindiag, gravity]``.
         P, c: (R, 5), (R,) ground rows ``P y <= c`` on ``y = [F, p_xy F_z]``.
         root_pos, root_mat: Root origin (3,) and flat rotation matrix (9,), world.
@@ -194,7 +195,8 @@ def pd_frame(
         out: (nv + 13,) written: PD accelerations ``a`` (nv), their ground rows ``y`` (5),
             capture point x y (m), CoM velocity x y (m/s), capture margin (m), ZMP x y (m),
             ZMP margin (m).
-        err: (k,) sole pose errors, written. out_bc: (k,) contact right-hand side b, written.
+        err: (k,) sole pose errors, written. out_bc: (k,) contact right-hand side b, written
+            (read when the rows are given).
         work: (nv (nv + k + 1) + 2 k^2 + k,) scratch.
 
     Returns:
@@ -221,11 +223,11 @@ def pd_frame(
     y = out[nv : nv + 5]
     cap = out[nv + 5 :]
 
-    # Contact right-hand side: b = -Kp e - Kd J v - Jdot v.
+    # Contact right-hand side: b = -Kp e - Kd J v - Jdot v (given in out_bc when sites is empty).
     for f in range(sites.shape[0]):
         _pose_error(site_xpos[sites[f]], site_xmat[sites[f]], anchor_pos[f], anchor_mat[f],
                     err[6 * f : 6 * f + 6])  # fmt: skip
-    for i in range(k):
+    for i in range(k if sites.shape[0] > 0 else 0):
         jv = 0.0
         jdv = 0.0
         for j in range(nv):

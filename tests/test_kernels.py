@@ -73,3 +73,19 @@ def test_compiled_and_numpy_paths_make_the_same_motion(character, push, strategy
     np.testing.assert_allclose(fast.qacc, slow.qacc, atol=1e-6)
     np.testing.assert_allclose(fast.zmp, slow.zmp, atol=1e-9)
     np.testing.assert_allclose(runs[True].zmp_margin_m, runs[False].zmp_margin_m, atol=1e-9)
+
+
+def test_compiled_path_serves_stepping_controllers(character):
+    """Stepping's double-support controller has its own contact rows (and may have its own
+    bounds): the kernel takes them as given and the motion is the numpy path's."""
+    from solver.stepping import StepConfig, simulate_stepping
+
+    push = Push.from_heading(300.0, "forward", duration_s=0.1)
+    runs = {}
+    for compiled in (True, False):
+        cfg = SimulationConfig(total_s=1.5, balance=BalanceConfig(compiled=compiled))
+        runs[compiled] = simulate_stepping(character, push, cfg, StepConfig(timing="immediate"))
+    fast, slow = runs[True].motion, runs[False].motion
+    assert runs[True].summary["steps"] >= 1
+    assert (fast.phase == slow.phase).all()
+    np.testing.assert_allclose(fast.qpos, slow.qpos, atol=1e-8)
