@@ -264,8 +264,9 @@ class FeetPlantedController:
         self._rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
         self._pd_const = np.vstack([self._kp, self._kv, self._rhs_const])
         # Rank cut of the Schur complement J M_e^-1 J^T: relative to its size at the planted pose.
-        Mi_Jt = np.linalg.solve(self.dyn.M, Jc.T)
-        self._chol_mindiag = 1e-9 * float(np.trace(Jc @ Mi_Jt)) / max(len(Jc), 1)
+        Mi_J = np.empty_like(Jc)
+        self.dyn.solve_mass(Mi_J, Jc)
+        self._chol_mindiag = 1e-9 * float(np.einsum("ij,ij->", Jc, Mi_J)) / max(len(Jc), 1)
         cfg = self.config
         self._kernel_scalars = np.array(
             [cfg.contact_kp, cfg.contact_kd, self.dt, self.mass, self._chol_mindiag, GRAVITY]
