@@ -94,6 +94,14 @@ def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations
     plt.close(fig)
 
 
+def _value(text: str) -> float | str:
+    """A ``--set`` value: a number if it reads as one, else the text (e.g. ``timing=auto``)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--png", type=Path, default=None)
@@ -102,11 +110,15 @@ def main() -> None:
     ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=DIRECTIONS)
     ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))
     ap.add_argument(
-        "--set", nargs="*", default=[], metavar="NAME=VALUE", help="StepConfig overrides (floats)"
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="StepConfig overrides (numbers or words)",
     )
     args = ap.parse_args()
     magnitudes = np.arange(50.0, 600.0 + 1e-9, args.step)
-    step_kw = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    step_kw = {k: _value(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     results = run(magnitudes, args.total, args.directions, args.durations, **step_kw)
     print_grid(results, magnitudes, args.directions, args.durations)
     if args.png:

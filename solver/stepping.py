@@ -685,11 +685,22 @@ def _task_qp(
     low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
     sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
     if not sol.found:
-        raise QPInfeasibleError(f"{what} infeasible")
+        raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
     qacc = a_p + N @ sol.x
     if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
         raise QPInfeasibleError(f"{what} violates ground rows")
     return qacc, sol.iterations
+
+
+def _at_limits(base: FeetPlantedController, lo: np.ndarray, hi: np.ndarray) -> str:
+    """Names of the hinges whose acceleration bounds have collapsed (``lo == hi``): they reach
+    their range limit still moving and cannot stop there within their acceleration bound, the
+    usual reason a QP has no solution (the text is appended to the failure reason)."""
+    pinned = np.flatnonzero(hi - lo <= 1e-9)
+    if not len(pinned):
+        return ""
+    names = [base.character.dof_names[base.hinges[i]] for i in pinned]
+    return "; at a range limit, still moving: " + ", ".join(names)
 
 
 class LandingController:
