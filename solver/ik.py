@@ -12,6 +12,7 @@ Kinematic quantities (sites, CoM, Jacobians) all come from MuJoCo (``mj_kinemati
 vectors, matching MuJoCo's world-frame angular Jacobians.
 """
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -32,9 +33,21 @@ class IKTask:
 
 
 def rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """World-frame rotation vector taking ``R`` to ``R_target``."""
+    """World-frame rotation vector taking ``R`` to ``R_target``.
+
+    The axis-angle of ``M = R_target R^T`` from its skew part and trace
+    (``|skew| = 2 sin a``, ``trace - 1 = 2 cos a``); near a half turn, where the skew part
+    vanishes, through MuJoCo's quaternion conversion."""
+    M = R_target @ R.T
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    sx, sy, sz = h - f, c - g, d - b
+    s = math.sqrt(sx * sx + sy * sy + sz * sz)
+    cs = a + e + i - 1.0
+    if s > 1e-6 or cs > 0.0:
+        k = math.atan2(s, cs) / s if s > 1e-12 else 0.5
+        return np.array([sx * k, sy * k, sz * k])
     q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray((R_target @ R.T).ravel()))
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(M.ravel()))
     v = np.zeros(3)
     mujoco.mju_quat2Vel(v, q, 1.0)
     return v

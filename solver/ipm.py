@@ -17,6 +17,7 @@ height above the ground. After contact the stepping leg is a linear spring (eq. 
 ``f_g = k_b (x - x_c)`` along the leg, ``x`` the CoM-to-swing-ankle distance.
 """
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -54,19 +55,38 @@ class IPMTrajectory:
         r = self.com - self.pivot
         return np.arctan2(np.linalg.norm(r[:, :2], axis=1), r[:, 2])
 
+    def _where(self, t: float) -> tuple[int, float]:
+        """(sample index i, weight w) with ``t`` between samples i and i + 1 (uniform time)."""
+        time = self.time
+        n = len(time)
+        if n < 2 or t <= time[0]:
+            return 0, 0.0
+        if t >= time[-1]:
+            return n - 1, 0.0
+        x = (t - time[0]) / (time[1] - time[0])
+        i = min(int(x), n - 2)
+        w = x - i
+        if abs(w) < 1e-9:
+            return i, 0.0
+        if abs(w - 1.0) < 1e-9:
+            return i + 1, 0.0
+        return i, w
+
+    def _lerp(self, a: np.ndarray, t: float) -> np.ndarray:
+        i, w = self._where(t)
+        if w == 0.0:
+            return a[i].copy()
+        return a[i] + w * (a[i + 1] - a[i])
+
     def sample_acc(self, t: float) -> np.ndarray:
         """CoM acceleration (m/s^2) at ``t``, from the sampled velocities."""
         if not hasattr(self, "_acc"):
             self._acc = np.gradient(self.com_vel, self.time, axis=0)
-        t = float(np.clip(t, self.time[0], self.time[-1]))
-        return np.array([np.interp(t, self.time, self._acc[:, i]) for i in range(3)])
+        return self._lerp(self._acc, t)
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(CoM, CoM velocity) at time ``t``, linearly interpolated."""
-        t = float(np.clip(t, self.time[0], self.time[-1]))
-        c = np.array([np.interp(t, self.time, self.com[:, i]) for i in range(3)])
-        v = np.array([np.interp(t, self.time, self.com_vel[:, i]) for i in range(3)])
-        return c, v
+        """(CoM, CoM velocity) at time ``t``, linearly interpolated (held at the ends)."""
+        return self._lerp(self.com, t), self._lerp(self.com_vel, t)
 
 
 def simulate_ipm(
@@ -120,15 +140,14 @@ def landing_ankle(
     Returns (ankle position (3,), theta_c, alpha_c): the ankle lies at ``ankle_height`` on the ray
     from the CoM tilted ``alpha_c = ratio * theta_c`` from the vertical toward the lean.
     """
-    r = np.asarray(com, float) - np.asarray(pivot, float)
-    theta = tilt(r)
-    horiz = r[:2]
-    nrm = np.linalg.norm(horiz)
-    u = horiz / nrm if nrm > 1e-9 else np.array([1.0, 0.0])
+    cx, cy, cz = (float(x) for x in com)
+    rx, ry, rz = cx - float(pivot[0]), cy - float(pivot[1]), cz - float(pivot[2])
+    nrm = math.hypot(rx, ry)
+    theta = math.atan2(nrm, rz)
+    ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
     alpha = ratio * theta
-    drop = com[2] - ankle_height
-    xy = com[:2] + drop * np.tan(alpha) * u
-    return np.array([xy[0], xy[1], ankle_height]), theta, alpha
+    reach = (cz - ankle_height) * math.tan(alpha)
+    return np.array([cx + reach * ux, cy + reach * uy, ankle_height]), theta, alpha
 
 
 @dataclass

@@ -44,6 +44,7 @@ Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows`
 :mod:`.ik` (damped pseudo-inverse, paper Fig. 6) gives the upright recovery reference.
 """
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -51,6 +52,7 @@ from typing import Any, Literal
 import mujoco
 import numpy as np
 
+from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
@@ -183,17 +185,31 @@ class StepPlan:
         return (self.dip_m * x * x * (3.0 - 2.0 * x), self.dip_m * 6.0 * x * (1.0 - x) / T,
                 self.dip_m * (6.0 - 12.0 * x) / T**2)  # fmt: skip
 
+    def targets(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip
+        (memoised per time; the controller asks for the same few times every frame)."""
+        memo = self.__dict__.setdefault("_memo", {})
+        key = round(t * 1e9)
+        out = memo.get(key)
+        if out is None:
+            c, v = self.ipm.sample(t)
+            a = self.ipm.sample_acc(t)
+            dz, dv, da = self._dip(t)
+            c[2] -= dz
+            v[2] -= dv
+            a[2] -= da
+            out = memo[key] = (c, v, a)
+        return out
+
     def com_target(self, t: float) -> np.ndarray:
         """CoM of the plan at ``t`` (the IPM lowered by the dip)."""
-        c, _ = self.ipm.sample(t)
-        return c - np.array([0.0, 0.0, self._dip(t)[0]])
+        return self.targets(t)[0].copy()
 
     def com_velocity(self, t: float) -> np.ndarray:
-        _, v = self.ipm.sample(t)
-        return v - np.array([0.0, 0.0, self._dip(t)[1]])
+        return self.targets(t)[1].copy()
 
     def com_acceleration(self, t: float) -> np.ndarray:
-        return self.ipm.sample_acc(t) - np.array([0.0, 0.0, self._dip(t)[2]])
+        return self.targets(t)[2].copy()
 
 
 def _leg_dofs(character: Character, side: str) -> list[int]:
@@ -398,6 +414,7 @@ class PositionContactController(FeetPlantedController):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
+        self._anchor_rot: dict[int, tuple] = {}
         self._jp = np.zeros((3, self.character.nv))
         self._jr = np.zeros((3, self.character.nv))
 
@@ -415,17 +432,20 @@ class PositionContactController(FeetPlantedController):
         mujoco.mj_integratePos(m, p.qpos, d.qvel, self.dt)
         mujoco.mj_kinematics(m, p)
         mujoco.mj_comPos(m, p)
-        rows, rhs = [], []
-        for s, (pos0, rot0) in self.anchors.items():
+        n = len(self.anchors)
+        J = np.empty((6 * n, self.character.nv))
+        b = np.empty(6 * n)
+        inv_dt2 = 1.0 / self.dt**2
+        for i, (s, (pos0, rot0)) in enumerate(self.anchors.items()):
             site = self.character.feet[s].site
-            mujoco.mj_jacSite(m, p, self._jp, self._jr, site)
+            mujoco.mj_jacSite(m, p, J[6 * i : 6 * i + 3], J[6 * i + 3 : 6 * i + 6], site)
+            key = id(rot0)
+            if self._anchor_rot.get(key, (None,))[0] is not rot0:
+                self._anchor_rot[key] = (rot0, _anchor_matrix(rot0))
             R = p.site_xmat[site].reshape(3, 3)
-            err = np.concatenate(
-                [pos0 - p.site_xpos[site], rotation_error(_anchor_matrix(rot0), R)]
-            )
-            rows.append(np.vstack([self._jp, self._jr]))
-            rhs.append(err / self.dt**2)
-        return np.vstack(rows), np.concatenate(rhs)
+            b[6 * i : 6 * i + 3] = (pos0 - p.site_xpos[site]) * inv_dt2
+            b[6 * i + 3 : 6 * i + 6] = rotation_error(self._anchor_rot[key][1], R) * inv_dt2
+        return J, b
 
 
 class SingleSupportController:
@@ -515,8 +535,21 @@ class SingleSupportController:
         self._jp = np.zeros((3, nv))
         self._jdp = np.zeros((3, nv))
         self._jdr = np.zeros((3, nv))
+        self._T = np.zeros((12, nv))
+        self._sw_body = sw.body
+        self._sw_corners = np.ascontiguousarray(sw.corners_body)
+        self._td_rows = np.zeros((len(sw.corners_body), nv))
+        self._td_lims = np.zeros(len(sw.corners_body))
+        self._sw_lo = self.base.q_lo[self._swing_pos].copy()
+        self._sw_hi = self.base.q_hi[self._swing_pos].copy()
+        self._sw_qadr = self.base.qidx[self.swing_dofs]
+        # Every frame's swing target at once (one spline evaluation for the whole swing).
+        n_frames = round((plan.t_contact - plan.t_lift + cfg.max_late_s) / self.dt) + 3
+        self.path.precompute(plan.t_lift + self.dt * np.arange(n_frames))
+        self._tt = np.zeros(12)
+        self._wt = np.array([self.SWING_W] * 3 + [self.SWING_ROT_W] * 3
+                            + [self.COM_W, self.COM_W, self.COM_Z_W] + [self.PELVIS_W] * 3)  # fmt: skip
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
-        self.max_swing_error = 0.0
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray) -> None:
         """Move the landing point so ``alpha_c = r theta_c`` holds for the CoM the body will
@@ -524,32 +557,40 @@ class SingleSupportController:
         and velocity, extrapolated to the contact)."""
         plan = self.plan
         rest = max(plan.t_contact - t, 0.0)
-        c_pred = plan.com_target(plan.t_contact) + (com - plan.com_target(t))
-        c_pred = c_pred + (vcom - plan.com_velocity(t)) * rest
+        c_t, v_t, _ = plan.targets(t)
+        c_pred = plan.targets(plan.t_contact)[0] + (com - c_t) + (vcom - v_t) * rest
         target, _, _ = landing_ankle(c_pred, plan.ipm.pivot, self.cfg.alpha_ratio,
                                      float(plan.landing_ankle[2]))  # fmt: skip
-        delta = np.zeros(3)
-        delta[:2] = target[:2] - plan.landing_ankle[:2]
-        n = float(np.linalg.norm(delta))
-        if n > self.cfg.max_retarget_m:
-            delta *= self.cfg.max_retarget_m / n
-        self.path.shift = delta
+        dx = float(target[0] - plan.landing_ankle[0])
+        dy = float(target[1] - plan.landing_ankle[1])
+        n = math.hypot(dx, dy)
+        k = self.cfg.max_retarget_m / n if n > self.cfg.max_retarget_m else 1.0
+        self.path.shift = np.array([dx * k, dy * k, 0.0])
 
     def _touchdown_rows(self, G: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Append ``z' >= rho z`` for each swing sole corner: ``z' = z(q_pred) + dt^2 J_z qacc``
         at the predicted pose (computed by ``contact_rows``), ``z`` its height now (m). On all
-        four corners, so the sole also arrives flat, not rotating onto its heel or toe."""
+        four corners, so the sole also arrives flat, not rotating onto its heel or toe.
+
+        One body Jacobian serves the four corners: a point ``x + r`` of the foot moves with
+        ``v_z = v_x,z + w_x r_y - w_y r_x``."""
         m, pr, d = self.model, self.base._pred, self.base.dyn.data
-        foot = self.character.feet[self.plan.swing]
-        now = d.xpos[foot.body] + foot.corners_body @ d.xmat[foot.body].reshape(3, 3).T
-        R = pr.xmat[foot.body].reshape(3, 3)
-        rows, lims = [], []
-        for c_body, c_now in zip(foot.corners_body, now, strict=True):
-            p = pr.xpos[foot.body] + R @ c_body
-            mujoco.mj_jac(m, pr, self._jp, None, p, foot.body)
-            rows.append(-(self.dt**2) * self._jp[2])
-            lims.append(float(p[2]) - self.cfg.touchdown_ratio * max(float(c_now[2]), 0.0))
-        return np.vstack([G, *rows]), np.concatenate([g, lims])
+        b, corners = self._sw_body, self._sw_corners
+        jp, jr = self._jp, self._jr
+        mujoco.mj_jacBody(m, pr, jp, jr, b)
+        rows, lims = self._td_rows, self._td_lims
+        if step_kernels.AVAILABLE:
+            step_kernels.touchdown_rows(jp, jr, pr.xpos[b], pr.xmat[b], d.xpos[b], d.xmat[b],
+                                        corners, self.cfg.touchdown_ratio, self.dt, rows, lims)  # fmt: skip
+        else:
+            z_now = d.xpos[b][2] + corners @ d.xmat[b][6:9]
+            r = corners @ pr.xmat[b].reshape(3, 3).T  # corners relative to the origin
+            np.multiply(r[:, 1:2], jr[0], out=rows)
+            rows -= r[:, 0:1] * jr[1]
+            rows += jp[2]
+            rows *= -(self.dt**2)
+            lims[:] = pr.xpos[b][2] + r[:, 2] - self.cfg.touchdown_ratio * np.maximum(z_now, 0.0)
+        return np.concatenate((G, rows)), np.concatenate((g, lims))
 
     def swing_height(self) -> float:
         """Height (m) of the swing sole centre above the ground in the last ``step`` state."""
@@ -570,17 +611,19 @@ class SingleSupportController:
         lo, hi = base.acc_bounds(q, v)
         # The swing leg is light and moves fast: it gets its own (larger) acceleration bound.
         sl = self._swing_pos
-        qh, vh = q[base.qidx[self.swing_dofs]], v[self.swing_dofs]
+        free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
         amax = self.cfg.swing_max_joint_acc
-        lo[sl] = np.maximum(-amax, (base.q_lo[sl] - qh - vh * self.dt) / self.dt**2)
-        hi[sl] = np.minimum(amax, (base.q_hi[sl] - qh - vh * self.dt) / self.dt**2)
-        lo[sl] = np.minimum(lo[sl], hi[sl])
+        inv_dt2 = 1.0 / self.dt**2
+        h_sw = np.minimum(amax, (self._sw_hi - free) * inv_dt2)
+        hi[sl] = h_sw
+        lo[sl] = np.minimum(np.maximum(-amax, (self._sw_lo - free) * inv_dt2), h_sw)
         if self.cfg.brake_at_limits:
             am = np.full(len(lo), base.config.max_joint_acc)
             am[sl] = amax
             lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges], base.q_lo,
                                     base.q_hi, am, self.dt)  # fmt: skip
-        rows, rhs, wts = [], [], []
+        # Task rows T a = tt with weights wt (preallocated, filled in place).
+        T, tt, wt = self._T, self._tt, self._wt
         # Swing sole: on its B-spline and flat at the next frame (position-level rows at the
         # predicted pose q (+) dt qvel, like the stance contact rows: no overshoot, no lag when
         # feasible).
@@ -590,50 +633,41 @@ class SingleSupportController:
         if self.plan.ratio_met:
             self._retarget(t, com, vcom)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
-        mujoco.mj_jacSite(m, pr, self._jp, self._jr, sw)
+        mujoco.mj_jacSite(m, pr, T[0:3], T[3:6], sw)
         p_next = self.path(t + self.dt)
         # Touchdown: once the sole is nearly down, it stops where it is (no sliding back to the
         # planned point while skimming the ground) and levels, so the contact that plants it
         # has little velocity left to remove in one frame.
-        touchdown = self.swing_height() < self.cfg.touchdown_height_m and (
+        sole = d.site_xpos[sw]
+        touchdown = sole[2] < self.cfg.touchdown_height_m and (
             t >= 0.5 * (self.plan.t_lift + self.plan.t_contact)
         )
         if touchdown:
-            p_next = np.array([*d.site_xpos[sw][:2], p_next[2]])
-        dt2 = self.dt**2
-        rows.append(self._jp.copy())
-        rhs.append((p_next - pr.site_xpos[sw]) / dt2)
-        wts.append(np.full(3, self.SWING_W))
-        self.max_swing_error = max(
-            self.max_swing_error, float(np.linalg.norm(self.path(t) - d.site_xpos[sw]))
-        )
-        err = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
-        rows.append(self._jr.copy())
-        rhs.append(err / dt2)
-        wts.append(np.full(3, self.SWING_W if touchdown else self.SWING_ROT_W))
+            p_next[:2] = sole[:2]
+        inv_dt2 = 1.0 / self.dt**2
+        tt[0:3] = (p_next - pr.site_xpos[sw]) * inv_dt2
+        wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
+        tt[3:6] = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3)) * inv_dt2
         # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
-        c_t, v_t = self.plan.com_target(t), self.plan.com_velocity(t)
-        a_t = self.plan.com_acceleration(t)
+        c_t, v_t, a_t = self.plan.targets(t)
         kc = self.COM_KP
         mass = base.mass
-        rows.append(wmap.A[:3] / mass)
-        c0 = (wmap.b[:3] + f_push) / mass - np.array([0.0, 0.0, 9.81])
-        rhs.append(a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0)
-        wts.append(np.array([self.COM_W, self.COM_W, self.COM_Z_W]))
+        np.multiply(wmap.A[:3], 1.0 / mass, out=T[6:9])
+        c0 = (wmap.b[:3] + f_push) / mass
+        c0[2] -= 9.81
+        tt[6:9] = a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0
         # Pelvis upright.
-        mujoco.mj_jacBody(m, d, None, self._jr, self.pelvis)
+        mujoco.mj_jacBody(m, d, None, T[9:12], self.pelvis)
         mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
         kq = self.PELVIS_KP
         err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
-        rows.append(self._jr.copy())
-        rhs.append(kq * err - 2.0 * np.sqrt(kq) * (self._jr @ v) - self._jdr @ v)
-        wts.append(np.full(3, self.PELVIS_W))
+        tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
         # Posture: upper body back to the reference, everything damped.
         w0 = self.POSTURE_W0
         a_ref = -2.0 * w0 * v
         qu = base.qidx[self.upper]
         a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
-        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, rows, rhs, wts, self.w_post, a_ref,
+        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, T, tt, wt, self.w_post, a_ref,
                                f"single-support QP at t={t:.2f} s")  # fmt: skip
         grf, zmp = wmap.evaluate(qacc)
         omega = np.sqrt(9.81 / max(com[2], 1e-3))
@@ -659,9 +693,9 @@ def _task_qp(
     g: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
-    rows: list,
-    rhs: list,
-    wts: list,
+    T: np.ndarray,
+    tt: np.ndarray,
+    wt: np.ndarray,
     w_post: np.ndarray,
     a_ref: np.ndarray,
     what: str,
@@ -669,27 +703,85 @@ def _task_qp(
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc`` (eliminated through their null space), the ground rows
     ``G a <= g`` and the hinge bounds ``lo <= a_h <= hi``. Returns (qacc, QP iterations)."""
-    T = np.vstack(rows)
-    tt = np.concatenate(rhs)
-    wt = np.concatenate(wts)
-    WT = T.T * wt
-    H = WT @ T + np.diag(w_post)
-    f = -(WT @ tt) - w_post * a_ref
-    a_p, N = null_space(Jc, bc)
-    Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
-    fn = N.T @ (H @ a_p + f)
-    Bh = N[base.hinges]
-    ah_p = a_p[base.hinges]
-    A = np.vstack([G @ N, Bh])
-    up = np.concatenate([g - G @ a_p, hi - ah_p])
-    low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
-    sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
-    if not sol.found:
-        raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
-    qacc = a_p + N @ sol.x
+    hinges = base.hinges
+    nh = len(hinges)
+    if Jc.shape[0] == 6 and np.array_equal(hinges, np.arange(6, Jc.shape[1])):
+        # One planted sole: its 6 rows fix the free root's accelerations given the hinges'
+        # (the root block of a sole Jacobian is a rigid-body map, always invertible), so the
+        # hinge accelerations are the QP's variables and their bounds are simple bounds:
+        # a = a_p + N x with a_p = [Jr^-1 bc; 0], N = [-Jr^-1 Jh; I].
+        if step_kernels.AVAILABLE and getattr(base.config, "compiled", True):
+            K, r0 = np.empty((6, nh)), np.empty(6)
+            Hn, fn = np.empty((nh, nh)), np.empty(nh)
+            GN, gn = np.empty((len(g), nh)), np.empty(len(g))
+            ok = step_kernels.ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g, K, r0, Hn, fn,
+                                          GN, gn)  # fmt: skip
+        else:
+            ok = False
+        if not ok:
+            K, r0, Hn, fn, GN, gn = _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g)
+        low = np.full(nh + len(g), -1e30)
+        low[:nh] = lo
+        up = np.concatenate([hi, gn])
+        sol = solve_qp(QPProblem(Hn, fn, GN, low, up), base.config.qp_solver)
+        if not sol.found:
+            raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
+        qacc = np.empty(Jc.shape[1])
+        if step_kernels.AVAILABLE:
+            if not step_kernels.ss_finish(K, r0, sol.x, G, g, qacc):
+                raise QPInfeasibleError(f"{what} violates ground rows")
+            return qacc, sol.iterations
+        qacc[6:] = sol.x
+        qacc[:6] = r0 - K @ sol.x
+    else:
+        WT = T.T * wt
+        H = WT @ T + np.diag(w_post)
+        f = -(WT @ tt) - w_post * a_ref
+        a_p, N = null_space(Jc, bc)
+        Hn = N.T @ H @ N + 1e-9 * np.eye(N.shape[1])
+        fn = N.T @ (H @ a_p + f)
+        Bh = N[hinges]
+        ah_p = a_p[hinges]
+        A = np.vstack([G @ N, Bh])
+        up = np.concatenate([g - G @ a_p, hi - ah_p])
+        low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
+        sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
+        if not sol.found:
+            raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
+        qacc = a_p + N @ sol.x
     if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
         raise QPInfeasibleError(f"{what} violates ground rows")
     return qacc, sol.iterations
+
+
+def _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g) -> tuple:
+    """Numpy form of :func:`.step_kernels.ss_qp_terms`: ``(K, r0, Hn, fn, GN, gn)``."""
+    nh = Jc.shape[1] - 6
+    K, r0 = _root_solve(Jc, bc)
+    TN = T[:, 6:] - T[:, :6] @ K
+    WTN = TN.T * wt
+    w_r, w_h = w_post[:6], w_post[6:]
+    Hn = WTN @ TN + (K.T * w_r) @ K
+    Hn.flat[:: nh + 1] += w_h + 1e-9
+    fn = WTN @ (T[:, :6] @ r0 - tt) - w_h * a_ref[6:] - K.T @ (w_r * (r0 - a_ref[:6]))
+    return K, r0, Hn, fn, G[:, 6:] - G[:, :6] @ K, g - G[:, :6] @ r0
+
+
+def _root_solve(Jc: np.ndarray, bc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, r0)`` with ``Jr K = Jh`` and ``Jr r0 = bc`` for one sole's 6 contact rows
+    ``Jc = [Jr | Jh]`` (free root | hinges). MuJoCo's free joint has world linear and body
+    angular velocity, so ``Jr = [[I, C], [0, R]]`` (``R`` the root's rotation) and its inverse
+    is ``[[I, -C R^T], [0, R^T]]``; any other structure is solved by LU."""
+    Jr = Jc[:, :6]
+    if np.abs(Jr[:3, :3] - np.eye(3)).max() < 1e-12 and np.abs(Jr[3:, :3]).max() < 1e-12:
+        C, Rt = Jr[:3, 3:], Jr[3:, 3:].T
+        K = np.empty((6, Jc.shape[1] - 6))
+        np.matmul(Rt, Jc[3:, 6:], out=K[3:])
+        K[:3] = Jc[:3, 6:] - C @ K[3:]
+        rb = Rt @ bc[3:]
+        return K, np.concatenate([bc[:3] - C @ rb, rb])
+    K_r = np.linalg.solve(Jr, np.column_stack([Jc[:, 6:], bc]))
+    return K_r[:, :-1], K_r[:, -1]
 
 
 def _at_limits(base: FeetPlantedController, lo: np.ndarray, hi: np.ndarray) -> str:
@@ -798,7 +890,8 @@ class LandingController:
         a_ref = -2.0 * w0 * v
         qu = base.qidx[self.upper]
         a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
-        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, rows, rhs, wts, self.w_post, a_ref,
+        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, np.vstack(rows), np.concatenate(rhs),
+                               np.concatenate(wts), self.w_post, a_ref,
                                f"landing QP at t={t:.2f} s")  # fmt: skip
         grf, zmp = wmap.evaluate(qacc)
         return ControlOutput(

@@ -99,18 +99,35 @@ class SwingPath:
         )
         self.end = end
         self.shift = np.zeros(3)  # a late correction of the landing point, blended in by progress
+        self._memo: dict[int, np.ndarray] = {}
         self._d1 = self.spline.derivative(1)
         self._d2 = self.spline.derivative(2)
 
     def progress(self, t: float) -> float:
         """Minimum-jerk progress 0..1 of the swing at ``t``."""
-        x = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
+        x = min(max((t - self.t0) / (self.t1 - self.t0), 0.0), 1.0)
         return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+
+    def _at(self, t: float) -> np.ndarray:
+        """The spline at ``t`` clamped to the swing, memoised (the controller asks for each
+        frame's time twice: as the next frame's target and as the current one)."""
+        t = min(max(float(t), self.t0), self.t1)
+        key = round(t * 1e9)
+        p = self._memo.get(key)
+        if p is None:
+            p = self._memo[key] = self.spline(t)
+        return p
+
+    def precompute(self, times: np.ndarray) -> None:
+        """Evaluate the spline at all ``times`` at once (memoised for :meth:`__call__`)."""
+        ts = np.clip(np.asarray(times, float), self.t0, self.t1)
+        for t, p in zip(ts, self.spline(ts), strict=True):
+            self._memo[round(float(t) * 1e9)] = p
 
     def __call__(self, t: float) -> np.ndarray:
         """Sole-centre position (m, world) at time ``t`` (s), held at the ends; ``shift`` (the
         landing correction) is added in proportion to the progress."""
-        return self.spline(float(np.clip(t, self.t0, self.t1))) + self.progress(t) * self.shift
+        return self._at(t) + self.progress(t) * self.shift
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position m, velocity m/s, acceleration m/s^2) at ``t``; at rest outside the swing."""

@@ -170,3 +170,80 @@ def test_sideways_push_steps_with_that_leg(character, direction, leg):
         assert c["ratio"] == pytest.approx(1.20, abs=0.02)
     check_physical_validity(character, m, push)
     assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
+
+
+def test_compiled_single_support_qp_terms_equal_numpy(character):
+    """The numba assembly of the single-support QP (when numba is installed) computes what the
+    numpy path computes, on a real frame's rows; and both parametrise the contact exactly."""
+    from solver import step_kernels
+    from solver.stepping import _ss_qp_terms
+
+    rng = np.random.default_rng(3)
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    d.qpos[7:] += 0.05 * rng.standard_normal(m.nq - 7)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jp, jr, character.feet["r"].site)
+    Jc, bc = np.vstack([jp, jr]), rng.standard_normal(6)
+    T, tt = rng.standard_normal((12, m.nv)), rng.standard_normal(12)
+    wt, w_post = rng.uniform(0.1, 30.0, 12), rng.uniform(1e-4, 3.0, m.nv)
+    a_ref, G, g = (
+        rng.standard_normal(m.nv),
+        rng.standard_normal((17, m.nv)),
+        rng.standard_normal(17),
+    )
+    K, r0, Hn, fn, GN, gn = _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g)
+    x = rng.standard_normal(m.nv - 6)
+    a = np.concatenate([r0 - K @ x, x])
+    assert np.allclose(Jc @ a, bc, atol=1e-9)  # every hinge choice keeps the sole planted
+    if not step_kernels.AVAILABLE:
+        pytest.skip("numba not installed: only the numpy path runs")
+    out = [np.empty_like(K), np.empty_like(r0), np.empty_like(Hn), np.empty_like(fn),
+           np.empty_like(GN), np.empty_like(gn)]  # fmt: skip
+    assert step_kernels.ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g, *out)
+    for got, want in zip(out, (K, r0, Hn, fn, GN, gn), strict=True):
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-9)
+
+
+def test_touchdown_rows_match_point_jacobians(character):
+    """``z' >= rho z`` rows from one body Jacobian equal MuJoCo's point Jacobian per corner."""
+    from solver import step_kernels
+
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    d.qpos[7:] += 0.05 * np.random.default_rng(4).standard_normal(m.nq - 7)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    foot = character.feet["l"]
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacBody(m, d, jp, jr, foot.body)
+    corners = np.ascontiguousarray(foot.corners_body)
+    rows, lims = np.zeros((len(corners), m.nv)), np.zeros(len(corners))
+    step_kernels.touchdown_rows(jp, jr, d.xpos[foot.body], d.xmat[foot.body], d.xpos[foot.body],
+                                d.xmat[foot.body], corners, 0.4, 0.01, rows, lims)  # fmt: skip
+    R = d.xmat[foot.body].reshape(3, 3)
+    for c, row, lim in zip(corners, rows, lims, strict=True):
+        p = d.xpos[foot.body] + R @ c
+        jc = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jc, None, p, foot.body)
+        assert np.allclose(row, -1e-4 * jc[2], atol=1e-12)
+        assert lim == pytest.approx(p[2] - 0.4 * max(p[2], 0.0))
+
+
+def test_numpy_fallback_matches_compiled(character, fig9, monkeypatch):
+    """Without numba (Blender's Python) the stepping controller's numpy path makes the same
+    motion (Fig. 9) as the compiled one."""
+    from solver import step_kernels
+
+    if not step_kernels.AVAILABLE:
+        pytest.skip("numba not installed: only the numpy path runs")
+    res, push = fig9
+    monkeypatch.setattr(step_kernels, "AVAILABLE", False)
+    alt = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
+                            StepConfig(timing="immediate"))  # fmt: skip
+    assert alt.outcome == res.outcome and alt.summary["steps"] == res.summary["steps"]
+    assert np.abs(alt.motion.qpos - res.motion.qpos).max() < 1e-9
