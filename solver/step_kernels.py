@@ -174,3 +174,110 @@ def ss_finish(
         if s > g[r] + 1e-6 * (1.0 + abs(g[r])):
             return False
     return True
+
+
+@njit(cache=True)
+def rotation_error(Rt: np.ndarray, R9: np.ndarray, out: np.ndarray) -> None:
+    """World-frame rotation vector taking ``R`` (row-major, 9 numbers) to ``Rt`` (3x3) into
+    ``out``: the axis-angle of ``M = Rt R^T`` (as :func:`.ik.rotation_error`)."""
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = Rt[i, 0] * R9[3 * j] + Rt[i, 1] * R9[3 * j + 1] + Rt[i, 2] * R9[3 * j + 2]
+    sx, sy, sz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+    s = np.sqrt(sx * sx + sy * sy + sz * sz)
+    cs = M[0, 0] + M[1, 1] + M[2, 2] - 1.0
+    if s > 1e-6 or cs > 0.0:
+        k = np.arctan2(s, cs) / s if s > 1e-12 else 0.5
+        out[0], out[1], out[2] = sx * k, sy * k, sz * k
+        return
+    # Near a half turn: the axis is the longest column of M + I (M = 2 n n^T - I).
+    best, nrm = 0, -1.0
+    for j in range(3):
+        c = (M[0, j] + (j == 0)) ** 2 + (M[1, j] + (j == 1)) ** 2 + (M[2, j] + (j == 2)) ** 2
+        if c > nrm:
+            best, nrm = j, c
+    nrm = np.sqrt(nrm)
+    n0 = (M[0, best] + (best == 0)) / nrm
+    n1 = (M[1, best] + (best == 1)) / nrm
+    n2 = (M[2, best] + (best == 2)) / nrm
+    if n0 * sx + n1 * sy + n2 * sz < 0.0:
+        n0, n1, n2 = -n0, -n1, -n2
+    a = np.arctan2(s, cs)
+    out[0], out[1], out[2] = n0 * a, n1 * a, n2 * a
+
+
+@njit(cache=True)
+def ss_tasks(
+    q: np.ndarray,
+    v: np.ndarray,
+    dt: float,
+    sw_qadr: np.ndarray,
+    sw_dofs: np.ndarray,
+    sw_pos: np.ndarray,
+    sw_lo: np.ndarray,
+    sw_hi: np.ndarray,
+    amax: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    p_next: np.ndarray,
+    site_pos: np.ndarray,
+    site_rot_target: np.ndarray,
+    site_mat: np.ndarray,
+    targets: np.ndarray,
+    com: np.ndarray,
+    vcom: np.ndarray,
+    A3: np.ndarray,
+    b3: np.ndarray,
+    f_push: np.ndarray,
+    mass: float,
+    kc: float,
+    pelvis_target: np.ndarray,
+    pelvis_mat: np.ndarray,
+    jdr: np.ndarray,
+    kq: float,
+    w0: float,
+    upper: np.ndarray,
+    upper_qadr: np.ndarray,
+    qpos_ref: np.ndarray,
+    T: np.ndarray,
+    tt: np.ndarray,
+    a_ref: np.ndarray,
+) -> None:
+    """The single-support frame's algebra around the MuJoCo queries (numpy form in
+    :meth:`.stepping.SingleSupportController.step`): the swing leg's own acceleration bounds
+    into ``lo, hi``; the task right-hand sides ``tt`` (swing sole position and attitude at the
+    predicted pose, CoM on the plan ``targets = [c, v, a]`` from the ground reaction, pelvis
+    upright) and the CoM rows ``T[6:9]``; the posture reference ``a_ref``."""
+    inv_dt2 = 1.0 / (dt * dt)
+    for i in range(sw_pos.shape[0]):
+        free = q[sw_qadr[i]] + v[sw_dofs[i]] * dt
+        h = min(amax, (sw_hi[i] - free) * inv_dt2)
+        lo[sw_pos[i]] = min(max(-amax, (sw_lo[i] - free) * inv_dt2), h)
+        hi[sw_pos[i]] = h
+    err = np.empty(3)
+    for k in range(3):
+        tt[k] = (p_next[k] - site_pos[k]) * inv_dt2
+    rotation_error(site_rot_target, site_mat, err)
+    for k in range(3):
+        tt[3 + k] = err[k] * inv_dt2
+    inv_m = 1.0 / mass
+    dc = 2.0 * np.sqrt(kc)
+    for k in range(3):
+        for j in range(A3.shape[1]):
+            T[6 + k, j] = A3[k, j] * inv_m
+        c0 = (b3[k] + f_push[k]) * inv_m - (9.81 if k == 2 else 0.0)
+        tt[6 + k] = (
+            targets[2, k] + kc * (targets[0, k] - com[k]) + dc * (targets[1, k] - vcom[k]) - c0
+        )
+    rotation_error(pelvis_target, pelvis_mat, err)
+    dq = 2.0 * np.sqrt(kq)
+    for k in range(3):
+        s = kq * err[k]
+        for j in range(v.shape[0]):
+            s -= (dq * T[9 + k, j] + jdr[k, j]) * v[j]
+        tt[9 + k] = s
+    for j in range(v.shape[0]):
+        a_ref[j] = -2.0 * w0 * v[j]
+    for i in range(upper.shape[0]):
+        a_ref[upper[i]] += w0 * w0 * (qpos_ref[upper_qadr[i]] - q[upper_qadr[i]])

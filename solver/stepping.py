@@ -415,6 +415,8 @@ class PositionContactController(FeetPlantedController):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
         self._anchor_rot: dict[int, tuple] = {}
+        #: The hinges are exactly the dofs after the free root (the single-support QP's form).
+        self.hinges_after_root = bool(np.array_equal(self.hinges, np.arange(6, self.character.nv)))
         self._jp = np.zeros((3, self.character.nv))
         self._jr = np.zeros((3, self.character.nv))
 
@@ -442,9 +444,14 @@ class PositionContactController(FeetPlantedController):
             key = id(rot0)
             if self._anchor_rot.get(key, (None,))[0] is not rot0:
                 self._anchor_rot[key] = (rot0, _anchor_matrix(rot0))
-            R = p.site_xmat[site].reshape(3, 3)
-            b[6 * i : 6 * i + 3] = (pos0 - p.site_xpos[site]) * inv_dt2
-            b[6 * i + 3 : 6 * i + 6] = rotation_error(self._anchor_rot[key][1], R) * inv_dt2
+            b[6 * i : 6 * i + 3] = pos0 - p.site_xpos[site]
+            if step_kernels.AVAILABLE:
+                step_kernels.rotation_error(self._anchor_rot[key][1], p.site_xmat[site],
+                                            b[6 * i + 3 : 6 * i + 6])  # fmt: skip
+            else:
+                R = p.site_xmat[site].reshape(3, 3)
+                b[6 * i + 3 : 6 * i + 6] = rotation_error(self._anchor_rot[key][1], R)
+        b *= inv_dt2
         return J, b
 
 
@@ -543,6 +550,9 @@ class SingleSupportController:
         self._sw_lo = self.base.q_lo[self._swing_pos].copy()
         self._sw_hi = self.base.q_hi[self._swing_pos].copy()
         self._sw_qadr = self.base.qidx[self.swing_dofs]
+        self._upper_qadr = self.base.qidx[self.upper]
+        self._a_ref = np.zeros(nv)
+        self._targets = np.zeros((3, 3))
         # Every frame's swing target at once (one spline evaluation for the whole swing).
         n_frames = round((plan.t_contact - plan.t_lift + cfg.max_late_s) / self.dt) + 3
         self.path.precompute(plan.t_lift + self.dt * np.arange(n_frames))
@@ -609,19 +619,6 @@ class SingleSupportController:
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
         G, g = self._touchdown_rows(G, g)
         lo, hi = base.acc_bounds(q, v)
-        # The swing leg is light and moves fast: it gets its own (larger) acceleration bound.
-        sl = self._swing_pos
-        free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
-        amax = self.cfg.swing_max_joint_acc
-        inv_dt2 = 1.0 / self.dt**2
-        h_sw = np.minimum(amax, (self._sw_hi - free) * inv_dt2)
-        hi[sl] = h_sw
-        lo[sl] = np.minimum(np.maximum(-amax, (self._sw_lo - free) * inv_dt2), h_sw)
-        if self.cfg.brake_at_limits:
-            am = np.full(len(lo), base.config.max_joint_acc)
-            am[sl] = amax
-            lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges], base.q_lo,
-                                    base.q_hi, am, self.dt)  # fmt: skip
         # Task rows T a = tt with weights wt (preallocated, filled in place).
         T, tt, wt = self._T, self._tt, self._wt
         # Swing sole: on its B-spline and flat at the next frame (position-level rows at the
@@ -644,33 +641,54 @@ class SingleSupportController:
         )
         if touchdown:
             p_next[:2] = sole[:2]
-        inv_dt2 = 1.0 / self.dt**2
-        tt[0:3] = (p_next - pr.site_xpos[sw]) * inv_dt2
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
-        tt[3:6] = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3)) * inv_dt2
-        # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
-        c_t, v_t, a_t = self.plan.targets(t)
-        kc = self.COM_KP
-        mass = base.mass
-        np.multiply(wmap.A[:3], 1.0 / mass, out=T[6:9])
-        c0 = (wmap.b[:3] + f_push) / mass
-        c0[2] -= 9.81
-        tt[6:9] = a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0
-        # Pelvis upright.
+        # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, T[9:12], self.pelvis)
         mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
-        kq = self.PELVIS_KP
-        err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
-        tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
-        # Posture: upper body back to the reference, everything damped.
-        w0 = self.POSTURE_W0
-        a_ref = -2.0 * w0 * v
-        qu = base.qidx[self.upper]
-        a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
+        c_t, v_t, a_t = self.plan.targets(t)
+        kc, kq, w0 = self.COM_KP, self.PELVIS_KP, self.POSTURE_W0
+        mass = base.mass
+        amax = self.cfg.swing_max_joint_acc
+        sl = self._swing_pos
+        if step_kernels.AVAILABLE and not self.cfg.brake_at_limits:
+            a_ref, tg = self._a_ref, self._targets
+            tg[0], tg[1], tg[2] = c_t, v_t, a_t
+            step_kernels.ss_tasks(q, v, self.dt, self._sw_qadr, self.swing_dofs, sl, self._sw_lo,
+                                  self._sw_hi, amax, lo, hi, p_next, pr.site_xpos[sw],
+                                  self.stance_site_rot, pr.site_xmat[sw], tg, com, vcom, wmap.A,
+                                  wmap.b, f_push, mass, kc, self.pelvis_rot, d.xmat[self.pelvis],
+                                  self._jdr, kq, w0, self.upper, self._upper_qadr, self.qpos_ref,
+                                  T, tt, a_ref)  # fmt: skip
+        else:
+            # The swing leg is light and moves fast: its own (larger) acceleration bound.
+            free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
+            inv_dt2 = 1.0 / self.dt**2
+            h_sw = np.minimum(amax, (self._sw_hi - free) * inv_dt2)
+            hi[sl] = h_sw
+            lo[sl] = np.minimum(np.maximum(-amax, (self._sw_lo - free) * inv_dt2), h_sw)
+            if self.cfg.brake_at_limits:
+                am = np.full(len(lo), base.config.max_joint_acc)
+                am[sl] = amax
+                lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges],
+                                        base.q_lo, base.q_hi, am, self.dt)  # fmt: skip
+            tt[0:3] = (p_next - pr.site_xpos[sw]) * inv_dt2
+            rot = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
+            tt[3:6] = rot * inv_dt2
+            # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
+            np.multiply(wmap.A[:3], 1.0 / mass, out=T[6:9])
+            c0 = (wmap.b[:3] + f_push) / mass
+            c0[2] -= 9.81
+            tt[6:9] = a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0
+            err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
+            tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
+            # Posture: upper body back to the reference, everything damped.
+            a_ref = -2.0 * w0 * v
+            qu = self._upper_qadr
+            a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
         qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, T, tt, wt, self.w_post, a_ref,
-                               f"single-support QP at t={t:.2f} s")  # fmt: skip
+                               ("single-support QP", t))  # fmt: skip
         grf, zmp = wmap.evaluate(qacc)
-        omega = np.sqrt(9.81 / max(com[2], 1e-3))
+        omega = math.sqrt(9.81 / max(float(com[2]), 1e-3))
         cp = com[:2] + vcom[:2] / omega
         return ControlOutput(
             qacc=qacc,
@@ -698,38 +716,39 @@ def _task_qp(
     wt: np.ndarray,
     w_post: np.ndarray,
     a_ref: np.ndarray,
-    what: str,
+    what: str | tuple[str, float],
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc`` (eliminated through their null space), the ground rows
     ``G a <= g`` and the hinge bounds ``lo <= a_h <= hi``. Returns (qacc, QP iterations)."""
     hinges = base.hinges
     nh = len(hinges)
-    if Jc.shape[0] == 6 and np.array_equal(hinges, np.arange(6, Jc.shape[1])):
+    if Jc.shape[0] == 6 and getattr(base, "hinges_after_root", False):
         # One planted sole: its 6 rows fix the free root's accelerations given the hinges'
         # (the root block of a sole Jacobian is a rigid-body map, always invertible), so the
         # hinge accelerations are the QP's variables and their bounds are simple bounds:
         # a = a_p + N x with a_p = [Jr^-1 bc; 0], N = [-Jr^-1 Jh; I].
-        if step_kernels.AVAILABLE and getattr(base.config, "compiled", True):
-            K, r0 = np.empty((6, nh)), np.empty(6)
-            Hn, fn = np.empty((nh, nh)), np.empty(nh)
-            GN, gn = np.empty((len(g), nh)), np.empty(len(g))
-            ok = step_kernels.ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g, K, r0, Hn, fn,
-                                          GN, gn)  # fmt: skip
-        else:
-            ok = False
+        ng = len(g)
+        ws = base.__dict__.setdefault("_ss_workspace", {})
+        if ng not in ws:  # arrays reused frame after frame (the QP solver copies its input)
+            ws[ng] = (np.empty((6, nh)), np.empty(6), np.empty((nh, nh)), np.empty(nh),
+                      np.empty((ng, nh)), np.empty(nh + ng), np.full(nh + ng, -1e30))  # fmt: skip
+        K, r0, Hn, fn, GN, up, low = ws[ng]
+        ok = step_kernels.AVAILABLE and step_kernels.ss_qp_terms(
+            Jc, bc, T, tt, wt, w_post, a_ref, G, g, K, r0, Hn, fn, GN, up[nh:]
+        )
         if not ok:
             K, r0, Hn, fn, GN, gn = _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g)
-        low = np.full(nh + len(g), -1e30)
+            up[nh:] = gn
         low[:nh] = lo
-        up = np.concatenate([hi, gn])
+        up[:nh] = hi
         sol = solve_qp(QPProblem(Hn, fn, GN, low, up), base.config.qp_solver)
         if not sol.found:
-            raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
+            raise QPInfeasibleError(f"{_label(what)} infeasible{_at_limits(base, lo, hi)}")
         qacc = np.empty(Jc.shape[1])
         if step_kernels.AVAILABLE:
             if not step_kernels.ss_finish(K, r0, sol.x, G, g, qacc):
-                raise QPInfeasibleError(f"{what} violates ground rows")
+                raise QPInfeasibleError(f"{_label(what)} violates ground rows")
             return qacc, sol.iterations
         qacc[6:] = sol.x
         qacc[:6] = r0 - K @ sol.x
@@ -747,11 +766,16 @@ def _task_qp(
         low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
         sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
         if not sol.found:
-            raise QPInfeasibleError(f"{what} infeasible{_at_limits(base, lo, hi)}")
+            raise QPInfeasibleError(f"{_label(what)} infeasible{_at_limits(base, lo, hi)}")
         qacc = a_p + N @ sol.x
     if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
-        raise QPInfeasibleError(f"{what} violates ground rows")
+        raise QPInfeasibleError(f"{_label(what)} violates ground rows")
     return qacc, sol.iterations
+
+
+def _label(what: str | tuple[str, float]) -> str:
+    """``"NAME at t=T s"`` from ``(NAME, T)`` (formatted only when a failure is reported)."""
+    return what if isinstance(what, str) else f"{what[0]} at t={what[1]:.2f} s"
 
 
 def _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g) -> tuple:
@@ -892,7 +916,7 @@ class LandingController:
         a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
         qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, np.vstack(rows), np.concatenate(rhs),
                                np.concatenate(wts), self.w_post, a_ref,
-                               f"landing QP at t={t:.2f} s")  # fmt: skip
+                               ("landing QP", t))  # fmt: skip
         grf, zmp = wmap.evaluate(qacc)
         return ControlOutput(
             qacc=qacc,

@@ -247,3 +247,37 @@ def test_numpy_fallback_matches_compiled(character, fig9, monkeypatch):
                             StepConfig(timing="immediate"))  # fmt: skip
     assert alt.outcome == res.outcome and alt.summary["steps"] == res.summary["steps"]
     assert np.abs(alt.motion.qpos - res.motion.qpos).max() < 1e-9
+
+
+def test_forward_long_pushes_monotone(character):
+    """Forward 0.4 s pushes of 200-300 N (80-120 N s, Fig. 7 the last): all stepped, with a
+    step count that does not fall as the impulse grows (250 N used to fall between two that
+    stepped: the body folded in double support after its first landing)."""
+    counts = []
+    for f in (200.0, 250.0, 300.0):
+        res, _ = _run(character, 0.4, "auto", magnitude=f)
+        assert res.outcome == "stepped", (f, res.summary.get("reason"))
+        counts.append(res.summary["steps"])
+    assert counts == sorted(counts), counts
+
+
+def test_compiled_rotation_error_matches(character):
+    """The compiled rotation error equals :func:`solver.ik.rotation_error`, near a half turn
+    too (where the skew part vanishes)."""
+    from scipy.spatial.transform import Rotation
+
+    from solver import step_kernels
+    from solver.ik import rotation_error
+
+    if not step_kernels.AVAILABLE:
+        pytest.skip("numba not installed: only the numpy path runs")
+    rng = np.random.default_rng(5)
+    out = np.zeros(3)
+    for angle in (1e-9, 1e-4, 0.3, 2.0, 3.1, np.pi - 1e-7):
+        for _ in range(20):
+            R = Rotation.random(random_state=rng).as_matrix()
+            axis = rng.standard_normal(3)
+            Rt = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix() @ R
+            step_kernels.rotation_error(Rt, np.ascontiguousarray(R).ravel(), out)
+            want = rotation_error(Rt, R)
+            assert np.allclose(out, want, atol=1e-6), (angle, out, want)
