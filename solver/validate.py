@@ -38,10 +38,12 @@ class ValidityReport:
     max_foot_drift: float
 
     def ok(self, friction: float = 0.8, cop_tol: float = 0.005, drift_tol: float = 0.001) -> bool:
+        """All checks pass. The friction ratio is recomputed by a different route (``mj_rne``)
+        than the controller's constraint, so equality with mu is allowed to rounding (1e-9)."""
         return (
             self.min_normal_force >= 0.0
             and self.max_cop_outside <= cop_tol
-            and self.max_friction_ratio <= friction
+            and self.max_friction_ratio <= friction + 1e-9
             and self.max_qvel_error < 1e-6
             and self.max_qacc_error < 1e-6
             and self.max_foot_drift <= drift_tol
