@@ -185,8 +185,8 @@ class StepPlan:
         return (self.dip_m * x * x * (3.0 - 2.0 * x), self.dip_m * 6.0 * x * (1.0 - x) / T,
                 self.dip_m * (6.0 - 12.0 * x) / T**2)  # fmt: skip
 
-    def targets(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip
+    def targets(self, t: float) -> np.ndarray:
+        """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip
         (memoised per time; the controller asks for the same few times every frame)."""
         memo = self.__dict__.setdefault("_memo", {})
         key = round(t * 1e9)
@@ -198,7 +198,7 @@ class StepPlan:
             c[2] -= dz
             v[2] -= dv
             a[2] -= da
-            out = memo[key] = (c, v, a)
+            out = memo[key] = np.array([c, v, a])
         return out
 
     def com_target(self, t: float) -> np.ndarray:
@@ -414,7 +414,8 @@ class PositionContactController(FeetPlantedController):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
-        self._anchor_rot: dict[int, tuple] = {}
+        self._anchor_src: list = []
+        self._anchor_list: list = []
         #: The hinges are exactly the dofs after the free root (the single-support QP's form).
         self.hinges_after_root = bool(np.array_equal(self.hinges, np.arange(6, self.character.nv)))
         self._jp = np.zeros((3, self.character.nv))
@@ -434,24 +435,31 @@ class PositionContactController(FeetPlantedController):
         mujoco.mj_integratePos(m, p.qpos, d.qvel, self.dt)
         mujoco.mj_kinematics(m, p)
         mujoco.mj_comPos(m, p)
-        n = len(self.anchors)
+        # (site, anchor position, anchor rotation matrix) per planted sole, rebuilt only when
+        # an anchor is replaced (callers re-plant by assigning new (position, rotation) pairs
+        # to ``anchors``; the pairs seen last are kept, so identity tells them apart).
+        items = list(self.anchors.items())
+        src = self._anchor_src
+        if len(src) != len(items) or any(
+            s1 != s2 or a1 is not a2 for (s1, a1), (s2, a2) in zip(src, items, strict=True)
+        ):
+            self._anchor_src = items
+            self._anchor_list = [(self.character.feet[s].site, np.asarray(pos0, float),
+                                  np.ascontiguousarray(_anchor_matrix(rot0)))
+                                 for s, (pos0, rot0) in items]  # fmt: skip
+        n = len(self._anchor_list)
         J = np.empty((6 * n, self.character.nv))
         b = np.empty(6 * n)
-        inv_dt2 = 1.0 / self.dt**2
-        for i, (s, (pos0, rot0)) in enumerate(self.anchors.items()):
-            site = self.character.feet[s].site
-            mujoco.mj_jacSite(m, p, J[6 * i : 6 * i + 3], J[6 * i + 3 : 6 * i + 6], site)
-            key = id(rot0)
-            if self._anchor_rot.get(key, (None,))[0] is not rot0:
-                self._anchor_rot[key] = (rot0, _anchor_matrix(rot0))
-            b[6 * i : 6 * i + 3] = pos0 - p.site_xpos[site]
-            if step_kernels.AVAILABLE:
-                step_kernels.rotation_error(self._anchor_rot[key][1], p.site_xmat[site],
-                                            b[6 * i + 3 : 6 * i + 6])  # fmt: skip
+        compiled = step_kernels.AVAILABLE
+        for i, (site, pos0, R0) in enumerate(self._anchor_list):
+            r = 6 * i
+            mujoco.mj_jacSite(m, p, J[r : r + 3], J[r + 3 : r + 6], site)
+            b[r : r + 3] = pos0 - p.site_xpos[site]
+            if compiled:
+                step_kernels.rotation_error(R0, p.site_xmat[site], b[r + 3 : r + 6])
             else:
-                R = p.site_xmat[site].reshape(3, 3)
-                b[6 * i + 3 : 6 * i + 6] = rotation_error(self._anchor_rot[key][1], R)
-        b *= inv_dt2
+                b[r + 3 : r + 6] = rotation_error(R0, p.site_xmat[site].reshape(3, 3))
+        b *= 1.0 / self.dt**2
         return J, b
 
 
@@ -550,9 +558,11 @@ class SingleSupportController:
         self._sw_lo = self.base.q_lo[self._swing_pos].copy()
         self._sw_hi = self.base.q_hi[self._swing_pos].copy()
         self._sw_qadr = self.base.qidx[self.swing_dofs]
+        self._pivot = tuple(float(x) for x in plan.ipm.pivot)
+        self._land_xy = (float(plan.landing_ankle[0]), float(plan.landing_ankle[1]))
+        self._land_z = float(plan.landing_ankle[2])
         self._upper_qadr = self.base.qidx[self.upper]
         self._a_ref = np.zeros(nv)
-        self._targets = np.zeros((3, 3))
         # Every frame's swing target at once (one spline evaluation for the whole swing).
         n_frames = round((plan.t_contact - plan.t_lift + cfg.max_late_s) / self.dt) + 3
         self.path.precompute(plan.t_lift + self.dt * np.arange(n_frames))
@@ -568,11 +578,18 @@ class SingleSupportController:
         plan = self.plan
         rest = max(plan.t_contact - t, 0.0)
         c_t, v_t, _ = plan.targets(t)
-        c_pred = plan.targets(plan.t_contact)[0] + (com - c_t) + (vcom - v_t) * rest
-        target, _, _ = landing_ankle(c_pred, plan.ipm.pivot, self.cfg.alpha_ratio,
-                                     float(plan.landing_ankle[2]))  # fmt: skip
-        dx = float(target[0] - plan.landing_ankle[0])
-        dy = float(target[1] - plan.landing_ankle[1])
+        c_c = plan.targets(plan.t_contact)[0]
+        cx, cy, cz = (float(c_c[i] + (com[i] - c_t[i]) + (vcom[i] - v_t[i]) * rest)
+                      for i in range(3))  # fmt: skip
+        # landing_ankle() for that CoM (in floats: this runs every single-support frame).
+        px, py, pz = self._pivot
+        rx, ry = cx - px, cy - py
+        nrm = math.hypot(rx, ry)
+        theta = math.atan2(nrm, cz - pz)
+        ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
+        reach = (cz - self._land_z) * math.tan(self.cfg.alpha_ratio * theta)
+        dx = cx + reach * ux - self._land_xy[0]
+        dy = cy + reach * uy - self._land_xy[1]
         n = math.hypot(dx, dy)
         k = self.cfg.max_retarget_m / n if n > self.cfg.max_retarget_m else 1.0
         self.path.shift = np.array([dx * k, dy * k, 0.0])
@@ -651,8 +668,7 @@ class SingleSupportController:
         amax = self.cfg.swing_max_joint_acc
         sl = self._swing_pos
         if step_kernels.AVAILABLE and not self.cfg.brake_at_limits:
-            a_ref, tg = self._a_ref, self._targets
-            tg[0], tg[1], tg[2] = c_t, v_t, a_t
+            a_ref, tg = self._a_ref, self.plan.targets(t)
             step_kernels.ss_tasks(q, v, self.dt, self._sw_qadr, self.swing_dofs, sl, self._sw_lo,
                                   self._sw_hi, amax, lo, hi, p_next, pr.site_xpos[sw],
                                   self.stance_site_rot, pr.site_xmat[sw], tg, com, vcom, wmap.A,
