@@ -1089,141 +1089,152 @@ def simulate_stepping(
             rec[key].append(val)
 
     support = (True, True)
-    while k < n_total and failure is None:
-        if len(contacts) >= step.max_steps:
-            failure, fail_frame = f"still not balanced after {step.max_steps} steps", k
-            break
-        # -- plan and swing -----------------------------------------------------------------
-        data.qpos[:] = q
-        data.qvel[:] = v
-        mujoco.mj_fwdPosition(m, data)
-        jc = np.zeros((3, m.nv))
-        mujoco.mj_jacSubtreeCom(m, data, jc, 1)
-        com, vcom = data.subtree_com[1].copy(), jc @ v
-        last = contacts[-1]["swing"] if contacts else None
-        plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
-        lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
-        ss = SingleSupportController(character, q, stand, plan, bal, step, anchors)
-        sup = (plan.stance == "l", plan.stance == "r")
-        k_lift = k
-        k_plan = k + round((plan.t_contact - plan.t_lift) / dt)
-        k_late = k_plan + round(step.max_late_s / dt)
-        sw_site = character.feet[plan.swing].site
-        try:
+    try:
+        while k < n_total and failure is None:
+            if len(contacts) >= step.max_steps:
+                failure, fail_frame = f"still not balanced after {step.max_steps} steps", k
+                break
+            # -- plan and swing -----------------------------------------------------------------
+            data.qpos[:] = q
+            data.qvel[:] = v
+            mujoco.mj_fwdPosition(m, data)
+            jc = np.zeros((3, m.nv))
+            mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+            com, vcom = data.subtree_com[1].copy(), jc @ v
+            last = contacts[-1]["swing"] if contacts else None
+            plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
+            lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
+            ss = SingleSupportController(character, q, stand, plan, bal, step, anchors)
+            sup = (plan.stance == "l", plan.stance == "r")
+            k_lift = k
+            k_plan = k + round((plan.t_contact - plan.t_lift) / dt)
+            k_late = k_plan + round(step.max_late_s / dt)
+            sw_site = character.feet[plan.swing].site
+            try:
+                while k < n_total:
+                    if (
+                        2 * (k - k_lift) >= k_plan - k_lift
+                        and _site_height(m, data, q, sw_site) <= step.touch_tol_m
+                        and _sole_speed(character, data, q, v, plan.swing) <= step.touch_speed_mps
+                    ):
+                        break  # the swing sole is on the ground and at rest: foot contact
+                    if k >= k_late:
+                        raise QPInfeasibleError(
+                            f"swing foot still {_site_height(m, data, q, sw_site) * 1e3:.1f} mm above "
+                            f"the ground {step.max_late_s:.2f} s after the planned contact"
+                        )
+                    t0 = time.perf_counter()
+                    out = ss.step(q, v, k * dt, push)
+                    step_times.append(time.perf_counter() - t0)
+                    record(out, ss.base.dyn.data, sup)
+                    q, v = integrate(m, q, v, out.qacc, dt)
+                    k += 1
+            except QPInfeasibleError as err:
+                failure, fail_frame = f"no physically valid single-support motion ({err})", k
+                break
+            if k >= n_total:
+                break
+            k_contact = k
+            # -- contact ------------------------------------------------------------------------
+            data.qpos[:] = q
+            data.qvel[:] = v
+            mujoco.mj_fwdPosition(m, data)
+            mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+            com, vcom = data.subtree_com[1].copy(), jc @ v
+            feet = character.feet
+            st_ank = data.xpos[feet[plan.stance].body].copy()
+            sw_ank = data.xpos[feet[plan.swing].body].copy()
+            theta_c, alpha_c = tilt(com - st_ank), tilt(com - sw_ank)
+            theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
+                                                    len(plan.ipm.time) - 1)])  # fmt: skip
+            spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
+                                             step.leg_stiffness)  # fmt: skip
+            contacts.append({
+                "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
+                "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
+                "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
+                "theta_ipm": round(theta_ipm, 5),
+                "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
+                "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
+                "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
+                "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
+                "note": plan.note, "soft_ik_frames": ss.soft_frames,
+                "spring_peak_force_n": round(spring.max_force_n, 1),
+                "spring_compression_m": round(spring.max_compression_m, 4),
+            })  # fmt: skip
+            # -- double support and recovery ----------------------------------------------------
+            ref = recovery_reference(character, q, stand, step.stand_up_weight)
+            ds = PositionContactController(character, ref, bal_land, planted=(True, True))
+            ds.brake = step.brake_at_limits
+            ds.plant(q)
+            ds.anchors[plan.stance] = anchors[plan.stance]
+            anchors = dict(ds.anchors)
+            # First brake the CoM (a QP with CoM tasks), then settle with the feet-planted
+            # controller once the body is nearly still over the support.
+            braking = LandingController(character, q, ref, bal_land, step, anchors) if (
+                step.brake_after_landing) else None  # fmt: skip
+            settled = 0
+            support = (True, True)
+            exit_frame: int | None = None
+            redo = False
             while k < n_total:
-                if (
-                    2 * (k - k_lift) >= k_plan - k_lift
-                    and _site_height(m, data, q, sw_site) <= step.touch_tol_m
-                    and _sole_speed(character, data, q, v, plan.swing) <= step.touch_speed_mps
-                ):
-                    break  # the swing sole is on the ground and at rest: foot contact
-                if k >= k_late:
-                    raise QPInfeasibleError(
-                        f"swing foot still {_site_height(m, data, q, sw_site) * 1e3:.1f} mm above "
-                        f"the ground {step.max_late_s:.2f} s after the planned contact"
-                    )
                 t0 = time.perf_counter()
-                out = ss.step(q, v, k * dt, push)
+                ctrl = braking if braking is not None else ds
+                try:
+                    out = ctrl.step(q, v, k * dt, push)
+                except QPInfeasibleError:
+                    exit_frame = k if exit_frame is None else exit_frame
+                    redo = True
+                    break
                 step_times.append(time.perf_counter() - t0)
-                record(out, ss.base.dyn.data, sup)
+                record(out, ctrl.base.dyn.data if ctrl is braking else ds.dyn.data, support)
+                if braking is not None:
+                    speed = float(np.linalg.norm(braking.base.dyn.com_velocity()))
+                    settled = settled + 1 if (speed < step.settle_speed_mps and
+                                              out.capture_margin > 0.02) else 0  # fmt: skip
+                    if settled >= 5:
+                        braking = None
+                        ref = recovery_reference(character, q, stand, step.stand_up_weight)
+                        ds = PositionContactController(
+                            character, ref, bal_land, planted=(True, True)
+                        )
+                        ds.brake = step.brake_at_limits
+                        ds.plant(q)
+                        ds.anchors.update(anchors)
+                if out.capture_margin < 0.0:
+                    if exit_frame is None:
+                        exit_frame = k
+                    elif (k - exit_frame) * dt > config.capture_horizon_s:
+                        redo = True
+                        break
+                else:
+                    exit_frame = None
+                if rec["com"][-1][2] < 0.6 * com_stand:
+                    if exit_frame is not None:  # the capture point had left: step from there
+                        redo = True
+                        break
+                    failure, fail_frame = "CoM fell below 60 % of standing height", k
+                    break
                 q, v = integrate(m, q, v, out.qacc, dt)
                 k += 1
-        except QPInfeasibleError as err:
-            failure, fail_frame = f"no physically valid single-support motion ({err})", k
-            break
-        if k >= n_total:
-            break
-        k_contact = k
-        # -- contact ------------------------------------------------------------------------
-        data.qpos[:] = q
-        data.qvel[:] = v
-        mujoco.mj_fwdPosition(m, data)
-        mujoco.mj_jacSubtreeCom(m, data, jc, 1)
-        com, vcom = data.subtree_com[1].copy(), jc @ v
-        feet = character.feet
-        st_ank = data.xpos[feet[plan.stance].body].copy()
-        sw_ank = data.xpos[feet[plan.swing].body].copy()
-        theta_c, alpha_c = tilt(com - st_ank), tilt(com - sw_ank)
-        theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
-                                                len(plan.ipm.time) - 1)])  # fmt: skip
-        spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
-                                         step.leg_stiffness)  # fmt: skip
-        contacts.append({
-            "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
-            "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
-            "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
-            "theta_ipm": round(theta_ipm, 5),
-            "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
-            "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
-            "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
-            "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
-            "note": plan.note, "soft_ik_frames": ss.soft_frames,
-            "spring_peak_force_n": round(spring.max_force_n, 1),
-            "spring_compression_m": round(spring.max_compression_m, 4),
-        })  # fmt: skip
-        # -- double support and recovery ----------------------------------------------------
-        ref = recovery_reference(character, q, stand, step.stand_up_weight)
-        ds = PositionContactController(character, ref, bal_land, planted=(True, True))
-        ds.brake = step.brake_at_limits
-        ds.plant(q)
-        ds.anchors[plan.stance] = anchors[plan.stance]
-        anchors = dict(ds.anchors)
-        # First brake the CoM (a QP with CoM tasks), then settle with the feet-planted
-        # controller once the body is nearly still over the support.
-        braking = LandingController(character, q, ref, bal_land, step, anchors) if (
-            step.brake_after_landing) else None  # fmt: skip
-        settled = 0
-        support = (True, True)
-        exit_frame: int | None = None
-        redo = False
-        while k < n_total:
-            t0 = time.perf_counter()
-            ctrl = braking if braking is not None else ds
-            try:
-                out = ctrl.step(q, v, k * dt, push)
-            except QPInfeasibleError:
-                exit_frame = k if exit_frame is None else exit_frame
-                redo = True
-                break
-            step_times.append(time.perf_counter() - t0)
-            record(out, ctrl.base.dyn.data if ctrl is braking else ds.dyn.data, support)
-            if braking is not None:
-                speed = float(np.linalg.norm(braking.base.dyn.com_velocity()))
-                settled = settled + 1 if (speed < step.settle_speed_mps and
-                                          out.capture_margin > 0.02) else 0  # fmt: skip
-                if settled >= 5:
-                    braking = None
-                    ref = recovery_reference(character, q, stand, step.stand_up_weight)
-                    ds = PositionContactController(character, ref, bal_land, planted=(True, True))
-                    ds.brake = step.brake_at_limits
-                    ds.plant(q)
-                    ds.anchors.update(anchors)
-            if out.capture_margin < 0.0:
-                if exit_frame is None:
-                    exit_frame = k
-                elif (k - exit_frame) * dt > config.capture_horizon_s:
-                    redo = True
-                    break
-            else:
-                exit_frame = None
-            if rec["com"][-1][2] < 0.6 * com_stand:
-                if exit_frame is not None:  # the capture point had left: step from there
-                    redo = True
-                    break
-                failure, fail_frame = "CoM fell below 60 % of standing height", k
-                break
-            q, v = integrate(m, q, v, out.qacc, dt)
-            k += 1
-        if redo and failure is None:
-            # Another step, from the frame the capture point left the new support.
-            exit_frame = max(exit_frame, contacts[-1]["frame"])
-            if exit_frame < len(rec["qpos"]):
-                q, v = rec["qpos"][exit_frame].copy(), rec["qvel"][exit_frame].copy()
-                for key in _KEYS:
-                    del rec[key][exit_frame:]
-                del step_times[exit_frame:]
-                k = exit_frame
-            # else: no valid double-support frame at all; (q, v) is the contact state.
+            if redo and failure is None:
+                # Another step, from the frame the capture point left the new support.
+                exit_frame = max(exit_frame, contacts[-1]["frame"])
+                if exit_frame < len(rec["qpos"]):
+                    q, v = rec["qpos"][exit_frame].copy(), rec["qvel"][exit_frame].copy()
+                    for key in _KEYS:
+                        del rec[key][exit_frame:]
+                    del step_times[exit_frame:]
+                    k = exit_frame
+                # else: no valid double-support frame at all; (q, v) is the contact state.
+    except InvalidInputError:
+        raise
+    except (ArithmeticError, AssertionError, LookupError, RuntimeError, ValueError) as err:
+        # Never a crash: an unexpected error ends the motion as a fall that says what happened
+        # (every frame recorded before it is complete and valid).
+        failure = f"stepping controller error ({type(err).__name__}: {err})"
+        fail_frame = k
+
     outcome = "fell" if failure is not None else "stepped"
     return _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
                    contacts, stand)  # fmt: skip

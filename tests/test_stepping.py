@@ -281,3 +281,25 @@ def test_compiled_rotation_error_matches(character):
             step_kernels.rotation_error(Rt, np.ascontiguousarray(R).ravel(), out)
             want = rotation_error(Rt, R)
             assert np.allclose(out, want, atol=1e-6), (angle, out, want)
+
+
+def test_controller_error_is_a_reported_fall(character, monkeypatch):
+    """An unexpected error inside the stepping controller ends the motion as ``fell`` with the
+    error in the reason and the frame, never as an exception; the frames before it are valid."""
+    from solver import stepping
+
+    calls = {"n": 0}
+    real = stepping.SingleSupportController.step
+
+    def failing(self, q, v, t, push):
+        calls["n"] += 1
+        if calls["n"] == 10:
+            raise np.linalg.LinAlgError("injected")
+        return real(self, q, v, t, push)
+
+    monkeypatch.setattr(stepping.SingleSupportController, "step", failing)
+    res, push = _run(character, 0.1, "immediate")
+    assert res.outcome == "fell"
+    assert "LinAlgError" in res.summary["reason"] and "injected" in res.summary["reason"]
+    assert res.summary["fell_frame"] == len(res.motion.time)
+    check_physical_validity(character, res.motion, push)
