@@ -56,14 +56,16 @@ from .push import Push
 from .qp import QPProblem, solve_qp
 from .support import SupportPolygon, support_polygon
 
-#: Diagonal of the weight matrix A of eq. 11, by joint-group prefix.
+#: Diagonal of the weight matrix A of eq. 11, by joint-group prefix. Cheap shoulders and hips
+#: carry the balance (the arms rotate, the body bends at the hips); the spine (stiff, see
+#: ``posture.DEFAULT_KAPPA``) bends only a little and the neck less, as in people's hip strategy.
 DEFAULT_WEIGHTS: dict[str, float] = {
-    "root": 10.0,
-    "lumbar": 3.0,
-    "thorax": 3.0,
-    "neck": 3.0,
-    "shoulder": 0.02,
-    "elbow": 0.1,
+    "root": 1.0,
+    "lumbar": 1.0,
+    "thorax": 1.0,
+    "neck": 10.0,
+    "shoulder": 0.01,
+    "elbow": 0.3,
     "hip": 0.1,
     "knee": 10.0,
     "ankle": 0.3,
@@ -115,9 +117,9 @@ class BalanceConfig:
     kappa: dict[str, float] | None = None
     zeta: float = 0.7
     recover_frames: int = 5
-    com_weight: float = 2000.0
-    capture_gain: float = 1.0
-    capture_task_margin_m: float = 0.03
+    com_weight: float = 500.0
+    capture_gain: float = 1.5
+    capture_task_margin_m: float = 0.08
     qp_solver: str = "daqp"
     compiled: bool = True
 

@@ -22,14 +22,15 @@ from .character import Character
 from .dynamics import GRAVITY
 from .support import sole_corners_world
 
-#: Relative stiffness by joint-group prefix (see the module docstring).
+#: Relative stiffness by joint-group prefix (see the module docstring). The trunk is stiff (people
+#: hold the spine nearly straight and bend at the hips when pushed); the hips are compliant.
 DEFAULT_KAPPA = {
-    "hip": 3.0,
+    "hip": 1.5,
     "knee": 3.0,
     "ankle": 4.0,
-    "lumbar": 4.0,
-    "thorax": 4.0,
-    "neck": 3.0,
+    "lumbar": 30.0,
+    "thorax": 30.0,
+    "neck": 10.0,
     "shoulder": 3.0,
     "elbow": 3.0,
 }

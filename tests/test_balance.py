@@ -76,14 +76,16 @@ def test_motion_is_physically_valid(run, force, duration, direction):
 
 
 def test_whole_body_strategy_beats_ankle_strategy(run):
-    """Between the two strategies' forward limits (about 309 and 319 N for 0.1 s, see
-    experiments/feet_planted_sweep.py) the ankle strategy alone needs a step while arms and trunk
-    recover the push."""
+    """Between the two strategies' forward limits (about 306 and 322 N for 0.1 s, see
+    experiments/reaction_tuning.py) the ankle strategy alone needs a step while arms and trunk
+    recover the push: a hip strategy, as people show, with the hips bending more than the spine."""
     ankle = run(314.0, 0.1, "forward", 2.5, "ankle")
     full = run(314.0, 0.1, "forward", 2.5, "whole_body")
     assert ankle.outcome == "needs_step"
     assert full.outcome == "balanced"
     peaks, ankle_peaks = full.summary["peak_angles_deg"], ankle.summary["peak_angles_deg"]
-    assert peaks["shoulder_rotation"] > 15.0 > ankle_peaks["shoulder_rotation"]
-    assert peaks["spine_flexion"] > 30.0
+    assert peaks["shoulder_rotation"] > 20.0 > ankle_peaks["shoulder_rotation"]
+    assert peaks["hip_flexion"] > 12.0 > ankle_peaks["hip_flexion"]
+    assert peaks["hip_flexion"] > peaks["spine_flexion"]
+    assert peaks["spine_flexion"] < 20.0
     assert check_motion(full.motion).ok()
