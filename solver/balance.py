@@ -311,6 +311,11 @@ class FeetPlantedController:
         so the next step stays inside the joint range (semi-implicit Euler:
         ``q' = q + dt v + dt^2 qacc``)."""
         dt, amax = self.dt, self.config.max_joint_acc
+        if kernels.AVAILABLE:
+            lower, upper = np.empty(len(self.q_lo)), np.empty(len(self.q_lo))
+            kernels.hinge_acc_bounds(q, v, self._hinge_qadr, self.q_lo, self.q_hi, dt, amax,
+                                     lower, upper)  # fmt: skip
+            return lower, upper
         free = q[self._hinge_qadr] + dt * v[6:]
         upper = np.minimum(amax, (self.q_hi - free) / dt**2)
         lower = np.minimum(np.maximum(-amax, (self.q_lo - free) / dt**2), upper)
@@ -340,6 +345,10 @@ class FeetPlantedController:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction."""
         P, c = self._row_projection(poly, margin)
+        if kernels.AVAILABLE:
+            G, g = np.empty((len(P), wmap.A.shape[1])), np.empty(len(P))
+            kernels.project_rows(P, c, wmap.A, wmap.b, G, g)
+            return G, g
         return P @ wmap.A, c - P @ wmap.b
 
     def _row_projection(self, poly: SupportPolygon, margin: float) -> tuple[np.ndarray, np.ndarray]:

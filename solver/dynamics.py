@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from . import kernels
 from .character import Character
 from .push import Push
 
@@ -46,6 +47,10 @@ class GroundWrenchMap:
 
     def evaluate(self, qacc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(force (3,) N, zmp (3,) m with z = 0) for ``qacc``."""
+        if kernels.AVAILABLE:
+            out = np.empty(6)
+            kernels.force_zmp(self.A, self.b, qacc, out)
+            return out[:3], out[3:]
         return wrench_force_zmp(self.A @ qacc + self.b)
 
 
@@ -161,7 +166,7 @@ class Dynamics:
 
     def push_generalized_force(self, push: Push, force_world: np.ndarray) -> np.ndarray:
         """J_push^T f: the generalised force of ``force_world`` (N) at the push point."""
-        if not np.any(force_world):
+        if not force_world.any():
             return np.zeros(self.nv)
         bid = self._body(push.body)
         mujoco.mj_jac(self.model, self.data, self._jacp, None, self.push_point_world(push), bid)
@@ -193,6 +198,10 @@ class Dynamics:
 
     def ground_wrench_map(self, qfrc_push: np.ndarray) -> GroundWrenchMap:
         """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
+        if kernels.AVAILABLE:
+            A, b = np.empty((5, self.nv)), np.empty(5)
+            kernels.ground_map(self.M, self.bias, qfrc_push, self._root_pos, self._root_mat, A, b)
+            return GroundWrenchMap(A, b)
         L = self.wrench_rows()
         return GroundWrenchMap(L @ self.M[:6], L @ (self.bias[:6] - qfrc_push[:6]))
 

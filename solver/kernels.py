@@ -6,15 +6,20 @@ PD-frame algebra after the MuJoCo queries runs as one compiled function: :func:`
 computes exactly what :meth:`.balance.FeetPlantedController.pd_motion` and the checks of
 :meth:`~.balance.FeetPlantedController.step` compute in numpy (a test holds them equal), so the
 controller uses it when :data:`AVAILABLE` and falls back to numpy otherwise (Blender's bundled
-Python has no numba).
+Python has no numba; ``STEPBALANCE_NUMBA=0`` in the environment forces the numpy path, for
+benchmarks).
 
 Nothing rigid-body is computed here: the mass matrix, bias forces, Jacobians and their
 derivatives come from MuJoCo (:mod:`.dynamics`); this is the linear algebra that combines them.
 """
 
+import os
+
 import numpy as np
 
 try:
+    if os.environ.get("STEPBALANCE_NUMBA", "1") == "0":  # benchmarks of the numpy path
+        raise ImportError("disabled by STEPBALANCE_NUMBA=0")
     from numba import njit
 
     AVAILABLE = True
@@ -326,6 +331,99 @@ def pd_frame(
 
 
 @njit(cache=True)
+def ground_map(
+    M: np.ndarray,
+    bias: np.ndarray,
+    qfrc_push: np.ndarray,
+    root_pos: np.ndarray,
+    root_mat: np.ndarray,
+    Aw: np.ndarray,
+    bw: np.ndarray,
+) -> None:
+    """Ground rows ``y = Aw a + bw``, ``y = [F, p_x F_z, p_y F_z]`` (as
+    ``Dynamics.ground_wrench_map``): ``L (M[:6] a + c[:6] - f_push[:6])`` with ``L`` mapping the
+    root's generalised force (world force; torque about the root origin in the root frame)."""
+    nv = M.shape[0]
+    ox, oy, oz = root_pos[0], root_pos[1], root_pos[2]
+    L = np.zeros((5, 6))
+    L[0, 0] = 1.0
+    L[1, 1] = 1.0
+    L[2, 2] = 1.0
+    L[3, 0], L[3, 2] = -oz, ox
+    L[4, 1], L[4, 2] = -oz, oy
+    for a in range(3):
+        L[3, 3 + a] = -root_mat[3 + a]
+        L[4, 3 + a] = root_mat[a]
+    for r in range(5):
+        s = 0.0
+        for i in range(6):
+            s += L[r, i] * (bias[i] - qfrc_push[i])
+        bw[r] = s
+        for j in range(nv):
+            s = 0.0
+            for i in range(6):
+                s += L[r, i] * M[i, j]
+            Aw[r, j] = s
+
+
+@njit(cache=True)
+def project_rows(
+    P: np.ndarray, c: np.ndarray, Aw: np.ndarray, bw: np.ndarray, G: np.ndarray, g: np.ndarray
+) -> None:
+    """``G = P Aw`` and ``g = c - P bw``: the ground rows ``P y <= c`` as ``G a <= g``."""
+    nv = Aw.shape[1]
+    for r in range(P.shape[0]):
+        s = c[r]
+        for i in range(5):
+            s -= P[r, i] * bw[i]
+        g[r] = s
+        for j in range(nv):
+            s = 0.0
+            for i in range(5):
+                s += P[r, i] * Aw[i, j]
+            G[r, j] = s
+
+
+@njit(cache=True)
+def hinge_acc_bounds(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    hinge_qadr: np.ndarray,
+    q_lo: np.ndarray,
+    q_hi: np.ndarray,
+    dt: float,
+    amax: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    """Eq. 14's ``|a| <= amax`` tightened so ``q + dt v + dt^2 a`` stays in range (as
+    ``FeetPlantedController.acc_bounds``), for the hinges (dofs 6..)."""
+    dt2 = dt * dt
+    for h in range(hinge_qadr.shape[0]):
+        free = qpos[hinge_qadr[h]] + dt * qvel[6 + h]
+        up = min(amax, (q_hi[h] - free) / dt2)
+        upper[h] = up
+        lower[h] = min(max(-amax, (q_lo[h] - free) / dt2), up)
+
+
+@njit(cache=True)
+def force_zmp(Aw: np.ndarray, bw: np.ndarray, qacc: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (6,) = ground force (N) and ZMP (m, z = 0; NaN without normal force) of
+    ``qacc`` from the ground rows."""
+    y = np.empty(5)
+    for r in range(5):
+        s = bw[r]
+        for j in range(qacc.shape[0]):
+            s += Aw[r, j] * qacc[j]
+        y[r] = s
+    out[0], out[1], out[2] = y[0], y[1], y[2]
+    if abs(y[2]) > 1e-9:
+        out[3], out[4], out[5] = y[3] / y[2], y[4] / y[2], 0.0
+    else:
+        out[3], out[4], out[5] = np.nan, np.nan, np.nan
+
+
+@njit(cache=True)
 def qp_arrays(
     M: np.ndarray,
     bias: np.ndarray,
@@ -381,27 +479,7 @@ def qp_arrays(
     nv = M.shape[0]
     k = J.shape[0]
     R = P.shape[0]
-    ox, oy, oz = root_pos[0], root_pos[1], root_pos[2]
-    # L maps the root's generalised force to [F, p_x F_z, p_y F_z] (see dynamics.wrench_rows).
-    L = np.zeros((5, 6))
-    L[0, 0] = 1.0
-    L[1, 1] = 1.0
-    L[2, 2] = 1.0
-    L[3, 0], L[3, 2] = -oz, ox
-    L[4, 1], L[4, 2] = -oz, oy
-    for a in range(3):
-        L[3, 3 + a] = -root_mat[3 + a]
-        L[4, 3 + a] = root_mat[a]
-    for r in range(5):
-        s = 0.0
-        for i in range(6):
-            s += L[r, i] * (bias[i] - qfrc_push[i])
-        bw[r] = s
-        for j in range(nv):
-            s = 0.0
-            for i in range(6):
-                s += L[r, i] * M[i, j]
-            Aw[r, j] = s
+    ground_map(M, bias, qfrc_push, root_pos, root_mat, Aw, bw)
     # Constraint rows: contact equalities, then ground rows G = P Aw, g = c - P bw.
     for i in range(k):
         for j in range(nv):
@@ -409,29 +487,16 @@ def qp_arrays(
         lower[nv + i] = b[i]
         upper[nv + i] = b[i]
         sense[nv + i] = 5
+    project_rows(P, c, Aw, bw, A[k:], upper[nv + k :])
     for r in range(R):
-        s = c[r]
-        for i in range(5):
-            s -= P[r, i] * bw[i]
-        upper[nv + k + r] = s
         lower[nv + k + r] = -1e30
         sense[nv + k + r] = 0
-        for j in range(nv):
-            s = 0.0
-            for i in range(5):
-                s += P[r, i] * Aw[i, j]
-            A[k + r, j] = s
     # Simple bounds: eq. 14 tightened to the joint ranges; followers pinned to PD.
-    dt, amax = task[5], task[6]
-    dt2 = dt * dt
     for j in range(6):
         lower[j], upper[j], sense[j] = -1e30, 1e30, 0
-    for h in range(nv - 6):
-        j = 6 + h
-        free = qpos[hinge_qadr[h]] + dt * qvel[j]
-        up = min(amax, (q_hi[h] - free) / dt2)
-        lo = min(max(-amax, (q_lo[h] - free) / dt2), up)
-        lower[j], upper[j], sense[j] = lo, up, 0
+    hinge_acc_bounds(qpos, qvel, hinge_qadr, q_lo, q_hi, task[5], task[6], lower[6:nv],
+                     upper[6:nv])  # fmt: skip
+    sense[6:nv] = 0
     for j in range(nv):
         if follow[j]:
             lower[j], upper[j], sense[j] = a_pd[j], a_pd[j], 5

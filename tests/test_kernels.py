@@ -89,3 +89,40 @@ def test_compiled_path_serves_stepping_controllers(character):
     assert runs[True].summary["steps"] >= 1
     assert (fast.phase == slow.phase).all()
     np.testing.assert_allclose(fast.qpos, slow.qpos, atol=1e-8)
+
+
+def test_building_blocks_match_their_numpy_forms(character):
+    """The small kernels behind ``ground_wrench_map``, ``physics_rows``, ``acc_bounds`` and
+    ``GroundWrenchMap.evaluate`` against the numpy expressions used without numba."""
+    from solver.balance import FeetPlantedController
+    from solver.dynamics import wrench_force_zmp
+
+    rng = np.random.default_rng(5)
+    q = standing_pose(character)
+    ctrl = FeetPlantedController(character, q, BalanceConfig())
+    ctrl.plant(q)
+    q = q.copy()
+    q[7:] += rng.uniform(-0.2, 0.2, character.model.nq - 7)
+    v = rng.normal(0.0, 0.5, character.nv)
+    dyn = ctrl.dyn
+    dyn.update(q, v)
+    qfrc = rng.normal(size=character.nv)
+    wmap = dyn.ground_wrench_map(qfrc)
+    L = dyn.wrench_rows()
+    np.testing.assert_allclose(wmap.A, L @ dyn.M[:6], atol=1e-12)
+    np.testing.assert_allclose(wmap.b, L @ (dyn.bias[:6] - qfrc[:6]), atol=1e-12)
+    P, c = ctrl._row_projection(ctrl.polygon, 0.005)
+    G, g = ctrl.physics_rows(wmap, ctrl.polygon, 0.005)
+    np.testing.assert_allclose(G, P @ wmap.A, atol=1e-12)
+    np.testing.assert_allclose(g, c - P @ wmap.b, atol=1e-12)
+    a = rng.normal(size=character.nv)
+    grf, zmp = wmap.evaluate(a)
+    grf_np, zmp_np = wrench_force_zmp(wmap.A @ a + wmap.b)
+    np.testing.assert_allclose(grf, grf_np, atol=1e-12)
+    np.testing.assert_allclose(zmp, zmp_np, atol=1e-12)
+    lower, upper = ctrl.acc_bounds(q, v)
+    dt, amax = ctrl.dt, ctrl.config.max_joint_acc
+    free = q[ctrl._hinge_qadr] + dt * v[6:]
+    up = np.minimum(amax, (ctrl.q_hi - free) / dt**2)
+    np.testing.assert_allclose(upper, up)
+    np.testing.assert_allclose(lower, np.minimum(np.maximum(-amax, (ctrl.q_lo - free) / dt**2), up))
