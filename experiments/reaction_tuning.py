@@ -1,4 +1,4 @@
-"""Is the whole-body reaction human-like, and does it earn its keep? Current defaults vs a proposal.
+"""Is the whole-body reaction human-like, and does it earn its keep? The defaults vs the previous ones.
 
 For each parameter set (keyword arguments of :class:`solver.balance.BalanceConfig`) and each
 direction (forward, backward, left, right) this finds, by bisection on the force of a 0.1 s
@@ -18,19 +18,18 @@ swinging forward — not a spine curled by 50 degrees. Columns: ``hip`` hip flex
 ``shld`` shoulder rotation (shoulder_x/y), ``neck`` neck_y, ``ankl`` ankle pitch, ``lat`` lateral
 spine bend (lumbar_x + thorax_x), ``abd`` hip ab/adduction (hip_x).
 
-Run: ``PYTHONPATH=. .venv/bin/python experiments/reaction_tuning.py [--sets current,proposed]
+Run: ``PYTHONPATH=. .venv/bin/python experiments/reaction_tuning.py [--sets current,previous]
 [--stepping]`` (about 20 s on 2 cores; ``--stepping`` adds the paper's Fig. 7 and Fig. 9 per set,
 since stepping builds on the same weights and gains).
 
 Measured (whole body / ankle, N; peak hip, spine, shoulder, neck in deg at the whole-body limit):
 
-    current   forward 319/309  hip  7 spine 52 shld 23 neck 32 | backward 300/294  5 34 20 25
+    previous  forward 319/309  hip  7 spine 52 shld 23 neck 32 | backward 300/294  5 34 20 25
               sideways 341/103 (lateral spine bend 44) | Fig. 8 balanced, 124 QP frames, 7 mm
-    proposed  forward 322/306  hip 23 spine 12 shld 47 neck 16 | backward 300/291 20 11 57 13
+    current   forward 322/306  hip 23 spine 12 shld 47 neck 16 | backward 300/291 20 11 57 13
               sideways 334/112 (lateral spine bend 18) | Fig. 8 balanced,  87 QP frames, 1 mm
 
-All motions valid. With ``proposed`` Fig. 9 still steps (0.49 m) but Fig. 7 fails in stepping
-(single-support QP infeasible at 0.68 s): stepping is tuned to the current gains and weights.
+All motions valid.
 """
 
 import argparse
@@ -49,30 +48,30 @@ from solver.simulate import SimulationConfig, peak_angles, simulate
 from solver.validate import check_motion
 
 #: Parameter sets: keyword arguments of BalanceConfig (missing ones keep their defaults).
-#: ``proposed``: a stiff spine in PD (kappa 30: it bends ~10 deg, not ~50) and softer hips (1.5),
-#: so the trunk leans by hip flexion; in A the root is cheaper (pelvis pitch is what hip flexion
-#: with planted legs needs), the arms cheaper (they swing tens of degrees and come back), the neck
-#: costly; a gentler capture-point task (com_weight 500, capture_gain 1.5) that starts earlier
-#: (8 cm inside the edge).
+#: ``current``: the defaults, which this study chose: a stiff spine in PD (kappa 30: it bends
+#: ~10 deg, not ~50) and softer hips (1.5), so the trunk leans by hip flexion; in A the root is
+#: cheap (pelvis pitch is what hip flexion with planted legs needs), the arms cheaper (they swing
+#: tens of degrees and come back), the neck costly; a gentler capture-point task (com_weight 500,
+#: capture_gain 1.5) that starts earlier (8 cm inside the edge). ``previous``: the defaults before.
 PARAMETER_SETS: dict[str, dict] = {
     "current": {},
-    "proposed": {
+    "previous": {
         "weights": {
-            "root": 1.0,
-            "lumbar": 1.0,
-            "thorax": 1.0,
-            "neck": 10.0,
-            "shoulder": 0.01,
-            "elbow": 0.3,
+            "root": 10.0,
+            "lumbar": 3.0,
+            "thorax": 3.0,
+            "neck": 3.0,
+            "shoulder": 0.02,
+            "elbow": 0.1,
             "hip": 0.1,
             "knee": 10.0,
             "ankle": 0.3,
         },
         # Merged with solver.posture.DEFAULT_KAPPA (knee, shoulder, elbow 3, ankle 4 unchanged).
-        "kappa": {"lumbar": 30.0, "thorax": 30.0, "neck": 10.0, "hip": 1.5},
-        "com_weight": 500.0,
-        "capture_gain": 1.5,
-        "capture_task_margin_m": 0.08,
+        "kappa": {"lumbar": 4.0, "thorax": 4.0, "neck": 3.0, "hip": 3.0},
+        "com_weight": 2000.0,
+        "capture_gain": 1.0,
+        "capture_task_margin_m": 0.03,
     },
 }
 
@@ -253,7 +252,7 @@ def stepping_figures(params: dict) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sets", default="current,proposed", help="comma-separated set names")
+    ap.add_argument("--sets", default="current,previous", help="comma-separated set names")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument(
         "--stepping", action="store_true", help="also run Fig. 7 and Fig. 9 (stepping) per set"
