@@ -12,7 +12,7 @@ from stepbalance_addon.settings import BakeSettings
 
 # A moderate push the feet-planted controller survives (feet stay planted): a long, fully
 # balanced motion.
-PUSH = {"force_n": 120.0, "duration_s": 0.3, "total_s": 1.2, "delay_s": 0.1, "step_timing": "off"}
+PUSH = {"force_n": 160.0, "duration_s": 0.3, "total_s": 1.2, "delay_s": 0.1, "step_timing": "off"}
 
 
 def joint_bones(obj) -> dict[str, str]:
