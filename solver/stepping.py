@@ -20,12 +20,18 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    the predicted next pose), the CoM on the (dipped) IPM, the pelvis upright; the upper body
    returns to the reference posture at low weight, so its redundancy keeps the ZMP in the foot.
    While the ratio rule is met, the landing point is corrected each frame for the CoM the body
-   will really have at contact. Touchdown: hard rows keep every swing-sole corner at
-   ``z' >= rho z`` (never below the ground, descent slowing geometrically near it), and once the
-   sole is within ``touchdown_height_m`` it stops horizontally where it is and levels. Contact is
-   declared once the swing sole is on the ground (within ``touch_tol_m``) and at rest (corners
-   slower than ``touch_speed_mps``) in the second half of the swing, never while it is in the
-   air, so planting it does not demand a one-frame stop the joints and ground cannot supply.
+   will really have at contact, at the frame the contact will come
+   (:meth:`SingleSupportController._contact_time`).
+   Touchdown: hard rows keep every swing-sole corner at ``z' >= rho z`` (never below the
+   ground, descent slowing geometrically near it), and once the sole is within
+   ``touchdown_height_m`` it stops horizontally where it is, levels, descends at that rate to a
+   hover height just above ``touch_tol_m`` and is put down in the planned contact frame. Contact
+   is declared once the swing sole is on the ground (within ``touch_tol_m``) and at rest
+   (corners slower than ``touch_speed_mps``) in the second half of the swing, never while it is
+   in the air, so planting it does not demand a one-frame stop the joints and ground cannot
+   supply. Joint accelerations are bounded so every joint can still stop before its range
+   limit (:func:`braking_bounds`). The plan's rigid pendulum drops the radial part of the
+   lift-off velocity; the CoM target keeps that difference, decaying (``offset_tau_s``).
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
    gives the impact the landing leg absorbs (its peak force and compression are reported); the
    whole-body motion then continues in double support, re-planted where the feet are, with a
@@ -92,6 +98,10 @@ class StepConfig:
         path_fraction: The swing path reaches the ground at this fraction of the swing time, so
             the tracked foot (which lags its path a little) is down by the planned contact.
         max_retarget_m: Largest late correction of the landing point during the swing (m).
+        max_retarget_run_m: The correction may be larger by the drift the rigid pendulum is
+            known to have (the horizontal lift-off velocity it dropped times the swing time), up
+            to this (m): at a running step the plan is off by ~10 cm, at a step from standing
+            by millimetres (there a larger late correction sideways overreaches the leg).
         touch_tol_m: Foot contact is declared once the swing sole centre is this close to the
             ground (m), never while it is higher: a foot is not planted in the air.
         land_below_m: The swing path ends this far below the ground (m), so the tracked foot
@@ -108,8 +118,10 @@ class StepConfig:
         stand_up_weight: IK weight (per m of CoM height error, against 10 on the soles) of the
             recovery reference's CoM height toward the standing height; 0 keeps the crouch.
         brake_at_limits: Bound joint accelerations so every joint can still stop before its
-            range limit (:func:`braking_bounds`), in single support and after a landing. Off by
-            default: on, Fig. 7 falls after its second contact and the sideways QP failures stay.
+            range limit (:func:`braking_bounds`), in single support and after a landing. Without
+            it the single-support QP drives cheap joints (the trunk's side bend with the
+            human-like feet-planted weights) into their range at speed, and the frame where they
+            arrive has no solution (Fig. 7 fell at 0.68 s).
         roll_margin_rad: The planned contact comes while the stance ankle's predicted roll,
             plus the distance to stop it at ``roll_stop_acc`` (rad/s^2), is this far (rad)
             inside its range (:func:`_last_contact_within_roll`).
@@ -118,6 +130,18 @@ class StepConfig:
             the body; off, the feet-planted controller takes over at contact.
         settle_speed_mps: The feet-planted controller takes over once the CoM is slower than
             this (m/s) with the capture point inside the support, for 5 frames.
+        offset_tau_s: The pendulum of the plan has a rigid rod, so it drops the radial part of
+            the CoM velocity at lift-off; the body cannot (at a running step, lifting off as the
+            other foot lands, it is ~0.3 m/s toward the new stance ankle, and tracking the rigid
+            pendulum demanded >10 m/s^2 of CoM acceleration in the first frames, the ZMP pinned
+            on the toe). The plan's CoM keeps that velocity difference, decaying with this time
+            constant (s): the CoM target is the IPM plus ``dv tau (1 - exp(-t / tau))``. 0 off.
+        hover_frames: A step whose plan meets the ratio rule has its swing path reach the
+            ground this many frames before the planned contact; the foot then hovers just above
+            the ground (within ``touch_tol_m / touchdown_ratio``) and is put down in the planned
+            contact frame, so the contact frame is known in advance and the landing point is
+            chosen for the CoM of that frame (one frame late changes alpha/theta by ~0.07 at a
+            running step, against the rule's +-0.02).
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -135,6 +159,7 @@ class StepConfig:
     landing_max_joint_acc: float = 250.0
     path_fraction: float = 1.0
     max_retarget_m: float = 0.05
+    max_retarget_run_m: float = 0.10
     touch_tol_m: float = 5e-4
     land_below_m: float = 0.0
     max_late_s: float = 0.1
@@ -142,11 +167,14 @@ class StepConfig:
     touchdown_height_m: float = 0.01
     touch_speed_mps: float = 0.2
     stand_up_weight: float = 0.1
-    brake_at_limits: bool = False
+    brake_at_limits: bool = True
     roll_margin_rad: float = 0.05
     roll_stop_acc: float = 80.0
     brake_after_landing: bool = True
     settle_speed_mps: float = 0.1
+    step_at_first_exit: bool = True
+    offset_tau_s: float = 0.15
+    hover_frames: int = 2
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -176,6 +204,19 @@ class StepPlan:
     ratio_met: bool
     note: str = ""
     shortfall_m: float = 0.0
+    v_offset: np.ndarray | None = None
+    offset_tau_s: float = 0.15
+
+    def _offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, acceleration) added to the IPM at ``t``: the lift-off velocity
+        the rigid pendulum dropped (``v_offset``), decaying with ``offset_tau_s``."""
+        if self.v_offset is None or t < self.t_lift:
+            z = np.zeros(3)
+            return z, z, z
+        tau = self.offset_tau_s
+        e = math.exp(-(t - self.t_lift) / tau)
+        vr = self.v_offset
+        return vr * tau * (1.0 - e), vr * e, -vr * e / tau
 
     def _dip(self, t: float) -> tuple[float, float, float]:
         T = self.t_contact - self.t_lift
@@ -186,8 +227,8 @@ class StepPlan:
                 self.dip_m * (6.0 - 12.0 * x) / T**2)  # fmt: skip
 
     def targets(self, t: float) -> np.ndarray:
-        """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip
-        (memoised per time; the controller asks for the same few times every frame)."""
+        """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip,
+        plus the decaying lift-off velocity offset (memoised per time; the controller asks for the same few times every frame)."""
         memo = self.__dict__.setdefault("_memo", {})
         key = round(t * 1e9)
         out = memo.get(key)
@@ -198,6 +239,10 @@ class StepPlan:
             c[2] -= dz
             v[2] -= dv
             a[2] -= da
+            oc, ov, oa = self._offset(t)
+            c += oc
+            v += ov
+            a += oa
             out = memo[key] = np.array([c, v, a])
         return out
 
@@ -253,15 +298,20 @@ def plan_step(
     reach = cfg.reach_fraction * leg
     ankle_h = float(ankle[swing][2])
     mass = character.total_mass
-    ipm = simulate_ipm(pivot, com, com_vel, mass, t, cfg.swing_s, push.force_at)
+    # The pendulum is simulated past the longest swing by the time the contact may come late,
+    # so the plan goes on falling (rather than stopping) while a late foot is still descending.
+    ipm = simulate_ipm(pivot, com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
+                       push.force_at)  # fmt: skip
     dt = float(character.model.opt.timestep)
     n_min = round(cfg.min_swing_s / dt)
+    n_max = round(cfg.swing_s / dt)
+    v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
     # The stance ankle's roll follows the stance leg's sideways tilt: the contact must come
     # while the roll is still inside its range, with room to stop it (paper: the IPM's lean
     # must stay one the stance foot can support; a flat foot cannot roll onto its edge here).
     i_roll = _last_contact_within_roll(character, data, com, ipm, stance, R_st, cfg)
     chosen = None
-    for i in range(min(len(ipm.time) - 1, max(i_roll, n_min)), n_min - 1, -1):
+    for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
         c_c = ipm.com[i]
         dip = 0.0
         for _ in range(4):  # landing point and dip depend on each other
@@ -284,7 +334,7 @@ def plan_step(
         # How much longer than the leg the rule's landing is at best (over every contact time,
         # with the deepest dip allowed there): the evidence that the rule cannot be met.
         shortfall = np.inf
-        for j in range(n_min, len(ipm.time)):
+        for j in range(n_min, n_max + 1):
             T = float(ipm.time[j] - ipm.time[0])
             c_d = ipm.com[j] - np.array(
                 [0.0, 0.0, min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)]
@@ -324,6 +374,8 @@ def plan_step(
         ratio_met=bool(ok),
         note=note,
         shortfall_m=float(shortfall),
+        v_offset=v_off,
+        offset_tau_s=cfg.offset_tau_s,
     )
 
 
@@ -483,7 +535,9 @@ class SingleSupportController:
     #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2).
     SWING_W, SWING_ROT_W = 30.0, 1.0
     COM_KP, COM_W, COM_Z_W = 100.0, 30.0, 30.0
-    PELVIS_KP, PELVIS_W = 200.0, 10.0
+    #: The pelvis may tilt a little while stepping: at weight 10 its upright task held back
+    #: the CoM on the IPM (lean gap 0.10-0.15 at Fig. 7's running steps), at 3 it stays < 0.06.
+    PELVIS_KP, PELVIS_W = 200.0, 3.0
     POSTURE_W0 = 6.0
 
     def __init__(
@@ -533,7 +587,8 @@ class SingleSupportController:
             d.site_xpos[sw.site].copy(),
             plan.landing_site - np.array([0.0, 0.0, cfg.land_below_m]),
             plan.t_lift,
-            cfg.path_fraction * (plan.t_contact - plan.t_lift),
+            cfg.path_fraction * (plan.t_contact - plan.t_lift)
+            - (cfg.hover_frames * character.model.opt.timestep if plan.ratio_met else 0.0),
             cfg.clearance_m,
             self.stance_site_pos[:2],
             self.stance_site_rot[:2, 1],
@@ -569,6 +624,19 @@ class SingleSupportController:
         self._tt = np.zeros(12)
         self._wt = np.array([self.SWING_W] * 3 + [self.SWING_ROT_W] * 3
                             + [self.COM_W, self.COM_W, self.COM_Z_W] + [self.PELVIS_W] * 3)  # fmt: skip
+        self._t_mid = 0.5 * (plan.t_lift + plan.t_contact)
+        # Hover just above the ground until the planned contact, then one frame down to within
+        # touch_tol_m: the contact comes at a known frame (the landing point is chosen for the
+        # CoM at that frame; one frame of error is ~0.07 in alpha/theta at a running step).
+        self._h_hover = 0.6 * cfg.touch_tol_m / cfg.touchdown_ratio
+        # The late correction of the landing may be larger by how far the rigid pendulum is
+        # known to be off (the horizontal lift-off velocity it dropped, over the swing), up to
+        # max_retarget_run_m: a running step lifts off as the other foot lands.
+        v_off = plan.v_offset if plan.v_offset is not None else np.zeros(3)
+        self._max_shift = min(
+            cfg.max_retarget_m + float(np.linalg.norm(v_off[:2])) * (plan.t_contact - plan.t_lift),
+            max(cfg.max_retarget_run_m, cfg.max_retarget_m),
+        )
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray) -> None:
@@ -576,9 +644,10 @@ class SingleSupportController:
         really have at contact: the plan's, offset by the current deviation from it (position
         and velocity, extrapolated to the contact)."""
         plan = self.plan
-        rest = max(plan.t_contact - t, 0.0)
+        t_c = self._contact_time(t)
+        rest = max(t_c - t, 0.0)
         c_t, v_t, _ = plan.targets(t)
-        c_c = plan.targets(plan.t_contact)[0]
+        c_c = plan.targets(t_c)[0]
         cx, cy, cz = (float(c_c[i] + (com[i] - c_t[i]) + (vcom[i] - v_t[i]) * rest)
                       for i in range(3))  # fmt: skip
         # landing_ankle() for that CoM (in floats: this runs every single-support frame).
@@ -591,8 +660,37 @@ class SingleSupportController:
         dx = cx + reach * ux - self._land_xy[0]
         dy = cy + reach * uy - self._land_xy[1]
         n = math.hypot(dx, dy)
-        k = self.cfg.max_retarget_m / n if n > self.cfg.max_retarget_m else 1.0
-        self.path.shift = np.array([dx * k, dy * k, 0.0])
+        k = self._max_shift / n if n > self._max_shift else 1.0
+        dx, dy = dx * k, dy * k
+        self.path.shift = np.array([dx, dy, 0.0])
+
+    def _contact_time(self, t: float) -> float:
+        """When the swing sole will be declared down (s), by following its height frame by frame
+        from now as :meth:`step` commands it: along the path's height (never faster than the
+        touchdown rule ``z' >= rho z``), then in the touchdown phase down at that rate to the
+        hover height, held there until the frame before the planned contact, and dropped
+        within ``touch_tol_m`` (at the latest the time limit)."""
+        plan, cfg, dt = self.plan, self.cfg, self.dt
+        h = float(self.base.dyn.data.site_xpos[self.swing_site][2])
+        tol = cfg.touch_tol_m
+        t_end = plan.t_contact + cfg.max_late_s
+        tk = t
+        while tk < t_end - 1e-9:
+            if h <= tol and tk >= self._t_mid - 1e-9:
+                return tk
+            h = self._next_height(tk, h, float(self.path._at(tk + dt)[2]))
+            tk += dt
+        return t_end
+
+    def _next_height(self, t: float, h: float, h_path: float) -> float:
+        """Sole-centre height (m) commanded for ``t + dt`` from height ``h`` at ``t``."""
+        cfg = self.cfg
+        rho = cfg.touchdown_ratio
+        if h < cfg.touchdown_height_m and t >= self._t_mid - 1e-9:
+            if t + self.dt >= self.plan.t_contact - 1e-9:
+                return rho * h
+            return max(rho * h, self._h_hover)
+        return max(h_path, rho * h)
 
     def _touchdown_rows(self, G: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Append ``z' >= rho z`` for each swing sole corner: ``z' = z(q_pred) + dt^2 J_z qacc``
@@ -658,6 +756,7 @@ class SingleSupportController:
         )
         if touchdown:
             p_next[:2] = sole[:2]
+            p_next[2] = self._next_height(t, float(sole[2]), float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, T[9:12], self.pelvis)
@@ -667,7 +766,7 @@ class SingleSupportController:
         mass = base.mass
         amax = self.cfg.swing_max_joint_acc
         sl = self._swing_pos
-        if step_kernels.AVAILABLE and not self.cfg.brake_at_limits:
+        if step_kernels.AVAILABLE:
             a_ref, tg = self._a_ref, self.plan.targets(t)
             step_kernels.ss_tasks(q, v, self.dt, self._sw_qadr, self.swing_dofs, sl, self._sw_lo,
                                   self._sw_hi, amax, lo, hi, p_next, pr.site_xpos[sw],
@@ -675,6 +774,11 @@ class SingleSupportController:
                                   wmap.b, f_push, mass, kc, self.pelvis_rot, d.xmat[self.pelvis],
                                   self._jdr, kq, w0, self.upper, self._upper_qadr, self.qpos_ref,
                                   T, tt, a_ref)  # fmt: skip
+            if self.cfg.brake_at_limits:
+                am = np.full(len(lo), base.config.max_joint_acc)
+                am[sl] = amax
+                lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges],
+                                        base.q_lo, base.q_hi, am, self.dt)  # fmt: skip
         else:
             # The swing leg is light and moves fast: its own (larger) acceleration bound.
             free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
@@ -1042,6 +1146,8 @@ def simulate_stepping(
             pre.summary["contacts"] = []
             return pre
         k_start = int(pre.summary["needs_step_frame"])
+        if step.step_at_first_exit:
+            k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
     else:
         k_start = -1
     if k_start < k_react < n_total:
@@ -1238,6 +1344,31 @@ def simulate_stepping(
     outcome = "fell" if failure is not None else "stepped"
     return _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
                    contacts, stand)  # fmt: skip
+
+
+def _first_capture_exit(
+    character: Character, motion: Motion, balance: BalanceConfig, k_last: int
+) -> int:
+    """First frame of a feet-planted ``motion`` (that ended ``needs_step`` at ``k_last``) at
+    which the capture point is outside the two feet's support polygon.
+
+    The feet-planted run may pull the capture point back inside several times (bending at the
+    hips, swinging the arms) before it leaves for good; a person who has to step anyway steps
+    when it first leaves, not after folding at the hips."""
+    m = character.model
+    d = mujoco.MjData(m)
+    jc = np.zeros((3, m.nv))
+    for k in range(min(k_last, len(motion.qpos) - 1) + 1):
+        d.qpos[:] = motion.qpos[k]
+        d.qvel[:] = motion.qvel[k]
+        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_jacSubtreeCom(m, d, jc, 1)
+        com, vcom = d.subtree_com[1], jc @ motion.qvel[k]
+        cp = com[:2] + vcom[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+        poly = support_polygon(character, d, (True, True), balance.support_front_fraction)
+        if poly.signed_distance(cp) < 0.0:
+            return k
+    return k_last
 
 
 def _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,

@@ -303,3 +303,48 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
     assert "LinAlgError" in res.summary["reason"] and "injected" in res.summary["reason"]
     assert res.summary["fell_frame"] == len(res.motion.time)
     check_physical_validity(character, res.motion, push)
+
+
+def test_rule_contacts_come_at_the_planned_frame(fig7, fig9):
+    """A step planned to meet the ratio rule puts its foot down in the planned contact frame
+    (the sole hovers just above the ground until then), the frame the landing point is chosen
+    for: one frame late changes alpha/theta by ~0.07 at a running step."""
+    for res, _ in (fig7, fig9):
+        met = [c for c in res.summary["contacts"] if c["ratio_met"]]
+        assert met
+        for c in met:
+            assert c["frame"] - c["lift_frame"] == round(c["swing_s"] / res.motion.dt)
+
+
+def test_plan_keeps_the_lift_off_velocity(character):
+    """The rigid pendulum drops the radial part of the CoM velocity; the plan's CoM target
+    starts with the body's own velocity and converges to the pendulum's."""
+    from solver.stepping import plan_step
+
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_fwdPosition(m, d)
+    com = d.subtree_com[1].copy()
+    vel = np.array([0.8, 0.0, -0.3])  # forward and down: partly along the stance leg
+    push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
+    cfg = StepConfig()
+    plan = plan_step(character, d, com, vel, 0.5, push, cfg)
+    c0, v0, _ = plan.targets(plan.t_lift)
+    assert np.allclose(c0, com, atol=1e-9) and np.allclose(v0, vel, atol=1e-9)
+    assert np.linalg.norm(plan.ipm.com_vel[0] - vel) > 0.05  # the rigid rod drops some of it
+    t_late = plan.t_lift + 6 * cfg.offset_tau_s
+    v_late = plan.targets(t_late)[1]
+    assert np.linalg.norm(v_late - plan.ipm.sample(t_late)[1]) < 0.01 * np.linalg.norm(vel)
+
+
+def test_auto_steps_when_the_capture_point_first_leaves(character):
+    """450 N for 0.1 s forward: the feet-planted controller pulls the capture point back inside
+    for a while by folding at the hips (~90 deg) before it leaves for good; stepping starts at
+    its first exit instead (after the reaction delay), with the body still upright."""
+    res, push = _run(character, 0.1, "auto", magnitude=450.0)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    first = int(np.flatnonzero(res.motion.phase == "step")[0])
+    assert first * res.motion.dt <= push.start_s + 0.2 + 0.05
+    assert res.summary["peak_angles_deg"]["hip_flexion"] < 60.0
+    check_physical_validity(character, res.motion, push)
