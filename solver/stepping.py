@@ -931,12 +931,24 @@ def _root_solve(Jc: np.ndarray, bc: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def _at_limits(base: FeetPlantedController, lo: np.ndarray, hi: np.ndarray) -> str:
     """Names of the hinges whose acceleration bounds have collapsed (``lo == hi``): they reach
     their range limit still moving and cannot stop there within their acceleration bound, the
-    usual reason a QP has no solution (the text is appended to the failure reason)."""
-    pinned = np.flatnonzero(hi - lo <= 1e-9)
-    if not len(pinned):
-        return ""
-    names = [base.character.dof_names[base.hinges[i]] for i in pinned]
-    return "; at a range limit, still moving: " + ", ".join(names)
+    usual reason a QP has no solution (the text is appended to the failure reason); and, with
+    braking bounds, those left less than a quarter of their acceleration range because they
+    must brake to stop before a range limit."""
+    width = hi - lo
+    names = base.character.dof_names
+    pinned = np.flatnonzero(width <= 1e-9)
+    text = ""
+    if len(pinned):
+        text = "; at a range limit, still moving: " + ", ".join(
+            names[base.hinges[i]] for i in pinned
+        )
+    if getattr(base, "brake", False):
+        braking = np.flatnonzero((width > 1e-9) & (width < 0.5 * base.config.max_joint_acc))
+        if len(braking):
+            text += "; braking before a range limit: " + ", ".join(
+                names[base.hinges[i]] for i in braking
+            )
+    return text
 
 
 class LandingController:
