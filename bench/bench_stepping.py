@@ -2,7 +2,9 @@
 
 Run: ``.venv/bin/python bench/bench_stepping.py``. Prints, per scenario, the outcome, the total
 controller time of the simulation, the median/p90 per frame over all frames and over the
-stepping (single-support) frames. Target (issue 3): <= 300 us median per stepping frame.
+stepping (single-support) frames. Target (issue 3): <= 300 us median per stepping frame. A first
+run of each scenario is a warm-up (numba's cached compilation) and is not counted;
+``STEPBALANCE_NUMBA=0`` measures the numpy path (what runs inside Blender).
 """
 
 import sys
@@ -26,10 +28,12 @@ def main() -> None:
         push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=dur)
         runs = 3
         all_t, step_t, total = [], [], 0.0
-        for _ in range(runs):
+        for i in range(runs + 1):
             r = simulate_stepping(
                 character, push, SimulationConfig(total_s=3.0), StepConfig(timing=timing)
             )
+            if i == 0:
+                continue
             st = r.step_times_s
             is_step = r.motion.phase[: len(st)] == "step"
             all_t.append(st)

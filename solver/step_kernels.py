@@ -10,15 +10,9 @@ them equal); without numba (Blender's bundled Python) the numpy path runs.
 
 import numpy as np
 
-try:
-    from numba import njit
-
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised inside Blender
-    AVAILABLE = False
-
-    def njit(*_args, **_kwargs):  # type: ignore[no-redef]
-        return lambda f: f
+# numba if installed and not disabled (STEPBALANCE_NUMBA=0); AVAILABLE is re-exported.
+from .kernels import AVAILABLE as AVAILABLE
+from .kernels import njit
 
 
 @njit(cache=True)
@@ -281,3 +275,61 @@ def ss_tasks(
         a_ref[j] = -2.0 * w0 * v[j]
     for i in range(upper.shape[0]):
         a_ref[upper[i]] += w0 * w0 * (qpos_ref[upper_qadr[i]] - q[upper_qadr[i]])
+
+
+@njit(cache=True)
+def braking_bounds(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    q_lo: np.ndarray,
+    q_hi: np.ndarray,
+    amax: np.ndarray,
+    dt: float,
+    lo_out: np.ndarray,
+    hi_out: np.ndarray,
+) -> None:
+    """:func:`.stepping.braking_bounds` into ``lo_out``, ``hi_out`` (same arithmetic)."""
+    for j in range(lo.shape[0]):
+        ad = amax[j] * dt
+        v_up = -ad + np.sqrt(ad * ad + 2.0 * amax[j] * max(q_hi[j] - q[j], 0.0))
+        v_dn = ad - np.sqrt(ad * ad + 2.0 * amax[j] * max(q[j] - q_lo[j], 0.0))
+        h = min(hi[j], max((v_up - v[j]) / dt, -amax[j]))
+        lw = max(lo[j], min((v_dn - v[j]) / dt, amax[j]))
+        hi_out[j] = h
+        lo_out[j] = min(lw, h)
+
+
+@njit(cache=True)
+def contact_time(
+    h: float,
+    t: float,
+    dt: float,
+    t_base: float,
+    z_path: np.ndarray,
+    t_end: float,
+    tol: float,
+    t_mid: float,
+    touchdown_h: float,
+    t_contact: float,
+    rho: float,
+    h_hover: float,
+) -> float:
+    """``SingleSupportController._contact_time`` with the path heights ``z_path[k]`` at
+    ``t_base + k dt`` (same stepping of the sole height, frame by frame)."""
+    tk = t
+    n = z_path.shape[0]
+    while tk < t_end - 1e-9:
+        if h <= tol and tk >= t_mid - 1e-9:
+            return tk
+        k = min(max(int(np.rint((tk + dt - t_base) / dt)), 0), n - 1)
+        if h < touchdown_h and tk >= t_mid - 1e-9:
+            if tk + dt >= t_contact - 1e-9:
+                h = rho * h
+            else:
+                h = max(rho * h, h_hover)
+        else:
+            h = max(z_path[k], rho * h)
+        tk += dt
+    return t_end

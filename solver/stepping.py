@@ -433,6 +433,11 @@ def braking_bounds(
     stopping it then needs more than ``amax`` in one frame: the QP is infeasible there. Never
     widens a bound; where braking would need more than ``amax``, ``-amax`` (``+amax``) is kept.
     """
+    if step_kernels.AVAILABLE:
+        lo2, hi2 = np.empty(len(lo)), np.empty(len(lo))
+        step_kernels.braking_bounds(lo, hi, q, v, q_lo, q_hi, np.asarray(amax, float), dt, lo2,
+                                    hi2)  # fmt: skip
+        return lo2, hi2
     ad = amax * dt
     v_up = -ad + np.sqrt(ad * ad + 2.0 * amax * np.maximum(q_hi - q, 0.0))
     v_dn = ad - np.sqrt(ad * ad + 2.0 * amax * np.maximum(q - q_lo, 0.0))
@@ -629,6 +634,7 @@ class SingleSupportController:
         # touch_tol_m: the contact comes at a known frame (the landing point is chosen for the
         # CoM at that frame; one frame of error is ~0.07 in alpha/theta at a running step).
         self._h_hover = 0.6 * cfg.touch_tol_m / cfg.touchdown_ratio
+        self._z_path: tuple | None = None  # (plan times, path heights at frame times)
         # The late correction of the landing may be larger by how far the rigid pendulum is
         # known to be off (the horizontal lift-off velocity it dropped, over the swing), up to
         # max_retarget_run_m: a running step lifts off as the other foot lands.
@@ -674,6 +680,16 @@ class SingleSupportController:
         h = float(self.base.dyn.data.site_xpos[self.swing_site][2])
         tol = cfg.touch_tol_m
         t_end = plan.t_contact + cfg.max_late_s
+        if step_kernels.AVAILABLE:
+            key = (plan.t_lift, plan.t_contact)
+            if self._z_path is None or self._z_path[0] != key:  # path heights at frame times
+                n = round((t_end - plan.t_lift) / dt) + 2
+                z = np.array([self.path._at(plan.t_lift + k * dt)[2] for k in range(n)])
+                self._z_path = (key, z)
+            return step_kernels.contact_time(
+                h, t, dt, plan.t_lift, self._z_path[1], t_end, tol, self._t_mid,
+                cfg.touchdown_height_m, plan.t_contact, cfg.touchdown_ratio, self._h_hover,
+            )  # fmt: skip
         tk = t
         while tk < t_end - 1e-9:
             if h <= tol and tk >= self._t_mid - 1e-9:
