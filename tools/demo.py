@@ -1,7 +1,7 @@
 """Headless demo: Rigify human metarig in a fresh scene, the paper's Fig. 8 push baked onto it.
 
-Fig. 8 (300 N, 0.1 s) is the default while stepping is experimental; ``--duration 0.4`` gives the
-Fig. 7 push, which feet-planted balance ends at ``needs_step`` after a few frames.
+Fig. 8 (300 N, 0.1 s, no step) is the default; ``--duration 0.4`` gives the Fig. 7 push, which the
+metarig answers by stepping (the add-on's step timing is ``auto``).
 
 Writes ``out/demo.blend`` (bake + push arrow + CoM/ZMP trails), ``out/demo_motion.npz`` and the
 pictures ``out/demo.png`` (stick-figure strip and CoM/ZMP plot, from ``solver.plot``).

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Main job: sets up .venv/ if needed, then bakes the paper's Fig. 7 push onto a Rigify metarig
-# headless and writes out/demo.blend and pictures, plus the solver's own Fig. 8 run.
+# Main job: sets up .venv/ if needed, runs the solver on the paper's Fig. 8 push (out/fig8.*), then
+# bakes a push onto a Rigify metarig headless (Fig. 8 by default, --duration 0.4 for Fig. 7) and
+# writes out/demo.blend and pictures.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
