@@ -1,5 +1,10 @@
 """The compiled PD frame and QP assembly (:mod:`solver.kernels`) against the numpy path."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -15,6 +20,16 @@ from solver.simulate import SimulationConfig, simulate
 def test_numba_is_installed():
     """numba is a pinned dependency: without it the controller silently runs the slow path."""
     assert kernels.AVAILABLE
+
+
+def test_environment_switch_forces_the_numpy_path():
+    """``STEPBALANCE_NUMBA=0`` (for benchmarks of the path Blender runs) disables every kernel."""
+    code = "import solver.kernels as k, solver.step_kernels as s; print(k.AVAILABLE, s.AVAILABLE)"
+    env = {**os.environ, "STEPBALANCE_NUMBA": "0"}
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    assert out.stdout.split() == ["False", "False"]
 
 
 def test_tree_factorisation_solves_the_mass_matrix(character):
