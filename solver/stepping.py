@@ -588,6 +588,9 @@ class SingleSupportController:
         self.upper = np.array([i for i in self.base.hinges if i not in set(lower)])
         self.swing_dofs = np.array(_leg_dofs(character, plan.swing))
         self._swing_pos = np.searchsorted(self.base.hinges, self.swing_dofs)
+        # Braking deceleration per hinge: the swing leg's own (larger) bound, eq. 14's elsewhere.
+        self._brake_amax = np.full(len(self.base.hinges), balance.max_joint_acc)
+        self._brake_amax[self._swing_pos] = cfg.swing_max_joint_acc
         self.path = SwingPath(
             d.site_xpos[sw.site].copy(),
             plan.landing_site - np.array([0.0, 0.0, cfg.land_below_m]),
@@ -749,7 +752,10 @@ class SingleSupportController:
         wmap = dyn.ground_wrench_map(qfrc_push)
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
         G, g = self._touchdown_rows(G, g)
-        lo, hi = base.acc_bounds(q, v)
+        # With braking on, the bounds are braked once below, with the swing leg's own amax
+        # (braking twice gives the same bounds).
+        braking = self.cfg.brake_at_limits
+        lo, hi = FeetPlantedController.acc_bounds(base, q, v) if braking else base.acc_bounds(q, v)
         # Task rows T a = tt with weights wt (preallocated, filled in place).
         T, tt, wt = self._T, self._tt, self._wt
         # Swing sole: on its B-spline and flat at the next frame (position-level rows at the
@@ -790,11 +796,9 @@ class SingleSupportController:
                                   wmap.b, f_push, mass, kc, self.pelvis_rot, d.xmat[self.pelvis],
                                   self._jdr, kq, w0, self.upper, self._upper_qadr, self.qpos_ref,
                                   T, tt, a_ref)  # fmt: skip
-            if self.cfg.brake_at_limits:
-                am = np.full(len(lo), base.config.max_joint_acc)
-                am[sl] = amax
-                lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges],
-                                        base.q_lo, base.q_hi, am, self.dt)  # fmt: skip
+            if braking:
+                lo, hi = braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo, base.q_hi,
+                                        self._brake_amax, self.dt)  # fmt: skip
         else:
             # The swing leg is light and moves fast: its own (larger) acceleration bound.
             free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
@@ -802,11 +806,9 @@ class SingleSupportController:
             h_sw = np.minimum(amax, (self._sw_hi - free) * inv_dt2)
             hi[sl] = h_sw
             lo[sl] = np.minimum(np.maximum(-amax, (self._sw_lo - free) * inv_dt2), h_sw)
-            if self.cfg.brake_at_limits:
-                am = np.full(len(lo), base.config.max_joint_acc)
-                am[sl] = amax
-                lo, hi = braking_bounds(lo, hi, q[base.qidx[base.hinges]], v[base.hinges],
-                                        base.q_lo, base.q_hi, am, self.dt)  # fmt: skip
+            if braking:
+                lo, hi = braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo, base.q_hi,
+                                        self._brake_amax, self.dt)  # fmt: skip
             tt[0:3] = (p_next - pr.site_xpos[sw]) * inv_dt2
             rot = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
             tt[3:6] = rot * inv_dt2
