@@ -232,6 +232,26 @@ class StepPlan:
         memo = self.__dict__.setdefault("_memo", {})
         key = round(t * 1e9)
         out = memo.get(key)
+        if out is None:  # at one of the pendulum's sample times: a row of the precomputed table
+            times = self.ipm.time
+            if len(times) > 1 and times[0] <= t <= times[-1]:
+                x = (t - times[0]) / (times[1] - times[0])
+                i = round(x)
+                if abs(x - i) < 1e-9:
+                    table = self.__dict__.get("_table")
+                    if table is None:
+                        table = self.__dict__["_table"] = self._ipm_table()
+                    out = table[i].copy()
+                    if self.v_offset is not None and t >= self.t_lift:
+                        e = math.exp(-(t - self.t_lift) / self.offset_tau_s)
+                        tau = self.offset_tau_s
+                        out += np.outer((tau * (1.0 - e), e, -e / tau), self.v_offset)
+                    dz, dv, da = self._dip(t)
+                    out[0, 2] -= dz
+                    out[1, 2] -= dv
+                    out[2, 2] -= da
+                    memo[key] = out
+                    return out
         if out is None:
             c, v = self.ipm.sample(t)
             a = self.ipm.sample_acc(t)
@@ -245,6 +265,12 @@ class StepPlan:
             a += oa
             out = memo[key] = np.array([c, v, a])
         return out
+
+    def _ipm_table(self) -> np.ndarray:
+        """(N, 3, 3) the pendulum's CoM, velocity and acceleration at its N sample times."""
+        ipm = self.ipm
+        ipm.sample_acc(float(ipm.time[0]))  # makes ipm._acc, the sampled accelerations
+        return np.stack([ipm.com, ipm.com_vel, ipm._acc], axis=1)
 
     def com_target(self, t: float) -> np.ndarray:
         """CoM of the plan at ``t`` (the IPM lowered by the dip)."""
