@@ -245,7 +245,10 @@ class StepPlan:
                     if self.v_offset is not None and t >= self.t_lift:
                         e = math.exp(-(t - self.t_lift) / self.offset_tau_s)
                         tau = self.offset_tau_s
-                        out += np.outer((tau * (1.0 - e), e, -e / tau), self.v_offset)
+                        vr = self.v_offset
+                        out[0] += (tau * (1.0 - e)) * vr
+                        out[1] += e * vr
+                        out[2] -= (e / tau) * vr
                     dz, dv, da = self._dip(t)
                     out[0, 2] -= dz
                     out[1, 2] -= dv
@@ -497,8 +500,10 @@ class PositionContactController(FeetPlantedController):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
-        self._anchor_src: list = []
+        self._anchor_src: tuple = ()
         self._anchor_list: list = []
+        self._rows_buf: tuple = (np.empty((0, self.character.nv)), np.empty(0))
+        self._inv_dt2 = 1.0 / self.dt**2
         #: The hinges are exactly the dofs after the free root (the single-support QP's form).
         self.hinges_after_root = bool(np.array_equal(self.hinges, np.arange(6, self.character.nv)))
         self._jp = np.zeros((3, self.character.nv))
@@ -513,36 +518,38 @@ class PositionContactController(FeetPlantedController):
                               self.q_hi, amax, self.dt)  # fmt: skip
 
     def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position-level rows at the predicted pose (buffers, valid until the next call)."""
         m, d, p = self.character.model, self.dyn.data, self._pred
         p.qpos[:] = d.qpos
         mujoco.mj_integratePos(m, p.qpos, d.qvel, self.dt)
         mujoco.mj_kinematics(m, p)
         mujoco.mj_comPos(m, p)
-        # (site, anchor position, anchor rotation matrix) per planted sole, rebuilt only when
-        # an anchor is replaced (callers re-plant by assigning new (position, rotation) pairs
-        # to ``anchors``; the pairs seen last are kept, so identity tells them apart).
-        items = list(self.anchors.items())
-        src = self._anchor_src
-        if len(src) != len(items) or any(
-            s1 != s2 or a1 is not a2 for (s1, a1), (s2, a2) in zip(src, items, strict=True)
-        ):
-            self._anchor_src = items
+        # Per planted sole: site, anchor position and rotation matrix, views of the predicted
+        # site pose, and the rows' buffers; rebuilt only when an anchor is replaced (callers
+        # re-plant by assigning new (position, rotation) pairs to ``anchors``, so identity tells
+        # them apart).
+        key = tuple((s, id(a)) for s, a in self.anchors.items())
+        if key != self._anchor_src:
+            self._anchor_src = key
+            self._anchor_alive = list(self.anchors.values())  # ids stay unique while held
+            n = len(self.anchors)
+            self._rows_buf = (np.empty((6 * n, self.character.nv)), np.empty(6 * n))
             self._anchor_list = [(self.character.feet[s].site, np.asarray(pos0, float),
-                                  np.ascontiguousarray(_anchor_matrix(rot0)))
-                                 for s, (pos0, rot0) in items]  # fmt: skip
-        n = len(self._anchor_list)
-        J = np.empty((6 * n, self.character.nv))
-        b = np.empty(6 * n)
+                                  np.ascontiguousarray(_anchor_matrix(rot0)),
+                                  p.site_xpos[self.character.feet[s].site],
+                                  p.site_xmat[self.character.feet[s].site])
+                                 for s, (pos0, rot0) in self.anchors.items()]  # fmt: skip
+        J, b = self._rows_buf
         compiled = step_kernels.AVAILABLE
-        for i, (site, pos0, R0) in enumerate(self._anchor_list):
+        for i, (site, pos0, R0, xpos, xmat) in enumerate(self._anchor_list):
             r = 6 * i
             mujoco.mj_jacSite(m, p, J[r : r + 3], J[r + 3 : r + 6], site)
-            b[r : r + 3] = pos0 - p.site_xpos[site]
+            np.subtract(pos0, xpos, out=b[r : r + 3])
             if compiled:
-                step_kernels.rotation_error(R0, p.site_xmat[site], b[r + 3 : r + 6])
+                step_kernels.rotation_error(R0, xmat, b[r + 3 : r + 6])
             else:
-                b[r + 3 : r + 6] = rotation_error(R0, p.site_xmat[site].reshape(3, 3))
-        b *= 1.0 / self.dt**2
+                b[r + 3 : r + 6] = rotation_error(R0, xmat.reshape(3, 3))
+        b *= self._inv_dt2
         return J, b
 
 
