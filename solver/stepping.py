@@ -233,9 +233,16 @@ class StepPlan:
         key = round(t * 1e9)
         out = memo.get(key)
         if out is None:  # at one of the pendulum's sample times: a row of the precomputed table
-            times = self.ipm.time
-            if len(times) > 1 and times[0] <= t <= times[-1]:
-                x = (t - times[0]) / (times[1] - times[0])
+            span = self.__dict__.get("_span")
+            if span is None:  # first sample time, spacing, last sample time as floats
+                times = self.ipm.time
+                span = self.__dict__["_span"] = (
+                    (float(times[0]), float(times[1] - times[0]), float(times[-1]))
+                    if len(times) > 1
+                    else (0.0, 1.0, -1.0)
+                )
+            if span[0] <= t <= span[2]:
+                x = (t - span[0]) / span[1]
                 i = round(x)
                 if abs(x - i) < 1e-9:
                     table = self.__dict__.get("_table")
