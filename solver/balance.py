@@ -236,7 +236,8 @@ class FeetPlantedController:
                            character.total_mass, self.dt, cfg.max_joint_acc)  # fmt: skip
         self._sites = np.array([character.feet[s].site for s in self._planted_sides], np.int64)
         self._site_xpos, self._site_xmat = self.dyn.data.site_xpos, self.dyn.data.site_xmat
-        self._anchor_arrays: tuple = ([], np.zeros((0, 3)), np.zeros((0, 9)))
+        self._anchor_arrays: tuple = (np.zeros((0, 3)), np.zeros((0, 9)))
+        self._anchors_seen: dict[str, tuple] = {}
         self._work = np.zeros(m.nv * (m.nv + k + 1) + 2 * k * k + k)
         self.upper_dofs = np.array(character.dofs(*UPPER_BODY))
         self.hip_dofs = np.array(character.dofs("hip"))
@@ -325,7 +326,7 @@ class FeetPlantedController:
         """Whether ``a`` satisfies :meth:`acc_bounds` (to 1e-6 rad/s^2), tested in position
         units: ``|dt^2 a_j| <= dt^2 max_joint_acc`` and the next step's hinge angle
         ``q + dt v + dt^2 a`` inside its range. Needs :meth:`pd_motion` at ``q`` first."""
-        if type(self).acc_bounds is not FeetPlantedController.acc_bounds:
+        if not self._own_bounds:
             lower, upper = self.acc_bounds(q, v)
             ah = a[6:]
             return bool((ah >= lower - 1e-6).all() and (ah <= upper + 1e-6).all())
@@ -441,7 +442,7 @@ class FeetPlantedController:
             for _s, site, body, Jp, Jr, Jdp, Jdr, xpos, *_ in self._foot_views:
                 mujoco.mj_jacSite(m, d, Jp, Jr, site)
                 mujoco.mj_jacDot(m, d, Jdp, Jdr, xpos, body)
-            if self._anchor_arrays[0] != [id(a) for a in self.anchors.values()]:
+            if self.anchors_changed("kernel"):
                 self._set_anchor_arrays()
         else:  # a subclass's rows, given to the kernel
             Jc, bc = self.contact_rows()
@@ -455,14 +456,14 @@ class FeetPlantedController:
         status = kernels.pd_frame(
             dyn.M, self._dof_parent, dyn.bias, q, v, self._hinge_qadr, self._pd_const,
             self._zero_force if qfrc_push is None else qfrc_push, self._Y, self._site_xpos,
-            self._site_xmat, sites, self._anchor_arrays[1], self._anchor_arrays[2],
-            self._kernel_scalars, P, c, dyn._root_pos, dyn._root_mat, self._bound_centre,
-            self._bound_radius, self._edges, dyn._com, out, self._err, self._bc, self._work,
+            self._site_xmat, sites, self._anchor_arrays[0], self._anchor_arrays[1],
+            self._kernel_scalars, P, c, dyn.root_pos_world, dyn.root_mat_world, self._bound_centre,
+            self._bound_radius, self._edges, dyn.com_world_view, out, self._err, self._bc, self._work,
         )  # fmt: skip
         if status == kernels.RANK_DEFICIENT:
             return None
         cap = out[nv + 5 :]
-        omega = math.sqrt(GRAVITY / max(float(dyn._com[2]), 1e-3))
+        omega = math.sqrt(GRAVITY / max(float(dyn.com_world_view[2]), 1e-3))
         self._capture = (cap[0:2], cap[2:4], omega)
         self._pd_zmp = (np.array([cap[5], cap[6], 0.0]), float(cap[7]))
         a = out[:nv]
@@ -477,7 +478,19 @@ class FeetPlantedController:
         mats = np.zeros((len(pos), 9))
         for i, s in enumerate(self._planted_sides):
             mujoco.mju_quat2Mat(mats[i], self.anchors[s][1])
-        self._anchor_arrays = ([id(a) for a in self.anchors.values()], pos, mats)
+        self._anchor_arrays = (pos, mats)
+
+    def anchors_changed(self, user: str) -> bool:
+        """Whether ``anchors`` has changed since ``user`` last asked (True the first time).
+
+        Callers re-plant a sole by assigning a new (position, rotation) pair to ``anchors``, so
+        identity tells the pairs apart; the pairs seen are kept, so their ids are not reused."""
+        key = tuple((s, id(a)) for s, a in self.anchors.items())
+        seen = self._anchors_seen.get(user)
+        if seen is not None and seen[0] == key:
+            return False
+        self._anchors_seen[user] = (key, list(self.anchors.values()))
+        return True
 
     def _pd_frame_numpy(self, q, v, qfrc_push) -> tuple:
         dyn, cfg = self.dyn, self.config
@@ -564,7 +577,7 @@ class FeetPlantedController:
 
     def _capture_margin(self, poly: SupportPolygon) -> float:
         dyn = self.dyn
-        cx, cy, cz = dyn._com.tolist()
+        cx, cy, cz = dyn.com_world_view.tolist()
         vx, vy = (dyn.M[:2] @ dyn.qvel).tolist()  # linear momentum
         omega = math.sqrt(GRAVITY / max(cz, 1e-3))
         vx, vy = vx / self.mass, vy / self.mass
@@ -648,7 +661,7 @@ class FeetPlantedController:
         task[0] = 1.0 if phase == "qp" else 0.0
         task[7:9], task[9:11], task[11] = xi, vcom, omega
         kernels.qp_arrays(
-            dyn.M, dyn.bias, qfrc_push, f_push, dyn._root_pos, dyn._root_mat, P, c, self._Jc,
+            dyn.M, dyn.bias, qfrc_push, f_push, dyn.root_pos_world, dyn.root_mat_world, P, c, self._Jc,
             self._bc, w, mask, a_pd, q, v, self._hinge_qadr, self.q_lo, self.q_hi, task,
             self._edges, H, f, A, lower, upper, sense, Aw, bw,
         )  # fmt: skip

@@ -94,13 +94,15 @@ class Dynamics:
         self._push_views: dict[tuple, tuple] = {}
         self._wrench_rows = np.zeros((5, 6))
         self._wrench_rows[:3, :3] = np.eye(3)
-        # Views into data (valid for its lifetime): attribute access makes a new array each time.
-        self._root_pos = self.data.xpos[1]
-        self._root_mat = self.data.xmat[1]
+        # Views into data, valid for its lifetime and current after each update() (reading the
+        # attributes of MjData makes a new array object every time): the root's origin (m) and
+        # flat rotation matrix, qvel, the bias forces c(q, qvel) (M qacc + c = tau, N / N m), and
+        # the whole-body CoM (m); all world frame.
+        self.root_pos_world = self.data.xpos[1]
+        self.root_mat_world = self.data.xmat[1]
         self._qpos, self.qvel = self.data.qpos, self.data.qvel
-        #: c(q, qvel): gravity + Coriolis/centrifugal generalised forces (``M qacc + c = tau``).
         self.bias = self.data.qfrc_bias
-        self._com = self.data.subtree_com[0]
+        self.com_world_view = self.data.subtree_com[0]
 
     def update(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Set the state and compute positions, mass matrix (and its factor), bias forces and
@@ -119,7 +121,7 @@ class Dynamics:
 
     @property
     def com_world(self) -> np.ndarray:
-        return self._com.copy()
+        return self.com_world_view.copy()
 
     def com_velocity(self) -> np.ndarray:
         """Whole-body CoM velocity (m/s, world): the root's translational rows of ``M qvel``
@@ -176,8 +178,8 @@ class Dynamics:
         """(5, 6) rows mapping the root's generalised force (world force; torque about the root
         origin in the root frame) to ``[F_x, F_y, F_z, p_x F_z, p_y F_z]`` (a buffer, refilled
         by each call)."""
-        R = self._root_mat  # row-major 3x3, flat
-        o = self._root_pos
+        R = self.root_mat_world  # row-major 3x3, flat
+        o = self.root_pos_world
         L = self._wrench_rows
         L[3, :3] = (-o[2], 0.0, o[0])
         L[3, 3:] = -R[3:6]
@@ -190,8 +192,8 @@ class Dynamics:
         (6,) the ground supplies: :meth:`wrench_rows` applied, in scalar arithmetic (cheaper than
         filling the rows for one vector)."""
         fx, fy, fz, tx, ty, tz = w_root.tolist()
-        r = self._root_mat.tolist()
-        ox, oy, oz = self._root_pos.tolist()
+        r = self.root_mat_world.tolist()
+        ox, oy, oz = self.root_pos_world.tolist()
         wx = r[0] * tx + r[1] * ty + r[2] * tz  # torque about the root origin, world frame
         wy = r[3] * tx + r[4] * ty + r[5] * tz
         return np.array([fx, fy, fz, ox * fz - wy - oz * fx, oy * fz + wx - oz * fy])
@@ -200,7 +202,9 @@ class Dynamics:
         """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
         if kernels.AVAILABLE:
             A, b = np.empty((5, self.nv)), np.empty(5)
-            kernels.ground_map(self.M, self.bias, qfrc_push, self._root_pos, self._root_mat, A, b)
+            kernels.ground_map(
+                self.M, self.bias, qfrc_push, self.root_pos_world, self.root_mat_world, A, b
+            )
             return GroundWrenchMap(A, b)
         L = self.wrench_rows()
         return GroundWrenchMap(L @ self.M[:6], L @ (self.bias[:6] - qfrc_push[:6]))

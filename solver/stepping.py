@@ -507,7 +507,6 @@ class PositionContactController(FeetPlantedController):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
-        self._anchor_src: tuple = ()
         self._anchor_list: list = []
         self._rows_buf: tuple = (np.empty((0, self.character.nv)), np.empty(0))
         self._inv_dt2 = 1.0 / self.dt**2
@@ -532,13 +531,8 @@ class PositionContactController(FeetPlantedController):
         mujoco.mj_kinematics(m, p)
         mujoco.mj_comPos(m, p)
         # Per planted sole: site, anchor position and rotation matrix, views of the predicted
-        # site pose, and the rows' buffers; rebuilt only when an anchor is replaced (callers
-        # re-plant by assigning new (position, rotation) pairs to ``anchors``, so identity tells
-        # them apart).
-        key = tuple((s, id(a)) for s, a in self.anchors.items())
-        if key != self._anchor_src:
-            self._anchor_src = key
-            self._anchor_alive = list(self.anchors.values())  # ids stay unique while held
+        # site pose, and the rows' buffers; rebuilt only when an anchor is replaced.
+        if self.anchors_changed("position rows"):
             n = len(self.anchors)
             self._rows_buf = (np.empty((6 * n, self.character.nv)), np.empty(6 * n))
             self._anchor_list = [(self.character.feet[s].site, np.asarray(pos0, float),
@@ -859,26 +853,53 @@ class SingleSupportController:
             tt[6:9] = a_t + kc * (c_t - com) + 2.0 * np.sqrt(kc) * (v_t - vcom) - c0
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
-            # Posture: upper body back to the reference, everything damped.
-            a_ref = -2.0 * w0 * v
-            qu = self._upper_qadr
-            a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
+            a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
         qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, T, tt, wt, self.w_post, a_ref,
                                ("single-support QP", t))  # fmt: skip
-        grf, zmp = wmap.evaluate(qacc)
         omega = math.sqrt(9.81 / max(float(com[2]), 1e-3))
         cp = com[:2] + vcom[:2] / omega
-        return ControlOutput(
-            qacc=qacc,
-            phase="step",
-            grf=grf,
-            zmp=zmp,
-            zmp_margin=self.polygon.signed_distance(zmp[:2]),
-            capture_margin=self.polygon.signed_distance(cp),
-            push_force=f_push,
-            push_point=dyn.push_point_world(push),
-            qp_iterations=iters,
-        )
+        return _task_output("step", qacc, iters, wmap, self.polygon, cp, f_push,
+                            dyn.push_point_world(push))  # fmt: skip
+
+
+def _posture_reference(
+    q: np.ndarray,
+    v: np.ndarray,
+    w0: float,
+    upper: np.ndarray,
+    upper_qadr: np.ndarray,
+    qpos_ref: np.ndarray,
+) -> np.ndarray:
+    """Posture accelerations (rad/s^2): the upper body back to the reference pose, every dof
+    damped (critically, natural frequency ``w0`` in 1/s)."""
+    a_ref = -2.0 * w0 * v
+    a_ref[upper] += w0**2 * (qpos_ref[upper_qadr] - q[upper_qadr])
+    return a_ref
+
+
+def _task_output(
+    phase: str,
+    qacc: np.ndarray,
+    iterations: int,
+    wmap,
+    polygon,
+    capture_xy: np.ndarray,
+    f_push: np.ndarray,
+    push_point: np.ndarray,
+) -> ControlOutput:
+    """The frame's :class:`ControlOutput` for a task-QP controller's accelerations."""
+    grf, zmp = wmap.evaluate(qacc)
+    return ControlOutput(
+        qacc=qacc,
+        phase=phase,
+        grf=grf,
+        zmp=zmp,
+        zmp_margin=polygon.signed_distance(zmp[:2]),
+        capture_margin=polygon.signed_distance(capture_xy),
+        push_force=f_push,
+        push_point=push_point,
+        qp_iterations=iterations,
+    )
 
 
 def _task_qp(
@@ -1100,25 +1121,13 @@ class LandingController:
         rows.append(self._jr.copy())
         rhs.append(kq * err - 2.0 * np.sqrt(kq) * (self._jr @ v) - self._jdr @ v)
         wts.append(np.full(3, self.PELVIS_W))
-        w0 = self.POSTURE_W0
-        a_ref = -2.0 * w0 * v
-        qu = base.qidx[self.upper]
-        a_ref[self.upper] += w0**2 * (self.qpos_ref[qu] - q[qu])
+        a_ref = _posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
+                                   self.qpos_ref)  # fmt: skip
         qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, np.vstack(rows), np.concatenate(rhs),
                                np.concatenate(wts), self.w_post, a_ref,
                                ("landing QP", t))  # fmt: skip
-        grf, zmp = wmap.evaluate(qacc)
-        return ControlOutput(
-            qacc=qacc,
-            phase="qp",
-            grf=grf,
-            zmp=zmp,
-            zmp_margin=self.polygon.signed_distance(zmp[:2]),
-            capture_margin=self.polygon.signed_distance(xi),
-            push_force=f_push,
-            push_point=dyn.push_point_world(push),
-            qp_iterations=iters,
-        )
+        return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
+                            dyn.push_point_world(push))  # fmt: skip
 
 
 def _sole_speed(
