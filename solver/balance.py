@@ -176,7 +176,6 @@ class FeetPlantedController:
         self._hinge_qadr = self.qidx[self.hinges]
         self._kp = self.gains.kp[6:]
         self._kv = self.gains.kd[6:] + self.dt * self.gains.kp[6:]
-        self._rhs_const = self._kp * self.qpos_ref[self._hinge_qadr]  # + tau_hold in plant()
         self.contact_lambda: np.ndarray | None = None
         self._chol_mindiag = 1e-12
         lo = m.jnt_range[m.dof_jntid[self.hinges], 0].copy()
@@ -452,7 +451,7 @@ class FeetPlantedController:
             sites = self._sites[:0]
         P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
         nv = dyn.nv
-        out = np.empty(nv + 13)
+        out = np.empty(nv + 14)
         status = kernels.pd_frame(
             dyn.M, self._dof_parent, dyn.bias, q, v, self._hinge_qadr, self._pd_const,
             self._zero_force if qfrc_push is None else qfrc_push, self._Y, self._site_xpos,
@@ -463,8 +462,7 @@ class FeetPlantedController:
         if status == kernels.RANK_DEFICIENT:
             return None
         cap = out[nv + 5 :]
-        omega = math.sqrt(GRAVITY / max(float(dyn.com_world_view[2]), 1e-3))
-        self._capture = (cap[0:2], cap[2:4], omega)
+        self._capture = (cap[0:2], cap[2:4], float(cap[8]))
         self._pd_zmp = (np.array([cap[5], cap[6], 0.0]), float(cap[7]))
         a = out[:nv]
         bounds_ok = (

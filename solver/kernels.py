@@ -197,9 +197,9 @@ def pd_frame(
             ``FeetPlantedController._within_bounds``).
         edges: (K, 3) polygon edges ``[n_x, n_y, h]`` (``n . p <= h`` inside).
         com: (3,) whole-body CoM (m, world).
-        out: (nv + 13,) written: PD accelerations ``a`` (nv), their ground rows ``y`` (5),
+        out: (nv + 14,) written: PD accelerations ``a`` (nv), their ground rows ``y`` (5),
             capture point x y (m), CoM velocity x y (m/s), capture margin (m), ZMP x y (m),
-            ZMP margin (m).
+            ZMP margin (m), the pendulum's omega = sqrt(g / z_com) (1/s).
         err: (k,) sole pose errors, written. out_bc: (k,) contact right-hand side b, written
             (read when the rows are given).
         work: (nv (nv + k + 1) + 2 k^2 + k,) scratch.
@@ -255,6 +255,7 @@ def pd_frame(
     for e in range(edges.shape[0]):
         margin = min(margin, edges[e, 2] - edges[e, 0] * xi_x - edges[e, 1] * xi_y)
     cap[0], cap[1], cap[2], cap[3], cap[4] = xi_x, xi_y, vx, vy, margin
+    cap[8] = omega
 
     # Right-hand side tau_hold + Kp (q_ref - q) - (Kd + dt Kp) v + f_push - c, and M^-1 [rhs; J].
     for j in range(nv):
