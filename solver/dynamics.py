@@ -88,7 +88,6 @@ class Dynamics:
         self.M = np.zeros((nv, nv))
         self._jacp = np.zeros((3, nv))
         self._jacr = np.zeros((3, nv))
-        self._jcom = np.zeros((3, nv))
         self.total_mass = float(self.model.body_subtreemass[1])
         self._body_ids: dict[str, int] = {}
         self._push_views: dict[tuple, tuple] = {}
