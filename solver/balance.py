@@ -341,15 +341,26 @@ class FeetPlantedController:
         return max(buf.tolist()) <= 1e-6 * dt2
 
     def physics_rows(
-        self, wmap: GroundWrenchMap, poly: SupportPolygon, margin: float
+        self,
+        wmap: GroundWrenchMap,
+        poly: SupportPolygon,
+        margin: float,
+        out: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction."""
+        """Rows ``G a <= g`` for ZMP-in-polygon, unilateral contact and friction; written into
+        the leading rows of ``out = (G, g)`` when given (a caller that appends rows of its own)."""
         P, c = self._row_projection(poly, margin)
+        n = len(P)
+        if out is None:
+            G, g = np.empty((n, wmap.A.shape[1])), np.empty(n)
+        else:
+            G, g = out[0][:n], out[1][:n]
         if kernels.AVAILABLE:
-            G, g = np.empty((len(P), wmap.A.shape[1])), np.empty(len(P))
             kernels.project_rows(P, c, wmap.A, wmap.b, G, g)
-            return G, g
-        return P @ wmap.A, c - P @ wmap.b
+        else:
+            np.matmul(P, wmap.A, out=G)
+            np.subtract(c, P @ wmap.b, out=g)
+        return G, g
 
     def _row_projection(self, poly: SupportPolygon, margin: float) -> tuple[np.ndarray, np.ndarray]:
         """``(P, c)`` with ``G = P A_w`` and ``g = c - P b_w`` for the ground-wrench rows
@@ -520,7 +531,7 @@ class FeetPlantedController:
         dyn.update(q, v)
         f_push = push.force_at(t)
         p_push = dyn.push_point_world(push)
-        qfrc_push = dyn.push_generalized_force(push, f_push) if push.acts_at(t) else None
+        qfrc_push = dyn.push_generalized_force(push, f_push, p_push) if push.acts_at(t) else None
         poly = self.polygon
         Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, cp_margin = self._pd_frame(q, v, qfrc_push)
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s

@@ -165,13 +165,18 @@ class Dynamics:
         p += xpos
         return p
 
-    def push_generalized_force(self, push: Push, force_world: np.ndarray) -> np.ndarray:
-        """J_push^T f: the generalised force of ``force_world`` (N) at the push point."""
+    def push_generalized_force(
+        self, push: Push, force_world: np.ndarray, point_world: np.ndarray | None = None
+    ) -> np.ndarray:
+        """J_push^T f: the generalised force of ``force_world`` (N) at the push point
+        (``point_world``, m, when the caller has it from :meth:`push_point_world`)."""
         if not force_world.any():
             return np.zeros(self.nv)
+        if point_world is None:
+            point_world = self.push_point_world(push)
         bid = self._body(push.body)
-        mujoco.mj_jac(self.model, self.data, self._jacp, None, self.push_point_world(push), bid)
-        return self._jacp.T @ force_world
+        mujoco.mj_jac(self.model, self.data, self._jacp, None, point_world, bid)
+        return force_world @ self._jacp
 
     def wrench_rows(self) -> np.ndarray:
         """(5, 6) rows mapping the root's generalised force (world force; torque about the root

@@ -37,7 +37,19 @@ class QPProblem:
             if self.sense is not None:
                 self.sense = np.concatenate([np.zeros(n, dtype=np.int32), self.sense])
         if self.sense is None:
-            self.sense = np.zeros(len(self.lower), dtype=np.int32)
+            self.sense = _inequalities(len(self.lower))
+
+
+_ALL_INEQUALITY: dict[int, np.ndarray] = {}
+
+
+def _inequalities(m: int) -> np.ndarray:
+    """A shared all-inequality sense array of length ``m`` (the controllers solve a QP every
+    frame with the same few sizes; DAQP reads it without writing, but needs it writable)."""
+    s = _ALL_INEQUALITY.get(m)
+    if s is None:
+        s = _ALL_INEQUALITY[m] = np.zeros(m, dtype=np.int32)
+    return s
 
 
 @dataclass
@@ -71,14 +83,21 @@ def solve_qp(problem: QPProblem, solver: str = "daqp") -> QPSolution:
     raise QPError(f"unknown QP solver {solver!r}; available: {', '.join(SOLVERS)}")
 
 
+def _contiguous(a: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``a`` itself when it already is C-contiguous of ``dtype`` (most calls), else a copy."""
+    if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
 def _solve_daqp(p: QPProblem) -> QPSolution:
     x, _fval, exitflag, info = daqp.solve(
-        np.ascontiguousarray(p.H),
-        np.ascontiguousarray(p.f),
-        np.ascontiguousarray(p.A),
-        np.ascontiguousarray(p.upper),
-        np.ascontiguousarray(p.lower),
-        np.ascontiguousarray(p.sense, dtype=np.int32),
+        _contiguous(p.H),
+        _contiguous(p.f),
+        _contiguous(p.A),
+        _contiguous(p.upper),
+        _contiguous(p.lower),
+        _contiguous(p.sense, np.int32),
     )
     found = exitflag in (1, 2)  # optimal, soft-optimal
     return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")

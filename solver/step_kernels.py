@@ -202,6 +202,23 @@ def rotation_error(Rt: np.ndarray, R9: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def pose_rows_rhs(
+    pos0: np.ndarray,
+    xpos: np.ndarray,
+    R0: np.ndarray,
+    xmat: np.ndarray,
+    scale: float,
+    out: np.ndarray,
+) -> None:
+    """``out`` (6,) = ``[(pos0 - xpos), rotation_error(R0, xmat)] * scale``: the right-hand
+    side of a sole's position-level contact rows (``scale = 1 / dt^2``)."""
+    rotation_error(R0, xmat, out[3:])
+    for i in range(3):
+        out[i] = (pos0[i] - xpos[i]) * scale
+        out[3 + i] *= scale
+
+
+@njit(cache=True)
 def ss_tasks(
     q: np.ndarray,
     v: np.ndarray,

@@ -228,59 +228,55 @@ class StepPlan:
 
     def targets(self, t: float) -> np.ndarray:
         """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip,
-        plus the decaying lift-off velocity offset (memoised per time; the controller asks for the same few times every frame)."""
-        memo = self.__dict__.setdefault("_memo", {})
-        key = round(t * 1e9)
-        out = memo.get(key)
-        if out is None:  # at one of the pendulum's sample times: a row of the precomputed table
-            span = self.__dict__.get("_span")
-            if span is None:  # first sample time, spacing, last sample time as floats
-                times = self.ipm.time
-                span = self.__dict__["_span"] = (
-                    (float(times[0]), float(times[1] - times[0]), float(times[-1]))
-                    if len(times) > 1
-                    else (0.0, 1.0, -1.0)
-                )
-            if span[0] <= t <= span[2]:
-                x = (t - span[0]) / span[1]
-                i = round(x)
-                if abs(x - i) < 1e-9:
-                    table = self.__dict__.get("_table")
-                    if table is None:
-                        table = self.__dict__["_table"] = self._ipm_table()
-                    out = table[i].copy()
-                    if self.v_offset is not None and t >= self.t_lift:
-                        e = math.exp(-(t - self.t_lift) / self.offset_tau_s)
-                        tau = self.offset_tau_s
-                        vr = self.v_offset
-                        out[0] += (tau * (1.0 - e)) * vr
-                        out[1] += e * vr
-                        out[2] -= (e / tau) * vr
-                    dz, dv, da = self._dip(t)
-                    out[0, 2] -= dz
-                    out[1, 2] -= dv
-                    out[2, 2] -= da
-                    memo[key] = out
-                    return out
-        if out is None:
-            c, v = self.ipm.sample(t)
-            a = self.ipm.sample_acc(t)
-            dz, dv, da = self._dip(t)
-            c[2] -= dz
-            v[2] -= dv
-            a[2] -= da
-            oc, ov, oa = self._offset(t)
-            c += oc
-            v += ov
-            a += oa
-            out = memo[key] = np.array([c, v, a])
-        return out
+        plus the decaying lift-off velocity offset. At the pendulum's sample times (the
+        controller's frame times) a row of a table made once per plan, shared: do not modify."""
+        span = self.__dict__.get("_span")
+        if span is None:  # first sample time, spacing, last sample time as floats; the table
+            times = self.ipm.time
+            span = self.__dict__["_span"] = (
+                (float(times[0]), float(times[1] - times[0]), float(times[-1]))
+                if len(times) > 1
+                else (0.0, 1.0, -1.0)
+            )
+            self.__dict__["_table"] = self._targets_table()
+        if span[0] <= t <= span[2]:
+            x = (t - span[0]) / span[1]
+            i = round(x)
+            if abs(x - i) < 1e-9:
+                return self.__dict__["_table"][i]
+        c, v = self.ipm.sample(t)
+        a = self.ipm.sample_acc(t)
+        dz, dv, da = self._dip(t)
+        c[2] -= dz
+        v[2] -= dv
+        a[2] -= da
+        oc, ov, oa = self._offset(t)
+        return np.array([c + oc, v + ov, a + oa])
 
-    def _ipm_table(self) -> np.ndarray:
-        """(N, 3, 3) the pendulum's CoM, velocity and acceleration at its N sample times."""
+    def _targets_table(self) -> np.ndarray:
+        """(N, 3, 3) :meth:`targets` at the pendulum's N sample times, in one pass."""
         ipm = self.ipm
         ipm.sample_acc(float(ipm.time[0]))  # makes ipm._acc, the sampled accelerations
-        return np.stack([ipm.com, ipm.com_vel, ipm._acc], axis=1)
+        table = np.stack([ipm.com, ipm.com_vel, ipm._acc], axis=1)
+        s = ipm.time - self.t_lift
+        if self.v_offset is not None:
+            tau = self.offset_tau_s
+            e = np.where(s >= 0.0, np.exp(-np.maximum(s, 0.0) / tau), 1.0)
+            on = (s >= 0.0)[:, None]
+            vr = self.v_offset
+            table[:, 0] += np.where(on, (tau * (1.0 - e))[:, None] * vr, 0.0)
+            table[:, 1] += np.where(on, e[:, None] * vr, 0.0)
+            table[:, 2] -= np.where(on, (e / tau)[:, None] * vr, 0.0)
+        T = self.t_contact - self.t_lift
+        x = s / T
+        # The contact frame (x = 1 up to rounding) still ends the dip's deceleration.
+        inside = (x > 0.0) & (x < 1.0 + 1e-9)
+        d = self.dip_m
+        table[:, 0, 2] -= np.where(inside, d * x * x * (3.0 - 2.0 * x), d * (x >= 1.0))
+        table[:, 1, 2] -= np.where(inside, d * 6.0 * x * (1.0 - x) / T, 0.0)
+        table[:, 2, 2] -= np.where(inside, d * (6.0 - 12.0 * x) / T**2, 0.0)
+        table.flags.writeable = False
+        return table
 
     def com_target(self, t: float) -> np.ndarray:
         """CoM of the plan at ``t`` (the IPM lowered by the dip)."""
@@ -541,15 +537,17 @@ class PositionContactController(FeetPlantedController):
                                   p.site_xmat[self.character.feet[s].site])
                                  for s, (pos0, rot0) in self.anchors.items()]  # fmt: skip
         J, b = self._rows_buf
-        compiled = step_kernels.AVAILABLE
+        if step_kernels.AVAILABLE:
+            for i, (site, pos0, R0, xpos, xmat) in enumerate(self._anchor_list):
+                r = 6 * i
+                mujoco.mj_jacSite(m, p, J[r : r + 3], J[r + 3 : r + 6], site)
+                step_kernels.pose_rows_rhs(pos0, xpos, R0, xmat, self._inv_dt2, b[r : r + 6])
+            return J, b
         for i, (site, pos0, R0, xpos, xmat) in enumerate(self._anchor_list):
             r = 6 * i
             mujoco.mj_jacSite(m, p, J[r : r + 3], J[r + 3 : r + 6], site)
             np.subtract(pos0, xpos, out=b[r : r + 3])
-            if compiled:
-                step_kernels.rotation_error(R0, xmat, b[r + 3 : r + 6])
-            else:
-                b[r + 3 : r + 6] = rotation_error(R0, xmat.reshape(3, 3))
+            b[r + 3 : r + 6] = rotation_error(R0, xmat.reshape(3, 3))
         b *= self._inv_dt2
         return J, b
 
@@ -650,8 +648,15 @@ class SingleSupportController:
         self._T = np.zeros((12, nv))
         self._sw_body = sw.body
         self._sw_corners = np.ascontiguousarray(sw.corners_body)
-        self._td_rows = np.zeros((len(sw.corners_body), nv))
-        self._td_lims = np.zeros(len(sw.corners_body))
+        self._ground_buf: tuple[np.ndarray, np.ndarray] | None = None
+        # Views the frame reads (MjData arrays never move): task-row blocks, the swing sole at
+        # the current and the predicted pose, the pelvis.
+        self._T_swing_pos, self._T_swing_rot = self._T[0:3], self._T[3:6]
+        self._T_pelvis = self._T[9:12]
+        pr = self.base._pred
+        self._sole_now = d.site_xpos[sw.site]
+        self._pred_sole_pos, self._pred_sole_mat = pr.site_xpos[sw.site], pr.site_xmat[sw.site]
+        self._pelvis_pos, self._pelvis_mat = d.xpos[pelvis], d.xmat[pelvis]
         self._sw_lo = self.base.q_lo[self._swing_pos].copy()
         self._sw_hi = self.base.q_hi[self._swing_pos].copy()
         self._sw_qadr = self.base.qidx[self.swing_dofs]
@@ -689,10 +694,11 @@ class SingleSupportController:
         plan = self.plan
         t_c = self._contact_time(t)
         rest = max(t_c - t, 0.0)
-        c_t, v_t, _ = plan.targets(t)
-        c_c = plan.targets(t_c)[0]
-        cx, cy, cz = (float(c_c[i] + (com[i] - c_t[i]) + (vcom[i] - v_t[i]) * rest)
-                      for i in range(3))  # fmt: skip
+        now = plan.targets(t)
+        c_t, v_t = now[0].tolist(), now[1].tolist()
+        c_c = plan.targets(t_c)[0].tolist()
+        c, vc = com.tolist(), vcom.tolist()
+        cx, cy, cz = (c_c[i] + (c[i] - c_t[i]) + (vc[i] - v_t[i]) * rest for i in range(3))
         # landing_ankle() for that CoM (in floats: this runs every single-support frame).
         px, py, pz = self._pivot
         rx, ry = cx - px, cy - py
@@ -704,8 +710,8 @@ class SingleSupportController:
         dy = cy + reach * uy - self._land_xy[1]
         n = math.hypot(dx, dy)
         k = self._max_shift / n if n > self._max_shift else 1.0
-        dx, dy = dx * k, dy * k
-        self.path.shift = np.array([dx, dy, 0.0])
+        shift = self.path.shift
+        shift[0], shift[1] = dx * k, dy * k
 
     def _contact_time(self, t: float) -> float:
         """When the swing sole will be declared down (s), by following its height frame by frame
@@ -745,10 +751,24 @@ class SingleSupportController:
             return max(rho * h, self._h_hover)
         return max(h_path, rho * h)
 
-    def _touchdown_rows(self, G: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Append ``z' >= rho z`` for each swing sole corner: ``z' = z(q_pred) + dt^2 J_z qacc``
-        at the predicted pose (computed by ``contact_rows``), ``z`` its height now (m). On all
-        four corners, so the sole also arrives flat, not rotating onto its heel or toe.
+    def _ground_rows(self, wmap) -> tuple[np.ndarray, np.ndarray]:
+        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
+        the swing sole's touchdown rows, in one buffer reused frame after frame."""
+        base = self.base
+        P, _ = base._row_projection(self.polygon, base.config.zmp_margin_m)
+        n, k = len(P), len(self._sw_corners)
+        buf = self._ground_buf
+        if buf is None or buf[1].shape[0] != n + k:
+            buf = self._ground_buf = (np.empty((n + k, self.model.nv)), np.empty(n + k))
+        base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=buf)
+        self._touchdown_rows(buf[0][n:], buf[1][n:])
+        return buf
+
+    def _touchdown_rows(self, rows: np.ndarray, lims: np.ndarray) -> None:
+        """Fill ``rows qacc <= lims`` with ``z' >= rho z`` for each swing sole corner:
+        ``z' = z(q_pred) + dt^2 J_z qacc`` at the predicted pose (computed by
+        ``contact_rows``), ``z`` its height now (m). On all four corners, so the sole also
+        arrives flat, not rotating onto its heel or toe.
 
         One body Jacobian serves the four corners: a point ``x + r`` of the foot moves with
         ``v_z = v_x,z + w_x r_y - w_y r_x``."""
@@ -756,7 +776,6 @@ class SingleSupportController:
         b, corners = self._sw_body, self._sw_corners
         jp, jr = self._jp, self._jr
         mujoco.mj_jacBody(m, pr, jp, jr, b)
-        rows, lims = self._td_rows, self._td_lims
         if step_kernels.AVAILABLE:
             step_kernels.touchdown_rows(jp, jr, pr.xpos[b], pr.xmat[b], d.xpos[b], d.xmat[b],
                                         corners, self.cfg.touchdown_ratio, self.dt, rows, lims)  # fmt: skip
@@ -768,7 +787,6 @@ class SingleSupportController:
             rows += jp[2]
             rows *= -(self.dt**2)
             lims[:] = pr.xpos[b][2] + r[:, 2] - self.cfg.touchdown_ratio * np.maximum(z_now, 0.0)
-        return np.concatenate((G, rows)), np.concatenate((g, lims))
 
     def swing_height(self) -> float:
         """Height (m) of the swing sole centre above the ground in the last ``step`` state."""
@@ -781,11 +799,11 @@ class SingleSupportController:
         dyn.update(q, v)
         d = dyn.data
         f_push = push.force_at(t)
-        qfrc_push = dyn.push_generalized_force(push, f_push)
+        p_push = dyn.push_point_world(push)
+        qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
         Jc, bc = base.contact_rows()
         wmap = dyn.ground_wrench_map(qfrc_push)
-        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
-        G, g = self._touchdown_rows(G, g)
+        G, g = self._ground_rows(wmap)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
         braking = self.cfg.brake_at_limits
@@ -801,23 +819,21 @@ class SingleSupportController:
         if self.plan.ratio_met:
             self._retarget(t, com, vcom)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
-        mujoco.mj_jacSite(m, pr, T[0:3], T[3:6], sw)
+        mujoco.mj_jacSite(m, pr, self._T_swing_pos, self._T_swing_rot, sw)
         p_next = self.path(t + self.dt)
         # Touchdown: once the sole is nearly down, it stops where it is (no sliding back to the
         # planned point while skimming the ground) and levels, so the contact that plants it
         # has little velocity left to remove in one frame.
-        sole = d.site_xpos[sw]
-        touchdown = sole[2] < self.cfg.touchdown_height_m and (
-            t >= 0.5 * (self.plan.t_lift + self.plan.t_contact)
-        )
+        sole = self._sole_now
+        h_sole = float(sole[2])
+        touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
         if touchdown:
             p_next[:2] = sole[:2]
-            p_next[2] = self._next_height(t, float(sole[2]), float(p_next[2]))
+            p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
-        mujoco.mj_jacBody(m, d, None, T[9:12], self.pelvis)
-        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
-        c_t, v_t, a_t = self.plan.targets(t)
+        mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)
+        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, self._pelvis_pos, self.pelvis)
         kc, kq, w0 = self.COM_KP, self.PELVIS_KP, self.POSTURE_W0
         mass = base.mass
         amax = self.cfg.swing_max_joint_acc
@@ -825,14 +841,14 @@ class SingleSupportController:
         if step_kernels.AVAILABLE:
             a_ref, tg = self._a_ref, self.plan.targets(t)
             step_kernels.ss_tasks(q, v, self.dt, self._sw_qadr, self.swing_dofs, sl, self._sw_lo,
-                                  self._sw_hi, amax, lo, hi, p_next, pr.site_xpos[sw],
-                                  self.stance_site_rot, pr.site_xmat[sw], tg, com, vcom, wmap.A,
-                                  wmap.b, f_push, mass, kc, self.pelvis_rot, d.xmat[self.pelvis],
-                                  self._jdr, kq, w0, self.upper, self._upper_qadr, self.qpos_ref,
-                                  T, tt, a_ref)  # fmt: skip
-            if braking:
-                lo, hi = braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo, base.q_hi,
-                                        self._brake_amax, self.dt)  # fmt: skip
+                                  self._sw_hi, amax, lo, hi, p_next, self._pred_sole_pos,
+                                  self.stance_site_rot, self._pred_sole_mat, tg, com, vcom,
+                                  wmap.A, wmap.b, f_push, mass, kc, self.pelvis_rot,
+                                  self._pelvis_mat, self._jdr, kq, w0, self.upper,
+                                  self._upper_qadr, self.qpos_ref, T, tt, a_ref)  # fmt: skip
+            if braking:  # in place: lo and hi are this frame's own arrays
+                step_kernels.braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo,
+                                            base.q_hi, self._brake_amax, self.dt, lo, hi)  # fmt: skip
         else:
             # The swing leg is light and moves fast: its own (larger) acceleration bound.
             free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
@@ -847,6 +863,7 @@ class SingleSupportController:
             rot = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
             tt[3:6] = rot * inv_dt2
             # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
+            c_t, v_t, a_t = self.plan.targets(t)
             np.multiply(wmap.A[:3], 1.0 / mass, out=T[6:9])
             c0 = (wmap.b[:3] + f_push) / mass
             c0[2] -= 9.81
@@ -856,10 +873,11 @@ class SingleSupportController:
             a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
         qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, T, tt, wt, self.w_post, a_ref,
                                ("single-support QP", t))  # fmt: skip
-        omega = math.sqrt(9.81 / max(float(com[2]), 1e-3))
-        cp = com[:2] + vcom[:2] / omega
+        cx, cy, cz = com.tolist()
+        omega = math.sqrt(9.81 / max(cz, 1e-3))
+        cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)
         return _task_output("step", qacc, iters, wmap, self.polygon, cp, f_push,
-                            dyn.push_point_world(push))  # fmt: skip
+                            p_push)  # fmt: skip
 
 
 def _posture_reference(
@@ -1096,7 +1114,8 @@ class LandingController:
         dyn.update(q, v)
         d = dyn.data
         f_push = push.force_at(t)
-        qfrc_push = dyn.push_generalized_force(push, f_push)
+        p_push = dyn.push_point_world(push)
+        qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
         Jc, bc = base.contact_rows()
         wmap = dyn.ground_wrench_map(qfrc_push)
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
@@ -1127,7 +1146,7 @@ class LandingController:
                                np.concatenate(wts), self.w_post, a_ref,
                                ("landing QP", t))  # fmt: skip
         return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
-                            dyn.push_point_world(push))  # fmt: skip
+                            p_push)  # fmt: skip
 
 
 def _sole_speed(

@@ -1,5 +1,6 @@
 """The support polygon: convex hull of the planted soles' corners on the ground plane."""
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,12 @@ class SupportPolygon:
         that equals it wherever the nearest boundary point is on an edge rather than a corner.
         """
         x, y = float(p_xy[0]), float(p_xy[1])
-        return min(h - nx * x - ny * y for nx, ny, h in self._edges)
+        best = math.inf
+        for nx, ny, h in self._edges:  # a loop: cheaper than min() over a generator
+            d = h - nx * x - ny * y
+            if d < best:
+                best = d
+        return best
 
     def outside_distance(self, p_xy: np.ndarray) -> float:
         """Euclidean distance (m) from ``p_xy`` to the polygon; 0 inside."""

@@ -338,6 +338,30 @@ def test_plan_keeps_the_lift_off_velocity(character):
     assert np.linalg.norm(v_late - plan.ipm.sample(t_late)[1]) < 0.01 * np.linalg.norm(vel)
 
 
+def test_plan_table_matches_the_interpolated_plan(character):
+    """The per-plan table of CoM targets (read at frame times) equals the plan evaluated away
+    from the sample times (pendulum interpolation, dip and lift-off offset added per call)."""
+    from solver.stepping import plan_step
+
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_fwdPosition(m, d)
+    com = d.subtree_com[1].copy()
+    push = Push.from_heading(300.0, "forward", start_s=0.4, duration_s=0.1)
+    plan = plan_step(character, d, com, np.array([0.9, 0.0, -0.2]), 0.4, push, StepConfig())
+    plan.dip_m = 0.03  # exercise the dip, which this standing start may not need
+    dt, eps = 0.01, 1e-7
+    # Strictly inside the swing: the dip's acceleration steps at lift-off and at the contact.
+    for k in range(round(0.4 / dt) + 1, round(plan.t_contact / dt)):
+        t = k * dt
+        table = plan.targets(t)
+        assert not table.flags.writeable  # shared rows
+        off = plan.targets(t + eps)  # off the sample times: interpolated
+        assert np.allclose(table[:2], off[:2], atol=1e-5)
+        assert np.allclose(table[2], off[2], atol=2e-3)
+
+
 def test_auto_steps_when_the_capture_point_first_leaves(character):
     """450 N for 0.1 s forward: the feet-planted controller pulls the capture point back inside
     for a while by folding at the hips (~90 deg) before it leaves for good; stepping starts at
