@@ -8,7 +8,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
 2. **Plan** (:mod:`.ipm`, :mod:`.swing`). Swing leg from the fall direction; the stance ankle is
    the pendulum's pivot; the pendulum is forward-simulated (push included) for the swing time; the
    landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
-   ankle's predicted roll is inside its range. The stepping leg must reach: the CoM is
+   ankle's predicted roll is inside its range, and the landing is one the swing ankle's roll
+   can meet with the sole flat (else earlier, or narrowed). The stepping leg must reach: the CoM is
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
    not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
    the reach limit (the ratio is then not met, and more steps follow).
@@ -124,7 +125,12 @@ class StepConfig:
             arrive has no solution (Fig. 7 fell at 0.68 s).
         roll_margin_rad: The planned contact comes while the stance ankle's predicted roll,
             plus the distance to stop it at ``roll_stop_acc`` (rad/s^2), is this far (rad)
-            inside its range (:func:`_last_contact_within_roll`).
+            inside its range (:func:`_last_contact_within_roll`); the swing ankle's roll that a
+            flat landing needs (the swing leg's sideways tilt) is kept as far inside its range
+            (:class:`_SwingRoll`). Without the swing check a wide side step (left 400 N x 0.1 s:
+            0.58 m, swing leg tilted 0.43 rad against the ankle's 0.4) pinned the swing ankle
+            at its limit, and levelling the sole at touchdown rolled the body over the stance
+            ankle until its QP had no solution.
         brake_after_landing: After each contact, brake the CoM with :class:`LandingController`
             (CoM and pelvis tasks in a whole-body QP) before the feet-planted controller settles
             the body; off, the feet-planted controller takes over at contact.
@@ -346,6 +352,9 @@ def plan_step(
     # while the roll is still inside its range, with room to stop it (paper: the IPM's lean
     # must stay one the stance foot can support; a flat foot cannot roll onto its edge here).
     i_roll = _last_contact_within_roll(character, data, com, ipm, stance, R_st, cfg)
+    # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
+    # the landing point: a wide side step needs more roll than the ankle has.
+    roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
     chosen = None
     for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
         c_c = ipm.com[i]
@@ -362,7 +371,7 @@ def plan_step(
             # Lower the hip until the ankle is within reach.
             dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
         T = float(ipm.time[i] - ipm.time[0])
-        if dip <= min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0):
+        if dip <= min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0) and roll_sw.fits(target, hip_c):
             chosen = (i, dip, target, th, al, True, "")
             break
     shortfall = 0.0
@@ -389,6 +398,12 @@ def plan_step(
         target[:2] = hip_c[:2] + d / max(np.linalg.norm(d), 1e-9) * horiz
         chosen = (i, dip, target, th, al, False, "landing clamped to leg reach")
     i, dip, target, th, al, ok, note = chosen
+    hip_c = hip + (ipm.com[i] - np.array([0.0, 0.0, dip]) - com)
+    xy, moved = roll_sw.clamp(target, hip_c)
+    if moved:
+        target[:2] = xy
+        ok = False
+        note = (note + "; " if note else "") + "landing narrowed to the swing ankle's roll range"
     xy, moved = keep_on_side(target[:2], pivot[:2], left_axis, swing, cfg.min_width_m)
     if moved:
         target[:2] = xy
@@ -413,6 +428,52 @@ def plan_step(
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,
     )
+
+
+class _SwingRoll:
+    """The swing ankle's roll (rad) when the swing foot lands flat at a point.
+
+    The swing sole keeps the stance sole's attitude (flat), so its roll joint (axis along the
+    foot's +X) turns by the change of the swing leg's sideways tilt, ankle to hip, measured in
+    the stance foot's frame: ``q = q0 + sgn (tilt(hip_c - ankle) - tilt(hip - ankle_0))``, the
+    same model as the stance ankle's (:func:`_last_contact_within_roll`). The landing fits if
+    ``q`` is ``margin`` (rad) inside the ankle's range."""
+
+    def __init__(self, character, data, swing: str, R_st: np.ndarray, hip: np.ndarray,
+                 margin: float):  # fmt: skip
+        m = character.model
+        jid = m.joint(f"ankle_{swing}_x").id
+        foot = character.feet[swing].body
+        R_sw = data.xmat[foot].reshape(3, 3)
+        self.sgn = 1.0 if float(data.xaxis[jid] @ R_sw[:, 0]) >= 0.0 else -1.0
+        self.y, self.z = R_st[:, 1].copy(), R_st[:, 2].copy()
+        self.q0 = float(data.qpos[m.jnt_qposadr[jid]])
+        self.tilt0 = self._tilt(np.asarray(hip, float) - data.xpos[foot])
+        lo, hi = (float(x) for x in m.jnt_range[jid])
+        self.lo, self.hi = lo + margin, hi - margin
+
+    def _tilt(self, leg: np.ndarray) -> float:
+        return math.atan2(float(leg @ self.y), float(leg @ self.z))
+
+    def roll(self, ankle: np.ndarray, hip_c: np.ndarray) -> float:
+        """Predicted roll (rad) for the ankle at ``ankle`` and the swing hip at ``hip_c``."""
+        return self.q0 + self.sgn * (self._tilt(np.asarray(hip_c) - ankle) - self.tilt0)
+
+    def fits(self, ankle: np.ndarray, hip_c: np.ndarray) -> bool:
+        return self.lo <= self.roll(ankle, hip_c) <= self.hi
+
+    def clamp(self, ankle: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The landing point moved along the stance foot's lateral axis until the roll fits
+        (its forward part kept). Returns (point xy, moved)."""
+        q = self.roll(ankle, hip_c)
+        if self.lo <= q <= self.hi:
+            return np.asarray(ankle, float)[:2].copy(), False
+        q_t = min(max(q, self.lo), self.hi)
+        tilt = self.tilt0 + self.sgn * (q_t - self.q0)
+        leg = np.asarray(hip_c, float) - ankle
+        # Keep the leg's height along the foot's z; put the ankle at that tilt from the hip.
+        dy = float(leg @ self.z) * math.tan(tilt) - float(leg @ self.y)
+        return np.asarray(ankle, float)[:2] - dy * self.y[:2], True
 
 
 def _last_contact_within_roll(
