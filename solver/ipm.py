@@ -133,17 +133,25 @@ def simulate_ipm(
 
 
 def landing_ankle(
-    com: np.ndarray, pivot: np.ndarray, ratio: float, ankle_height: float
+    com: np.ndarray,
+    pivot: np.ndarray,
+    ratio: float,
+    ankle_height: float,
+    toward_xy: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, float]:
     """Swing-ankle position at contact for CoM ``com`` over stance ankle ``pivot``.
 
     Returns (ankle position (3,), theta_c, alpha_c): the ankle lies at ``ankle_height`` on the ray
-    from the CoM tilted ``alpha_c = ratio * theta_c`` from the vertical toward the lean.
+    from the CoM tilted ``alpha_c = ratio * theta_c`` from the vertical toward the lean (or, if
+    ``toward_xy`` is given, toward that horizontal point as seen from the pivot).
     """
     cx, cy, cz = (float(x) for x in com)
     rx, ry, rz = cx - float(pivot[0]), cy - float(pivot[1]), cz - float(pivot[2])
     nrm = math.hypot(rx, ry)
     theta = math.atan2(nrm, rz)
+    if toward_xy is not None:
+        rx, ry = float(toward_xy[0]) - float(pivot[0]), float(toward_xy[1]) - float(pivot[1])
+        nrm = math.hypot(rx, ry)
     ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
     alpha = ratio * theta
     reach = (cz - ankle_height) * math.tan(alpha)

@@ -9,7 +9,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    the pendulum's pivot; the pendulum is forward-simulated (push included) for the swing time; the
    landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
    ankle's predicted roll is inside its range, and the landing is one the swing ankle's roll
-   can meet with the sole flat (else earlier, or narrowed). The stepping leg must reach: the CoM is
+   can meet with the sole flat (else earlier, or narrowed). A sideways step is aimed at the
+   capture point at contact (``land_toward_capture``). The stepping leg must reach: the CoM is
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
    not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
    the reach limit (the ratio is then not met, and more steps follow).
@@ -148,6 +149,16 @@ class StepConfig:
             contact frame, so the contact frame is known in advance and the landing point is
             chosen for the CoM of that frame (one frame late changes alpha/theta by ~0.07 at a
             running step, against the rule's +-0.02).
+        land_toward_capture: At a sideways step (the swing leg chosen by the fall's side, see
+            :func:`~.swing.choose_swing_leg`) the landing lies at the rule's distance
+            ``alpha_c = r theta_c`` but in the direction of the capture point at contact
+            (``c + v / omega``, seen from the stance ankle) rather than of the lean. The lean is
+            across the stance foot while the CoM also drifts along it (a sideways push reaches
+            lift-off with ~0.15-0.2 m/s backward from the reaction delay, where the ZMP sits on
+            the front corner of the feet); stepping along the lean put the new foot ~3 cm ahead
+            of where the capture point went, the capture point left the two feet behind and the
+            landing could not brake it (left 450 N x 0.1 s fell after one step). A forward or
+            backward step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps).
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -181,6 +192,7 @@ class StepConfig:
     step_at_first_exit: bool = True
     offset_tau_s: float = 0.15
     hover_frames: int = 2
+    land_toward_capture: bool = True
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -212,6 +224,7 @@ class StepPlan:
     shortfall_m: float = 0.0
     v_offset: np.ndarray | None = None
     offset_tau_s: float = 0.15
+    aim_capture: bool = False
 
     def _offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration) added to the IPM at ``t``: the lift-off velocity
@@ -323,8 +336,11 @@ def plan_step(
     ankle = {s: data.xpos[feet[s].body].copy() for s in "lr"}
     heading = com_vel[:2] if np.linalg.norm(com_vel[:2]) > 0.05 else np.asarray(push.force_world)
     left_axis = data.xmat[feet["l"].body].reshape(3, 3)[:2, 1]
+    h_unit = heading / max(float(np.linalg.norm(heading[:2])), 1e-9)
+    lateral = 0.3 if last_swing is None else 0.7
+    # A sideways fall (the swing leg chosen by its side): the step is aimed at the capture point.
+    sideways = abs(float(h_unit[:2] @ left_axis)) > lateral
     if all(support):
-        lateral = 0.3 if last_swing is None else 0.7
         swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
     else:  # only the planted foot can be the stance
         swing = "r" if support[0] else "l"
@@ -355,13 +371,24 @@ def plan_step(
     # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
     # the landing point: a wide side step needs more roll than the ankle has.
     roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
+    aim_capture = cfg.land_toward_capture and sideways
+
+    def aim(i: int, c_d: np.ndarray) -> np.ndarray | None:
+        """Where the step is aimed at sample ``i``: the capture point, or None (the lean)."""
+        if not aim_capture:
+            return None
+        v = ipm.com_vel[i] + (v_off if v_off is not None else 0.0) * math.exp(
+            -float(ipm.time[i] - ipm.time[0]) / cfg.offset_tau_s
+        )
+        return c_d[:2] + v[:2] / math.sqrt(9.81 / max(float(c_d[2]), 1e-3))
+
     chosen = None
     for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
         c_c = ipm.com[i]
         dip = 0.0
         for _ in range(4):  # landing point and dip depend on each other
             c_d = c_c - np.array([0.0, 0.0, dip])
-            target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h)
+            target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
             hip_c = hip + (c_d - com)
             need = target - hip_c
             horiz2 = float(need[:2] @ need[:2])
@@ -384,13 +411,13 @@ def plan_step(
             c_d = ipm.com[j] - np.array(
                 [0.0, 0.0, min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)]
             )
-            tgt, _, _ = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h)
+            tgt, _, _ = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(j, c_d))
             shortfall = min(shortfall, float(np.linalg.norm(tgt - (hip + c_d - com))) - reach)
         i = n_min
         T = float(ipm.time[i] - ipm.time[0])
         dip = min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
         c_d = ipm.com[i] - np.array([0.0, 0.0, dip])
-        target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h)
+        target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
         hip_c = hip + (c_d - com)
         vert = hip_c[2] - ankle_h
         horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
@@ -427,6 +454,7 @@ def plan_step(
         shortfall_m=float(shortfall),
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,
+        aim_capture=aim_capture,
     )
 
 
@@ -759,6 +787,12 @@ class SingleSupportController:
         rx, ry = cx - px, cy - py
         nrm = math.hypot(rx, ry)
         theta = math.atan2(nrm, cz - pz)
+        if plan.aim_capture:  # aimed at the capture point at contact
+            v_c = plan.targets(t_c)[1]
+            w = math.sqrt(9.81 / max(cz, 1e-3))
+            rx = rx + float(v_c[0] + vcom[0] - v_t[0]) / w
+            ry = ry + float(v_c[1] + vcom[1] - v_t[1]) / w
+            nrm = math.hypot(rx, ry)
         ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
         reach = (cz - self._land_z) * math.tan(self.cfg.alpha_ratio * theta)
         dx = cx + reach * ux - self._land_xy[0]
