@@ -172,6 +172,31 @@ def test_sideways_push_steps_with_that_leg(character, direction, leg):
     assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
 
 
+@pytest.mark.parametrize(
+    "direction, magnitude, duration_s, leg",
+    [("left", 400.0, 0.1, "l"), ("right", 250.0, 0.2, "r")],
+)
+def test_large_sideways_push_side_steps_and_stands(character, direction, magnitude, duration_s,
+                                                    leg):  # fmt: skip
+    """Auto timing, pushes that used to fall without a step (the stance ankle's roll braking at
+    its range limit: the plan's side step needed the swing ankle to roll past its own range to
+    land flat, and the lean-directed landing left the capture point behind the feet): one side
+    step with the near leg, no crossing, then upright and still over the new support."""
+    res, push = _run(character, duration_s, "auto", magnitude=magnitude, direction=direction)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    first = res.summary["contacts"][0]
+    assert first["swing"] == leg
+    side = 1.0 if leg == "l" else -1.0
+    m = res.motion
+    foot = m.body_names.index(f"foot_{leg}")
+    other = m.body_names.index(f"foot_{'r' if leg == 'l' else 'l'}")
+    k = first["frame"]
+    assert side * (m.body_pos[k][foot][1] - m.body_pos[0][foot][1]) > 0.2
+    assert np.all(side * (m.body_pos[:, foot, 1] - m.body_pos[:, other, 1]) > 0.1)
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, m, push)
+
+
 def test_compiled_single_support_qp_terms_equal_numpy(character):
     """The numba assembly of the single-support QP (when numba is installed) computes what the
     numpy path computes, on a real frame's rows; and both parametrise the contact exactly."""
