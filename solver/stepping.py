@@ -423,7 +423,10 @@ def plan_step(
         horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
         d = target[:2] - hip_c[:2]
         target[:2] = hip_c[:2] + d / max(np.linalg.norm(d), 1e-9) * horiz
-        chosen = (i, dip, target, th, al, False, "landing clamped to leg reach")
+        why = "landing clamped to leg reach"
+        if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
+            why += " (the rule's landings within reach need more ankle roll)"
+        chosen = (i, dip, target, th, al, False, why)
     i, dip, target, th, al, ok, note = chosen
     hip_c = hip + (ipm.com[i] - np.array([0.0, 0.0, dip]) - com)
     xy, moved = roll_sw.clamp(target, hip_c)
