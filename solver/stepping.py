@@ -797,10 +797,10 @@ class SingleSupportController:
         nrm = math.hypot(rx, ry)
         theta = math.atan2(nrm, cz - pz)
         if plan.aim_capture:  # aimed at the capture point at contact
-            v_c = plan.targets(t_c)[1]
+            v_c = plan.targets(t_c)[1].tolist()
             w = math.sqrt(9.81 / max(cz, 1e-3))
-            rx = rx + float(v_c[0] + vcom[0] - v_t[0]) / w
-            ry = ry + float(v_c[1] + vcom[1] - v_t[1]) / w
+            rx = rx + (v_c[0] + vc[0] - v_t[0]) / w
+            ry = ry + (v_c[1] + vc[1] - v_t[1]) / w
             nrm = math.hypot(rx, ry)
         ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
         reach = (cz - self._land_z) * math.tan(self.cfg.alpha_ratio * theta)
