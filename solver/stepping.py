@@ -159,6 +159,14 @@ class StepConfig:
             of where the capture point went, the capture point left the two feet behind and the
             landing could not brake it (left 450 N x 0.1 s fell after one step). A forward or
             backward step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps).
+        closing_steps: A further sideways step (a previous contact made, the fall still mostly
+            sideways) is by the leg on the fall's side, the foot that has just landed; if the
+            other foot, the stance then, has its ankle roll (:func:`_last_contact_within_roll`)
+            out of range before even ``min_swing_s``, the trailing foot steps instead, toward
+            the landed foot and never across it, with the landed foot as the stance (a closing
+            step, as people shuffle sideways). The CoM has by then moved across to the landed
+            foot: with the far foot as the stance its leg is tilted to the roll limit at lift-off
+            (left 500 N x 0.1 s: +0.400 rad of 0.4) and no single-support motion exists.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -193,6 +201,7 @@ class StepConfig:
     offset_tau_s: float = 0.15
     hover_frames: int = 2
     land_toward_capture: bool = True
+    closing_steps: bool = True
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -340,9 +349,36 @@ def plan_step(
         swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
     else:  # only the planted foot can be the stance
         swing = "r" if support[0] else "l"
+    mass = character.total_mass
+    dt = float(character.model.opt.timestep)
+    n_min = round(cfg.min_swing_s / dt)
+    n_max = round(cfg.swing_s / dt)
+
+    def pendulum(stance: str) -> tuple[np.ndarray, IPMTrajectory, int]:
+        """(stance foot rotation, pendulum about its ankle, last contact sample its roll
+        allows). The pendulum is simulated past the longest swing by the time the contact may
+        come late, so the plan goes on falling (rather than stopping) while a late foot is still
+        descending. The stance ankle's roll follows the stance leg's sideways tilt: the contact
+        must come while the roll is still inside its range, with room to stop it (paper: the
+        IPM's lean must stay one the stance foot can support; a flat foot cannot roll onto its
+        edge here)."""
+        R = data.xmat[feet[stance].body].reshape(3, 3)
+        p = simulate_ipm(ankle[stance], com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
+                         push.force_at)  # fmt: skip
+        return R, p, _last_contact_within_roll(character, data, com, p, stance, R, cfg)
+
     stance = "r" if swing == "l" else "l"
+    R_st, ipm, i_roll = pendulum(stance)
+    if cfg.closing_steps and sideways and all(support) and swing == last_swing and i_roll < n_min:
+        # A further sideways step with the foot that has just landed: the other foot, left far
+        # behind, would be the stance, its ankle already out of roll for even the shortest
+        # swing (the CoM has moved across to the landed foot). The trailing foot steps instead,
+        # toward the landed one (never crossing it), which is the stance: a closing step.
+        R_alt, ipm_alt, i_alt = pendulum(swing)
+        if i_alt >= n_min:
+            swing, stance = stance, swing
+            R_st, ipm, i_roll = R_alt, ipm_alt, i_alt
     pivot = ankle[stance]
-    R_st = data.xmat[feet[stance].body].reshape(3, 3)
     left_axis = R_st[:2, 1]
     hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
     lm = character.skeleton.landmarks
@@ -351,19 +387,7 @@ def plan_step(
     )
     reach = cfg.reach_fraction * leg
     ankle_h = float(ankle[swing][2])
-    mass = character.total_mass
-    # The pendulum is simulated past the longest swing by the time the contact may come late,
-    # so the plan goes on falling (rather than stopping) while a late foot is still descending.
-    ipm = simulate_ipm(pivot, com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
-                       push.force_at)  # fmt: skip
-    dt = float(character.model.opt.timestep)
-    n_min = round(cfg.min_swing_s / dt)
-    n_max = round(cfg.swing_s / dt)
     v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
-    # The stance ankle's roll follows the stance leg's sideways tilt: the contact must come
-    # while the roll is still inside its range, with room to stop it (paper: the IPM's lean
-    # must stay one the stance foot can support; a flat foot cannot roll onto its edge here).
-    i_roll = _last_contact_within_roll(character, data, com, ipm, stance, R_st, cfg)
     # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
     # the landing point: a wide side step needs more roll than the ankle has.
     roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)

@@ -197,6 +197,23 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
     check_physical_validity(character, m, push)
 
 
+def test_closing_step_after_a_side_step_that_did_not_capture(character):
+    """Left 500 N x 0.1 s (auto): the side step with the left leg lands at its reach and roll
+    limits, and the capture point later leaves the two feet to the left. Lifting the left foot
+    again would leave the right ankle, at its roll limit already (+0.40 rad), as the stance (the
+    motion fell there with no valid single-support motion); the right foot closes toward the
+    landed left foot instead, never crossing it, and the body ends upright and still."""
+    res, push = _run(character, 0.1, "auto", magnitude=500.0, direction="left")
+    assert res.outcome == "stepped", res.summary.get("reason")
+    swings = [c["swing"] for c in res.summary["contacts"]]
+    assert swings[:2] == ["l", "r"]
+    m = res.motion
+    foot_l, foot_r = (m.body_names.index(f"foot_{s}") for s in "lr")
+    assert np.all(m.body_pos[:, foot_l, 1] - m.body_pos[:, foot_r, 1] > 0.1)
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, m, push)
+
+
 def test_compiled_single_support_qp_terms_equal_numpy(character):
     """The numba assembly of the single-support QP (when numba is installed) computes what the
     numpy path computes, on a real frame's rows; and both parametrise the contact exactly."""
