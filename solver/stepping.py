@@ -44,8 +44,10 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    controller settles it. If the capture point leaves the new support for
    ``capture_horizon_s`` (or no valid motion exists, or the body sinks below 60 % of its
    standing height while it is out), another step starts from the frame it left; a fall still
-   mostly along the previous step is caught by the other foot (running steps). The recovery
-   reference also raises the CoM toward the standing height as far as the stance allows.
+   mostly along the previous step is caught by the other foot (running steps), and a further
+   sideways step whose stance ankle has no roll left is made by the far foot, closing toward
+   the landed one (``closing_steps``). The recovery reference also raises the CoM toward the
+   standing height as far as the stance allows.
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
