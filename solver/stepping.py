@@ -10,7 +10,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
    ankle's predicted roll is inside its range, and the landing is one the swing ankle's roll
    can meet with the sole flat (else earlier, or narrowed). A sideways step is aimed at the
-   capture point at contact (``land_toward_capture``). The stepping leg must reach: the CoM is
+   capture point at contact (``land_toward_capture``), and so is a backward one
+   (``backward_toward_capture``: the heel is short). The stepping leg must reach: the CoM is
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
    not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
    the reach limit (the ratio is then not met, and more steps follow).
@@ -157,8 +158,19 @@ class StepConfig:
             lift-off with ~0.15-0.2 m/s backward from the reaction delay, where the ZMP sits on
             the front corner of the feet); stepping along the lean put the new foot ~3 cm ahead
             of where the capture point went, the capture point left the two feet behind and the
-            landing could not brake it (left 450 N x 0.1 s fell after one step). A forward or
-            backward step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps).
+            landing could not brake it (left 450 N x 0.1 s fell after one step). A forward
+            step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps); a backward
+            one, see ``backward_toward_capture``.
+        backward_toward_capture: A backward step (the fall heading, the CoM velocity at
+            lift-off, toward the stance foot's heel) is aimed at the capture point at contact
+            in the same way, at the rule's distance. The sole reaches 0.055 m behind the ankle
+            and 0.18 m ahead of it (to the ball, ``support_front_fraction``), so a capture point
+            the landing ankle misses is still inside the new foot after a forward step, but
+            behind its heel after a backward one. And a backward running step (lifting off as
+            the other foot lands, the CoM still in front of that foot and about to pass over
+            it) has its lean pointing forward, against the fall: backward 200 N x 0.4 s put
+            the second foot 0.24 m ahead of the first while the body fell backward at
+            0.45 m/s, and fell after two steps. Forward steps keep the lean's direction.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -193,6 +205,7 @@ class StepConfig:
     offset_tau_s: float = 0.15
     hover_frames: int = 2
     land_toward_capture: bool = True
+    backward_toward_capture: bool = True
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -368,6 +381,9 @@ def plan_step(
     # the landing point: a wide side step needs more roll than the ankle has.
     roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
     aim_capture = cfg.land_toward_capture and sideways
+    # A backward fall (toward the stance heel, which is short) is aimed there too.
+    backward = float(h_unit[:2] @ R_st[:2, 0]) < 0.0
+    aim_capture = aim_capture or (cfg.backward_toward_capture and backward)
 
     def aim(i: int, c_d: np.ndarray) -> np.ndarray | None:
         """Where the step is aimed at sample ``i``: the capture point, or None (the lean)."""

@@ -397,3 +397,22 @@ def test_auto_steps_when_the_capture_point_first_leaves(character):
     assert first * res.motion.dt <= push.start_s + 0.2 + 0.05
     assert res.summary["peak_angles_deg"]["hip_flexion"] < 60.0
     check_physical_validity(character, res.motion, push)
+
+
+def test_backward_long_push_steps_and_stands(character):
+    """Backward 200 N for 0.4 s (80 N s): the second step is a running step that lifts off
+    with the CoM still in front of the first landing foot, so its lean points forward while the
+    body falls backward; along the lean it put that foot 0.24 m ahead of the other one and the
+    body fell after two steps. Aimed at the capture point (``backward_toward_capture``) every
+    step lands behind and the body ends upright and still."""
+    res, push = _run(character, 0.4, "auto", magnitude=200.0, direction="backward", total_s=4.0)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    assert res.summary["steps"] >= 2
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, res.motion, push)
+    m = res.motion
+    x0 = {s: m.body_pos[0][m.body_names.index(f"foot_{s}")][0] for s in "lr"}
+    for c in res.summary["contacts"]:
+        assert c["lean_gap"] <= 0.10
+        foot = m.body_names.index(f"foot_{c['swing']}")
+        assert m.body_pos[c["frame"]][foot][0] < x0[c["swing"]] - 0.2  # behind where it stood
