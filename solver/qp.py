@@ -83,6 +83,24 @@ def solve_qp(problem: QPProblem, solver: str = "daqp") -> QPSolution:
     raise QPError(f"unknown QP solver {solver!r}; available: {', '.join(SOLVERS)}")
 
 
+def solve_qp_arrays(
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    solver: str = "daqp",
+) -> QPSolution:
+    """:func:`solve_qp` for an inequality-only problem given as arrays whose first ``len(f)``
+    bounds are simple bounds (DAQP's layout), C-contiguous float64 (a controller's own
+    buffers): the per-frame path, without the problem's checks and copies."""
+    if solver != "daqp":
+        return solve_qp(QPProblem(H, f, A, lower, upper), solver)
+    x, _fval, exitflag, info = daqp.solve(H, f, A, upper, lower, _inequalities(len(lower)))
+    found = exitflag in (1, 2)  # optimal, soft-optimal
+    return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
+
+
 def _contiguous(a: np.ndarray, dtype=np.float64) -> np.ndarray:
     """``a`` itself when it already is C-contiguous of ``dtype`` (most calls), else a copy."""
     if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous:

@@ -71,7 +71,7 @@ from .ik import IKTask, LegIK, rotation_error
 from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_contact, tilt
 from .motion_file import Motion
 from .push import Push
-from .qp import QPProblem, solve_qp
+from .qp import QPProblem, solve_qp, solve_qp_arrays
 from .simulate import SimulationConfig, SimulationResult, peak_angles, simulate
 from .support import support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
@@ -1099,7 +1099,7 @@ def _task_qp(
             up[nh:] = gn
         low[:nh] = lo
         up[:nh] = hi
-        sol = solve_qp(QPProblem(Hn, fn, GN, low, up), base.config.qp_solver)
+        sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver)
         if not sol.found:
             raise QPInfeasibleError(f"{_label(what)} infeasible{_at_limits(base, lo, hi)}")
         qacc = np.empty(Jc.shape[1])
