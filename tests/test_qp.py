@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from solver.errors import QPError
-from solver.qp import EQUALITY, QPProblem, solve_qp
+from solver.qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
 
 
 def _problem(seed):
@@ -38,3 +38,18 @@ def test_infeasible_is_reported():
 def test_unknown_solver():
     with pytest.raises(QPError, match="unknown QP solver"):
         solve_qp(_problem(0), "cvxpy")
+
+
+@pytest.mark.parametrize("solver", ["daqp", "slsqp"])
+def test_array_path_solves_the_same_problem(solver):
+    """``solve_qp_arrays`` (the controllers' per-frame path, inequalities only) gives what
+    ``solve_qp`` gives for the same problem, and reports infeasibility the same way."""
+    p = _problem(1)
+    lower, upper = p.lower.copy(), p.upper.copy()
+    lower[12], upper[12] = -1e30, 0.3  # the equality row as an inequality
+    a = solve_qp(QPProblem(p.H, p.f, p.A, lower, upper), solver)
+    b = solve_qp_arrays(p.H, p.f, p.A, lower, upper, solver)
+    assert a.found and b.found
+    np.testing.assert_allclose(b.x, a.x, atol=1e-9)
+    lower[0] = 2.0  # x0 >= 2 but x0 <= 1
+    assert not solve_qp_arrays(p.H, p.f, p.A, lower, upper, solver).found
