@@ -41,14 +41,14 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    reference pose that is upright over the new support (IK within the joint ranges: both soles
    fixed, CoM over their midpoint, pelvis upright, standing upper body). First
    :class:`LandingController` brakes the CoM (capture point driven to the middle of the
-   support, height held, pelvis upright), then, once the body is nearly still, the feet-planted
-   controller settles it. If the capture point leaves the new support for
-   ``capture_horizon_s`` (or no valid motion exists, or the body sinks below 60 % of its
-   standing height while it is out), another step starts from the frame it left; a fall still
-   mostly along the previous step is caught by the other foot (running steps), and a further
-   sideways step whose stance ankle has no roll left is made by the far foot, closing toward
-   the landed one (``closing_steps``). The recovery reference also raises the CoM toward the
-   standing height as far as the stance allows.
+   support, height held, pelvis upright), then, once the body is nearly still over that middle
+   (``settle_offset_m``), the feet-planted controller settles it. If the capture point leaves
+   the new support for ``capture_horizon_s`` (or no valid motion exists, or the body sinks
+   below 60 % of its standing height while it is out), another step starts from the frame it
+   left; a fall still mostly along the previous step is caught by the other foot (running
+   steps), and a further sideways step whose stance ankle has no roll left is made by the far
+   foot, closing toward the landed one (``closing_steps``). The recovery reference also raises
+   the CoM toward the standing height as far as the stance allows.
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
@@ -139,7 +139,16 @@ class StepConfig:
             (CoM and pelvis tasks in a whole-body QP) before the feet-planted controller settles
             the body; off, the feet-planted controller takes over at contact.
         settle_speed_mps: The feet-planted controller takes over once the CoM is slower than
-            this (m/s) with the capture point inside the support, for 5 frames.
+            this (m/s) with the capture point inside the support, and within
+            ``settle_offset_m`` of the support's middle, for 5 frames.
+        settle_offset_m: The handover also needs the CoM horizontally this close (m) to the
+            middle of the two soles, where the feet-planted controller's reference pose puts
+            it; until then the landing controller goes on. The CoM is first slow where the
+            landing's braking stops it, up to ~13 cm from the middle (backward 250 N x 0.2 s).
+            Handed over there, the feet-planted controller's PD moved it the rest of the way,
+            its ZMP held on the feet's edge by its QP for ~1.3 s, then at up to 0.18 m/s once
+            the PD motion was valid again (a lurch 1.8 s after the contact). Handed over
+            within 1 cm, its reference is where the body already is.
         offset_tau_s: The pendulum of the plan has a rigid rod, so it drops the radial part of
             the CoM velocity at lift-off; the body cannot (at a running step, lifting off as the
             other foot lands, it is ~0.3 m/s toward the new stance ankle, and tracking the rigid
@@ -211,6 +220,7 @@ class StepConfig:
     roll_stop_acc: float = 80.0
     brake_after_landing: bool = True
     settle_speed_mps: float = 0.1
+    settle_offset_m: float = 0.01
     step_at_first_exit: bool = True
     offset_tau_s: float = 0.15
     hover_frames: int = 2
@@ -1568,8 +1578,10 @@ def simulate_stepping(
                 record(out, ctrl.base.dyn.data if ctrl is braking else ds.dyn.data, support)
                 if braking is not None:
                     speed = float(np.linalg.norm(braking.base.dyn.com_velocity()))
+                    off = float(np.linalg.norm(braking.base.dyn.com_world[:2] - braking.centre))
                     settled = settled + 1 if (speed < step.settle_speed_mps and
-                                              out.capture_margin > 0.02) else 0  # fmt: skip
+                                              out.capture_margin > 0.02 and
+                                              off < step.settle_offset_m) else 0  # fmt: skip
                     if settled >= 5:
                         braking = None
                         ref = recovery_reference(character, q, stand, step.stand_up_weight)
