@@ -1212,14 +1212,12 @@ class LandingController:
 
     With ``e = c - s`` the law is ``e'' = -omega k e - (omega + k) e'``: poles ``-omega`` and
     ``-k``. The QP meets it (the CoM acceleration within ~0.05 m/s^2 of the law's once the ZMP
-    is off the polygon's edge), so at ``k = CP_GAIN = 1.5`` 1/s the CoM nears the centre with a
-    0.67 s time constant: backward 250 N x 0.2 s stops 13 cm behind the centre 0.3 s after
-    the contact and 1 s after it is still 8 cm out, moving 0.09 m/s. Once the ground allows
-    (the ZMP the law needs inside the feet), ``k`` rises to ``omega`` (:meth:`_cp_gain`): the
-    CoM error is then critically damped at the pendulum's own rate (double pole ``-omega``,
-    ~0.3 s), the body recoils over the centre within ~1 s of the stop. A high gain from the
-    contact on asks for more than the ZMP on the edge can give and takes the rest from the
-    upper body's rotation (``CP_GAIN`` 3.0 throughout made backward 150 N x 0.4 s worse).
+    is off the polygon's edge; just after the contact, with the ZMP on the edge, the pelvis task
+    costs ~10 % of it): backward 250 N x 0.2 s stops 13 cm behind the centre 0.3 s after the
+    contact (about the least the ZMP on the heel edge allows) and recoils over it, peaking at
+    ~0.1 m/s, 2 s after the contact 2 cm out at 0.03 m/s. Raising ``k`` toward ``omega`` once
+    the ZMP allows it settled no faster over the strategy map and recoiled faster (up to
+    0.19 m/s against 0.13).
     """
 
     COM_W, COM_Z_W, COM_KZ, CP_GAIN = 30.0, 30.0, 50.0, 1.5
@@ -1288,7 +1286,7 @@ class LandingController:
         vcom = dyn.com_velocity()
         omega = np.sqrt(9.81 / max(com[2], 1e-3))
         xi = com[:2] + vcom[:2] / omega
-        p_v = xi + self._cp_gain(xi, omega) / omega * (xi - self.centre)  # virtual ZMP
+        p_v = xi + self.CP_GAIN / omega * (xi - self.centre)  # virtual ZMP
         a_xy = omega**2 * (com[:2] - p_v)
         kz = self.COM_KZ
         a_z = kz * (self.com_z - com[2]) - 2.0 * np.sqrt(kz) * vcom[2]
@@ -1311,26 +1309,6 @@ class LandingController:
                                ("landing QP", t))  # fmt: skip
         return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                             p_push)  # fmt: skip
-
-    def _cp_gain(self, xi: np.ndarray, omega: float) -> float:
-        """Capture-point gain k (1/s) of the frame: ``CP_GAIN``, raised toward
-        ``CP_GAIN_MAX * omega`` as far as the virtual ZMP ``xi + (k / omega) (xi - s)`` stays
-        ``CP_ZMP_MARGIN_M`` inside the support polygon (the ray from the capture point ``xi``
-        away from the centre ``s`` meets the shrunk polygon's edge at ``s_max``; ``k`` is at most
-        ``omega s_max / |xi - s|``). While the ground cannot supply even ``CP_GAIN`` (the ZMP on
-        the polygon's edge, just after the contact) the braking is as before."""
-        e = xi - self.centre
-        r = math.hypot(float(e[0]), float(e[1]))
-        k_hi = self.CP_GAIN_MAX * omega
-        if r < 1e-9 or k_hi <= self.CP_GAIN:
-            return self.CP_GAIN
-        u = e / r
-        poly = self.polygon
-        nu = poly.normals @ u
-        room = poly.offsets - self.CP_ZMP_MARGIN_M - poly.normals @ xi
-        ahead = nu > 1e-12
-        s_max = float(np.min(room[ahead] / nu[ahead])) if np.any(ahead) else math.inf
-        return min(max(omega * s_max / r, self.CP_GAIN), k_hi)
 
 
 def _sole_speed(
