@@ -433,3 +433,20 @@ def test_backward_long_push_steps_and_stands(character):
         assert c["lean_gap"] <= 0.10
         foot = m.body_names.index(f"foot_{c['swing']}")
         assert m.body_pos[c["frame"]][foot][0] < x0[c["swing"]] - 0.2  # behind where it stood
+
+
+def test_landing_settles_over_the_middle_without_a_late_lurch(character):
+    """Backward 250 N for 0.2 s: the landing's braking stops the CoM 13 cm behind the soles'
+    midpoint, slow there. Handed over to the feet-planted controller at that point, its PD
+    moved the CoM the rest of the way late, at up to 0.18 m/s 1.8 s after the contact (0.10 m/s
+    2 s after it). The landing controller now brings the CoM over the midpoint first
+    (``settle_offset_m``): one recoil, then still."""
+    res, push = _run(character, 0.2, "auto", magnitude=250.0, direction="backward", total_s=3.5)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    m = res.motion
+    k = res.summary["contacts"][-1]["frame"]
+    speed = np.linalg.norm(np.diff(m.com, axis=0), axis=1) / m.dt  # speed[i]: frame i to i + 1
+    assert speed[k + round(1.2 / m.dt) :].max() < 0.1
+    assert speed[k + round(2.0 / m.dt) :].max() < 0.05
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, m, push)
