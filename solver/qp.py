@@ -90,13 +90,17 @@ def solve_qp_arrays(
     lower: np.ndarray,
     upper: np.ndarray,
     solver: str = "daqp",
+    sense: np.ndarray | None = None,
 ) -> QPSolution:
-    """:func:`solve_qp` for an inequality-only problem given as arrays whose first ``len(f)``
-    bounds are simple bounds (DAQP's layout), C-contiguous float64 (a controller's own
-    buffers): the per-frame path, without the problem's checks and copies."""
+    """:func:`solve_qp` for a problem given as arrays whose first ``len(f)`` bounds are simple
+    bounds (DAQP's layout), C-contiguous (float64; ``sense`` int32, all inequalities when
+    omitted): a controller's own buffers, the per-frame path without the problem's checks and
+    copies."""
+    if sense is None:
+        sense = _inequalities(len(lower))
     if solver != "daqp":
-        return solve_qp(QPProblem(H, f, A, lower, upper), solver)
-    x, _fval, exitflag, info = daqp.solve(H, f, A, upper, lower, _inequalities(len(lower)))
+        return solve_qp(QPProblem(H, f, A, lower, upper, sense), solver)
+    x, _fval, exitflag, info = daqp.solve(H, f, A, upper, lower, sense)
     found = exitflag in (1, 2)  # optimal, soft-optimal
     return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
 

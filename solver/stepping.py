@@ -71,7 +71,7 @@ from .ik import IKTask, LegIK, rotation_error
 from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_contact, tilt
 from .motion_file import Motion
 from .push import Push
-from .qp import QPProblem, solve_qp, solve_qp_arrays
+from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
 from .simulate import SimulationConfig, SimulationResult, peak_angles, simulate
 from .support import support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
@@ -1086,40 +1086,52 @@ def _task_qp(
     what: str | tuple[str, float],
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
-    contact equalities ``Jc a = bc`` (eliminated through their null space), the ground rows
-    ``G a <= g`` and the hinge bounds ``lo <= a_h <= hi``. Returns (qacc, QP iterations)."""
+    contact equalities ``Jc a = bc``, the ground rows ``G a <= g`` and the hinge bounds
+    ``lo <= a_h <= hi``. Returns (qacc, QP iterations).
+
+    With one or two planted soles (6 or 12 rows) the first sole's 6 rows fix the free root's
+    accelerations given the hinges' (the root block of a sole Jacobian is a rigid-body map,
+    always invertible): ``a = [r0 - K x; x]`` over the hinge accelerations ``x``, whose bounds
+    are then simple bounds; a second sole's rows become 6 equality rows on ``x``. Where DAQP
+    finds no solution with those rows (straight knees make them rank deficient), the
+    equalities are eliminated through an SVD null space instead."""
     hinges = base.hinges
     nh = len(hinges)
-    if Jc.shape[0] == 6 and getattr(base, "hinges_after_root", False):
-        # One planted sole: its 6 rows fix the free root's accelerations given the hinges'
-        # (the root block of a sole Jacobian is a rigid-body map, always invertible), so the
-        # hinge accelerations are the QP's variables and their bounds are simple bounds:
-        # a = a_p + N x with a_p = [Jr^-1 bc; 0], N = [-Jr^-1 Jh; I].
-        ng = len(g)
+    n_eq = Jc.shape[0] - 6
+    qacc = None
+    if n_eq in (0, 6) and getattr(base, "hinges_after_root", False):
+        Gx, gx = (G, g) if n_eq == 0 else (np.concatenate((Jc[6:], G)), np.concatenate((bc[6:], g)))
+        ng = len(gx)
         ws = base.__dict__.setdefault("_ss_workspace", {})
-        if ng not in ws:  # arrays reused frame after frame (the QP solver copies its input)
-            ws[ng] = (np.empty((6, nh)), np.empty(6), np.empty((nh, nh)), np.empty(nh),
-                      np.empty((ng, nh)), np.empty(nh + ng), np.full(nh + ng, -1e30))  # fmt: skip
-        K, r0, Hn, fn, GN, up, low = ws[ng]
+        if (ng, n_eq) not in ws:  # arrays reused frame after frame (DAQP copies its input)
+            sense = np.zeros(nh + ng, dtype=np.int32)
+            sense[nh : nh + n_eq] = EQUALITY
+            ws[ng, n_eq] = (np.empty((6, nh)), np.empty(6), np.empty((nh, nh)), np.empty(nh),
+                            np.empty((ng, nh)), np.empty(nh + ng), np.full(nh + ng, -1e30),
+                            sense)  # fmt: skip
+        K, r0, Hn, fn, GN, up, low, sense = ws[ng, n_eq]
+        J1, b1 = (Jc, bc) if n_eq == 0 else (Jc[:6], bc[:6])
         ok = step_kernels.AVAILABLE and step_kernels.ss_qp_terms(
-            Jc, bc, T, tt, wt, w_post, a_ref, G, g, K, r0, Hn, fn, GN, up[nh:]
+            J1, b1, T, tt, wt, w_post, a_ref, Gx, gx, K, r0, Hn, fn, GN, up[nh:]
         )
         if not ok:
-            K, r0, Hn, fn, GN, gn = _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g)
+            K, r0, Hn, fn, GN, gn = _ss_qp_terms(J1, b1, T, tt, wt, w_post, a_ref, Gx, gx)
             up[nh:] = gn
         low[:nh] = lo
         up[:nh] = hi
-        sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver)
-        if not sol.found:
+        low[nh : nh + n_eq] = up[nh : nh + n_eq]
+        sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver, sense)
+        if sol.found:
+            qacc = np.empty(Jc.shape[1])
+            if step_kernels.AVAILABLE:
+                if not step_kernels.ss_finish(K, r0, sol.x, G, g, qacc):
+                    raise QPInfeasibleError(f"{_label(what)} violates ground rows")
+                return qacc, sol.iterations
+            qacc[6:] = sol.x
+            qacc[:6] = r0 - K @ sol.x
+        elif n_eq == 0:
             raise QPInfeasibleError(f"{_label(what)} infeasible{_at_limits(base, lo, hi)}")
-        qacc = np.empty(Jc.shape[1])
-        if step_kernels.AVAILABLE:
-            if not step_kernels.ss_finish(K, r0, sol.x, G, g, qacc):
-                raise QPInfeasibleError(f"{_label(what)} violates ground rows")
-            return qacc, sol.iterations
-        qacc[6:] = sol.x
-        qacc[:6] = r0 - K @ sol.x
-    else:
+    if qacc is None:  # the contact equalities through an SVD null space
         WT = T.T * wt
         H = WT @ T + np.diag(w_post)
         f = -(WT @ tt) - w_post * a_ref

@@ -250,6 +250,33 @@ def test_compiled_single_support_qp_terms_equal_numpy(character):
         assert np.allclose(got, want, rtol=1e-12, atol=1e-9)
 
 
+def test_two_sole_task_qp_matches_the_null_space_solution(character, monkeypatch):
+    """In double support (the landing controller) the second sole's rows as equality rows on
+    the hinge accelerations give the same accelerations as eliminating both soles' rows
+    through an SVD null space, on real landing frames of Fig. 9."""
+    from solver import stepping
+
+    calls = []
+    task_qp = stepping._task_qp
+
+    def spy(base, Jc, bc, *args):
+        if Jc.shape[0] == 12 and len(calls) < 5:
+            calls.append((base, Jc.copy(), bc.copy(), [np.array(a) if isinstance(a, np.ndarray)
+                                                       else a for a in args]))  # fmt: skip
+        return task_qp(base, Jc, bc, *args)
+
+    monkeypatch.setattr(stepping, "_task_qp", spy)
+    _run(character, 0.1, "immediate", total_s=1.0)
+    assert len(calls) == 5
+    for base, Jc, bc, args in calls:
+        fast, _ = task_qp(base, Jc, bc, *args)
+        monkeypatch.setattr(base, "hinges_after_root", False)
+        svd, _ = task_qp(base, Jc, bc, *args)
+        monkeypatch.setattr(base, "hinges_after_root", True)
+        assert np.abs(Jc @ fast - bc).max() < 1e-10  # both soles' rows hold
+        assert np.abs(fast - svd).max() < 1e-7  # rad/s^2 (the null-space path adds 1e-9 I)
+
+
 def test_touchdown_rows_match_point_jacobians(character):
     """``z' >= rho z`` rows from one body Jacobian equal MuJoCo's point Jacobian per corner."""
     from solver import step_kernels
