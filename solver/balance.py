@@ -99,6 +99,12 @@ class BalanceConfig:
             in units of the pendulum's omega = sqrt(g / z_com).
         capture_task_margin_m: The capture-point task acts while the capture point is less than
             this far (m) inside the support's edge and pulls it back to that distance.
+        delay_cop_weight: Weight (per m^2 of ZMP error) that holds the ZMP, during the reaction
+            delay, at the point of the shrunk support nearest to where the PD motion puts it: a
+            body that is not yet reacting has its CoP pushed straight out toward the push, not
+            moved along the feet by whatever the QP's metric finds cheapest (without it a
+            sideways push put the CoP on the front corner of the feet, 11 cm ahead of the CoM,
+            and the body left the delay moving backward at 0.2 m/s). 0 turns it off.
         qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
         compiled: Run the PD frame's algebra compiled (:mod:`.kernels`) when numba is
             installed; the numpy path gives the same result.
@@ -120,6 +126,7 @@ class BalanceConfig:
     com_weight: float = 500.0
     capture_gain: float = 1.5
     capture_task_margin_m: float = 0.08
+    delay_cop_weight: float = 1e4
     qp_solver: str = "daqp"
     compiled: bool = True
 
@@ -230,9 +237,10 @@ class FeetPlantedController:
         self._weights_cache: dict[str, tuple] = {}
         self._qp_bufs: tuple | None = None
         cfg = self.config
-        self._task = np.zeros(12)
+        self._task = np.zeros(16)
         self._task[1:7] = (cfg.com_weight, cfg.capture_gain, cfg.capture_task_margin_m,
                            character.total_mass, self.dt, cfg.max_joint_acc)  # fmt: skip
+        self._task[15] = self.mass * GRAVITY
         self._sites = np.array([character.feet[s].site for s in self._planted_sides], np.int64)
         self._site_xpos, self._site_xmat = self.dyn.data.site_xpos, self.dyn.data.site_xmat
         self._anchor_arrays: tuple = (np.zeros((0, 3)), np.zeros((0, 9)))
@@ -555,14 +563,18 @@ class FeetPlantedController:
             else:
                 phase = "delay"
             qfrc = self._zero_force if qfrc_push is None else qfrc_push
+            cop = self._delay_cop(y_pd, poly) if phase == "delay" else None
             if self._pd_zmp is not None:  # the PD frame ran compiled: so does the QP's assembly
-                qacc, iterations, y = self._solve_compiled(phase, a_pd, q, v, f_push, qfrc)
+                qacc, iterations, y = self._solve_compiled(phase, a_pd, q, v, f_push, qfrc, cop)
             else:
                 wmap = dyn.ground_wrench_map(qfrc)
                 # The capture-point task only acts while the capture point is near or beyond
                 # the support's edge; once it is inside, posture (a_pd) takes over again, so
                 # the arms and trunk are not driven further than the push needs.
-                task = self._com_task(wmap, f_push, poly) if phase == "qp" else None
+                if phase == "qp":
+                    task = self._com_task(wmap, f_push, poly)
+                else:
+                    task = None if cop is None else self._cop_task(wmap, cop)
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
                 qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
@@ -594,9 +606,30 @@ class FeetPlantedController:
         self._capture = (np.array(xi), np.array([vx, vy]), omega)
         return poly.signed_distance(xi)
 
+    def _delay_cop(self, y_pd: np.ndarray, poly: SupportPolygon) -> tuple[float, float] | None:
+        """Where the ZMP is held during the reaction delay (m, world xy): the point of the
+        support (shrunk by the ZMP margin) nearest to the PD motion's ZMP; ``None`` when that
+        task is off or the PD motion has no normal force."""
+        fz = float(y_pd[2])
+        if self.config.delay_cop_weight <= 0.0 or fz <= 1e-9:
+            return None
+        zmp = (float(y_pd[3]) / fz, float(y_pd[4]) / fz)
+        return poly.nearest_inside(zmp, self.config.zmp_margin_m)
+
+    def _cop_task(
+        self, wmap: GroundWrenchMap, cop: tuple[float, float]
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Least-squares rows ``C a + c`` (m): the ZMP's distance from ``cop``, as the ground
+        rows ``(p F_z - cop F_z) / (m g)``, with :attr:`BalanceConfig.delay_cop_weight`."""
+        mg = self.mass * GRAVITY
+        p = np.array(cop)
+        C = (wmap.A[3:5] - p[:, None] * wmap.A[2]) / mg
+        c = (wmap.b[3:5] - p * wmap.b[2]) / mg
+        return C, c, self.config.delay_cop_weight
+
     def _com_task(
         self, wmap: GroundWrenchMap, f_push: np.ndarray, poly: SupportPolygon
-    ) -> tuple[np.ndarray, np.ndarray] | None:
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Least-squares rows ``C a + c`` asking the CoM acceleration to pull the capture point
         back to ``capture_task_margin_m`` inside the support; ``None`` while it is inside that.
 
@@ -616,7 +649,7 @@ class FeetPlantedController:
         target = omega * (-k * shortfall * poly.normals[edge] - vcom)
         C = wmap.A[0:2] / self.mass
         c = (wmap.b[0:2] + f_push[0:2]) / self.mass - target
-        return C, c
+        return C, c, self.config.com_weight
 
     def _phase_weights(self, phase: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(weights, follow dofs, follow mask)`` of the QP in ``phase``: during the reaction
@@ -650,6 +683,7 @@ class FeetPlantedController:
         v: np.ndarray,
         f_push: np.ndarray,
         qfrc_push: np.ndarray,
+        cop: tuple[float, float] | None = None,
     ) -> tuple[np.ndarray, int, np.ndarray]:
         """:meth:`_solve` with the arrays assembled by :func:`.kernels.qp_arrays`; also returns
         the ground rows ``y`` of the solution."""
@@ -667,8 +701,11 @@ class FeetPlantedController:
         w, follow, mask = self._phase_weights(phase)
         xi, vcom, omega = self._capture
         task = self._task
-        task[0] = 1.0 if phase == "qp" else 0.0
+        task[0] = 1.0 if phase == "qp" else (2.0 if cop is not None else 0.0)
         task[7:9], task[9:11], task[11] = xi, vcom, omega
+        if cop is not None:
+            task[12], task[13] = cop
+            task[14] = cfg.delay_cop_weight
         kernels.qp_arrays(
             dyn.M, dyn.bias, qfrc_push, f_push, dyn.root_pos_world, dyn.root_mat_world, P, c, self._Jc,
             self._bc, w, mask, a_pd, q, v, self._hinge_qadr, self.q_lo, self.q_hi, task,
@@ -695,9 +732,8 @@ class FeetPlantedController:
         g: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
-        com_task: tuple[np.ndarray, np.ndarray] | None = None,
+        task: tuple[np.ndarray, np.ndarray, float] | None = None,
     ) -> tuple[np.ndarray, int]:
-        cfg = self.config
         nv = len(a_pd)
         w, follow, _ = self._phase_weights(phase)
         # Variable bounds: hinge ranges/eq. 14; dofs that follow PD are pinned to it.
@@ -707,10 +743,10 @@ class FeetPlantedController:
         lo[follow] = up[follow] = a_pd[follow]
         H = np.diag(w)
         f = -w * a_pd
-        if com_task is not None:
-            C, c = com_task
-            H = H + cfg.com_weight * C.T @ C
-            f = f + cfg.com_weight * C.T @ c
+        if task is not None:  # least squares ``weight |C a + c|^2`` added to the cost
+            C, c, weight = task
+            H = H + weight * C.T @ C
+            f = f + weight * C.T @ c
         A = np.vstack([Jc, G])
         bu = np.concatenate([up, bc, g])
         bl = np.concatenate([lo, bc, np.full(len(g), -1e30)])

@@ -468,14 +468,16 @@ def qp_arrays(
         weights: (nv,) diagonal of A (eq. 11) for this phase; ``follow`` (nv,) 1 where a dof is
             pinned to ``a_pd``.
         qpos, qvel, hinge_qadr, q_lo, q_hi: State, hinge qpos addresses and ranges.
-        task: ``[enabled, com_weight, capture_gain, capture_task_margin_m, mass, dt,
-            max_joint_acc, xi_x, xi_y, v_x, v_y, omega]``.
+        task: ``[kind, com_weight, capture_gain, capture_task_margin_m, mass, dt,
+            max_joint_acc, xi_x, xi_y, v_x, v_y, omega, cop_x, cop_y, cop_weight, m g]``;
+            ``kind`` 0 none, 1 the capture-point task, 2 the reaction delay's ZMP held at
+            ``cop`` (``FeetPlantedController._cop_task``).
         edges: (K, 3) support-polygon edges ``[n_x, n_y, h]``.
         H, f, A, lower, upper, sense: Written: (nv, nv), (nv,), (k + R, nv), (nv + k + R,) x3.
         Aw, bw: Written: (5, nv), (5,) ground rows ``y = Aw a + bw``.
 
     Returns:
-        Whether the capture-point task was active.
+        Whether a task was active.
     """
     nv = M.shape[0]
     k = J.shape[0]
@@ -509,6 +511,19 @@ def qp_arrays(
         f[i] = -weights[i] * a_pd[i]
     if task[0] == 0.0:
         return False
+    if task[0] == 2.0:  # ZMP at cop: rows (P_xy - cop F_z) / (m g), weight task[14]
+        px, py, ww, mg = task[12], task[13], task[14], task[15]
+        cx = (bw[3] - px * bw[2]) / mg
+        cy = (bw[4] - py * bw[2]) / mg
+        for i in range(nv):
+            ci0 = (Aw[3, i] - px * Aw[2, i]) / mg
+            ci1 = (Aw[4, i] - py * Aw[2, i]) / mg
+            f[i] += ww * (ci0 * cx + ci1 * cy)
+            for j in range(nv):
+                cj0 = (Aw[3, j] - px * Aw[2, j]) / mg
+                cj1 = (Aw[4, j] - py * Aw[2, j]) / mg
+                H[i, j] += ww * (ci0 * cj0 + ci1 * cj1)
+        return True
     cw, gain, margin, mass = task[1], task[2], task[3], task[4]
     xi_x, xi_y, vx, vy, omega = task[7], task[8], task[9], task[10], task[11]
     edge = 0

@@ -49,6 +49,34 @@ class SupportPolygon:
                 best = d
         return best
 
+    def nearest_inside(self, p_xy, margin: float = 0.0) -> tuple[float, float]:
+        """The point (m) of the polygon shrunk by ``margin`` (m) nearest to ``p_xy``: the point
+        itself when inside, else its Euclidean projection (onto an edge, or a corner)."""
+        x, y = float(p_xy[0]), float(p_xy[1])
+        edges = [(nx, ny, h - margin) for nx, ny, h in self._edges]
+
+        def inside(px: float, py: float) -> bool:
+            return all(h - nx * px - ny * py >= -1e-12 for nx, ny, h in edges)
+
+        if inside(x, y):
+            return x, y
+        # Onto a violated edge's line (unit normals): where that lands inside, it is nearest.
+        for nx, ny, h in edges:
+            e = nx * x + ny * y - h
+            if e > 0.0 and inside(x - e * nx, y - e * ny):
+                return x - e * nx, y - e * ny
+        best, out = math.inf, (x, y)
+        for i, (ax, ay, ha) in enumerate(edges):  # else the nearest corner
+            for bx, by, hb in edges[i + 1 :]:
+                det = ax * by - ay * bx
+                if abs(det) < 1e-12:
+                    continue
+                px, py = (ha * by - hb * ay) / det, (ax * hb - bx * ha) / det
+                dist = math.hypot(px - x, py - y)
+                if dist < best and inside(px, py):
+                    best, out = dist, (px, py)
+        return out
+
     def outside_distance(self, p_xy: np.ndarray) -> float:
         """Euclidean distance (m) from ``p_xy`` to the polygon; 0 inside."""
         p = np.asarray(p_xy, float)[:2]
