@@ -6,8 +6,9 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    from its ``needs_step`` frame (the capture-point prediction), but never before the reaction
    delay; ``immediate`` steps right after the delay (paper Fig. 9).
 2. **Plan** (:mod:`.ipm`, :mod:`.swing`). Swing leg from the fall direction; the stance ankle is
-   the pendulum's pivot; the pendulum is forward-simulated (push included) for the swing time; the
-   landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
+   the pendulum's pivot (at a sideways step the point of its sole under the CoM,
+   ``side_pivot_under_com``); the pendulum is forward-simulated (push included) for the swing
+   time; the landing ankle follows from ``alpha_c = r theta_c``. The contact comes while the stance
    ankle's predicted roll is inside its range, and the landing is one the swing ankle's roll
    can meet with the sole flat (else earlier, or narrowed). A sideways step is aimed at the
    capture point at contact (``land_toward_capture``), and so is a backward one
@@ -164,14 +165,25 @@ class StepConfig:
         land_toward_capture: At a sideways step (the swing leg chosen by the fall's side, see
             :func:`~.swing.choose_swing_leg`) the landing lies at the rule's distance
             ``alpha_c = r theta_c`` but in the direction of the capture point at contact
-            (``c + v / omega``, seen from the stance ankle) rather than of the lean. The lean is
-            across the stance foot while the CoM also drifts along it (a sideways push reaches
-            lift-off with ~0.15-0.2 m/s backward from the reaction delay, where the ZMP sits on
-            the front corner of the feet); stepping along the lean put the new foot ~3 cm ahead
-            of where the capture point went, the capture point left the two feet behind and the
-            landing could not brake it (left 450 N x 0.1 s fell after one step). A forward
-            step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps); a backward
-            one, see ``backward_toward_capture``.
+            (``c + v / omega``, seen from the pendulum's pivot) rather than of the lean. The
+            lean is across the stance foot while the CoM may also move along it; stepping along
+            the lean put the new foot ahead of where the capture point went, the capture point
+            left the two feet behind and the landing could not brake it (left 450 N x 0.1 s
+            fell after one step, when the reaction delay still let the body drift backward). A
+            forward step keeps the lean's direction (the paper's rule, Fig. 7's 4 steps); a
+            backward one, see ``backward_toward_capture``.
+        side_pivot_under_com: At a sideways step the pendulum's pivot is the point of the stance
+            sole's long axis (through the ankle) under the CoM at lift-off, kept ``2 cm`` inside
+            the heel and toe, not the ankle: the flat foot holds its ZMP under the CoM along its
+            length, so the body does not fall about the ankle in that direction. The standing
+            CoM is ~6 cm ahead of the ankles; about the ankle a purely sideways fall was also a
+            forward lean (IPM falling forward, theta inflated) and the rule put the landing
+            ankle ~14 cm ahead of the stance ankle (left 250 N x 0.2 s: x +0.087 against
+            -0.057), so the swing foot travelled forward, its stop at touchdown (~-500 N along
+            x) drove the CoM backward at 0.15-0.18 m/s, and the capture point was behind the
+            feet at contact. The landing is for the swing foot's point at the same offset from
+            its ankle (its ankle lands level with the stance ankle in a purely sideways fall),
+            and the contact's ``theta_c``/``alpha_c`` are measured about those two points.
         backward_toward_capture: A backward step (the fall heading, the CoM velocity at
             lift-off, toward the stance foot's heel) is aimed at the capture point at contact
             in the same way, at the rule's distance. The sole reaches 0.055 m behind the ankle
@@ -225,6 +237,7 @@ class StepConfig:
     offset_tau_s: float = 0.15
     hover_frames: int = 2
     land_toward_capture: bool = True
+    side_pivot_under_com: bool = True
     backward_toward_capture: bool = True
     closing_steps: bool = True
 
@@ -259,6 +272,7 @@ class StepPlan:
     v_offset: np.ndarray | None = None
     offset_tau_s: float = 0.15
     aim_capture: bool = False
+    foot_offset: np.ndarray | None = None
 
     def _offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration) added to the IPM at ``t``: the lift-off velocity
@@ -342,6 +356,10 @@ class StepPlan:
         return self.targets(t)[2].copy()
 
 
+#: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
+_PIVOT_INSET_M = 0.02
+
+
 def _leg_dofs(character: Character, side: str) -> list[int]:
     return character.dofs(*(f"{g}_{side}" for g in LEGS))
 
@@ -379,8 +397,21 @@ def plan_step(
     n_min = round(cfg.min_swing_s / dt)
     n_max = round(cfg.swing_s / dt)
 
+    def pivot_of(stance: str) -> np.ndarray:
+        """The pendulum's pivot: the stance ankle, or at a sideways step the point of the
+        stance sole's long axis under the CoM (``side_pivot_under_com``)."""
+        a = ankle[stance]
+        if not (cfg.side_pivot_under_com and sideways):
+            return a
+        fwd = data.xmat[feet[stance].body].reshape(3, 3)[:2, 0]
+        fwd = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
+        cx = feet[stance].corners_body[:, 0]
+        s = float(fwd @ (com[:2] - a[:2]))
+        s = min(max(s, float(cx.min()) + _PIVOT_INSET_M), float(cx.max()) - _PIVOT_INSET_M)
+        return a + np.array([s * fwd[0], s * fwd[1], 0.0])
+
     def pendulum(stance: str) -> tuple[np.ndarray, IPMTrajectory, int]:
-        """(stance foot rotation, pendulum about its ankle, last contact sample its roll
+        """(stance foot rotation, pendulum about its pivot, last contact sample its roll
         allows). The pendulum is simulated past the longest swing by the time the contact may
         come late, so the plan goes on falling (rather than stopping) while a late foot is still
         descending. The stance ankle's roll follows the stance leg's sideways tilt: the contact
@@ -388,7 +419,7 @@ def plan_step(
         IPM's lean must stay one the stance foot can support; a flat foot cannot roll onto its
         edge here)."""
         R = data.xmat[feet[stance].body].reshape(3, 3)
-        p = simulate_ipm(ankle[stance], com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
+        p = simulate_ipm(pivot_of(stance), com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
                          push.force_at)  # fmt: skip
         return R, p, _last_contact_within_roll(character, data, com, p, stance, R, cfg)
 
@@ -403,7 +434,11 @@ def plan_step(
         if i_alt >= n_min:
             swing, stance = stance, swing
             R_st, ipm, i_roll = R_alt, ipm_alt, i_alt
-    pivot = ankle[stance]
+    pivot = ipm.pivot
+    # The landing is for the swing foot's point at the pivot's offset from the stance ankle:
+    # its ankle is that far from where the rule puts that point.
+    off = pivot - ankle[stance]
+    off[2] = 0.0
     left_axis = R_st[:2, 1]
     hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
     lm = character.skeleton.landmarks
@@ -437,6 +472,7 @@ def plan_step(
         for _ in range(4):  # landing point and dip depend on each other
             c_d = c_c - np.array([0.0, 0.0, dip])
             target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
+            target = target - off
             hip_c = hip + (c_d - com)
             need = target - hip_c
             horiz2 = float(need[:2] @ need[:2])
@@ -460,12 +496,14 @@ def plan_step(
                 [0.0, 0.0, min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)]
             )
             tgt, _, _ = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(j, c_d))
+            tgt = tgt - off
             shortfall = min(shortfall, float(np.linalg.norm(tgt - (hip + c_d - com))) - reach)
         i = n_min
         T = float(ipm.time[i] - ipm.time[0])
         dip = min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
         c_d = ipm.com[i] - np.array([0.0, 0.0, dip])
         target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
+        target = target - off
         hip_c = hip + (c_d - com)
         vert = hip_c[2] - ankle_h
         horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
@@ -506,6 +544,7 @@ def plan_step(
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,
         aim_capture=aim_capture,
+        foot_offset=off,
     )
 
 
@@ -578,7 +617,7 @@ def _last_contact_within_roll(
     q0 = float(data.qpos[m.jnt_qposadr[jid]])
     lo, hi = (float(x) for x in m.jnt_range[jid])
     hip = data.xpos[character.body_id(f"thigh_{stance}")]
-    leg = ipm.com - (com - hip) - ipm.pivot
+    leg = ipm.com - (com - hip) - data.xpos[character.feet[stance].body]
     y = R_st[:, 1]
     tilt_y = np.arctan2(leg @ y, leg[:, 2])
     q = q0 + sgn * (tilt_y - tilt_y[0])
@@ -805,6 +844,8 @@ class SingleSupportController:
         self._sw_hi = self.base.q_hi[self._swing_pos].copy()
         self._sw_qadr = self.base.qidx[self.swing_dofs]
         self._pivot = tuple(float(x) for x in plan.ipm.pivot)
+        off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
+        self._foot_off = (float(off[0]), float(off[1]))
         self._land_xy = (float(plan.landing_ankle[0]), float(plan.landing_ankle[1]))
         self._land_z = float(plan.landing_ankle[2])
         self._upper_qadr = self.base.qidx[self.upper]
@@ -856,8 +897,8 @@ class SingleSupportController:
             nrm = math.hypot(rx, ry)
         ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
         reach = (cz - self._land_z) * math.tan(self.cfg.alpha_ratio * theta)
-        dx = cx + reach * ux - self._land_xy[0]
-        dy = cy + reach * uy - self._land_xy[1]
+        dx = cx + reach * ux - self._foot_off[0] - self._land_xy[0]
+        dy = cy + reach * uy - self._foot_off[1] - self._land_xy[1]
         n = math.hypot(dx, dy)
         k = self._max_shift / n if n > self._max_shift else 1.0
         shift = self.path.shift
@@ -1522,7 +1563,9 @@ def simulate_stepping(
             feet = character.feet
             st_ank = data.xpos[feet[plan.stance].body].copy()
             sw_ank = data.xpos[feet[plan.swing].body].copy()
-            theta_c, alpha_c = tilt(com - st_ank), tilt(com - sw_ank)
+            # Leans about the pendulum's pivot and the landed foot's same point.
+            off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
+            theta_c, alpha_c = tilt(com - st_ank - off), tilt(com - sw_ank - off)
             theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
                                                     len(plan.ipm.time) - 1)])  # fmt: skip
             spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,

@@ -1,8 +1,12 @@
 """Feet-planted balance: scenarios of issue 2, each checked for contact physics."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from solver.push import Push
+from solver.simulate import SimulationConfig, simulate
 from solver.validate import check_motion
 
 SCENARIOS = [
@@ -47,6 +51,23 @@ def test_other_directions_balanced(run, direction):
     r = run(290.0, 0.1, direction)
     assert r.outcome == "balanced"
     assert np.linalg.norm(r.motion.com[-1, :2] - r.motion.com[0, :2]) < 0.02
+
+
+@pytest.mark.parametrize("direction", ["left", "right"])
+def test_sideways_push_does_not_drift_along_the_feet(character, run, direction):
+    """A sideways push moves the body sideways only: during the reaction delay the ZMP stays
+    at the support point nearest the PD motion's own (``delay_cop_weight``). Without that task
+    the delay's QP put the ZMP on the front corner of the feet and the CoM drifted ~4 cm
+    backward while it moved 5 cm sideways."""
+    r = run(250.0, 0.1, direction)
+    assert r.outcome == "balanced"
+    dx = r.motion.com[:, 0] - r.motion.com[0, 0]
+    assert np.abs(dx).max() < 0.005
+    cfg = SimulationConfig(total_s=1.0)
+    cfg.balance = replace(cfg.balance, delay_cop_weight=0.0)
+    push = Push.from_heading(250.0, direction, start_s=0.2, duration_s=0.1)
+    off = simulate(character, push, cfg)
+    assert np.abs(off.motion.com[:, 0] - off.motion.com[0, 0]).max() > 0.02
 
 
 def test_long_push_needs_a_step_predicted_by_capture_point(run):

@@ -198,12 +198,13 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 500 N x 0.1 s (auto): the side step with the left leg lands at its reach and roll
+    """Left 350 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
     limits, and the capture point later leaves the two feet to the left. Lifting the left foot
-    again would leave the right ankle, at its roll limit already (+0.40 rad), as the stance (the
-    motion fell there with no valid single-support motion); the right foot closes toward the
-    landed left foot instead, never crossing it, and the body ends upright and still."""
-    res, push = _run(character, 0.1, "auto", magnitude=500.0, direction="left")
+    again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
+    0.1 s fell there with no valid single-support motion before the sideways pivot under the
+    CoM; that push now needs one step); the right foot closes toward the landed left foot
+    instead, never crossing it, and the body ends upright and still."""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
     assert swings[:2] == ["l", "r"]
