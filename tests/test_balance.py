@@ -46,7 +46,7 @@ def test_fig8_300n_01s_balanced_with_qp(run):
 
 @pytest.mark.parametrize("direction", ["backward", "left", "right"])
 def test_other_directions_balanced(run, direction):
-    # Limits (experiments/feet_planted_sweep.py): about 319 N forward, 300 N backward, 341 N
+    # Limits (experiments/feet_planted_sweep.py): about 322 N forward, 300 N backward, 331 N
     # sideways; 290 N is within all of them.
     r = run(290.0, 0.1, direction)
     assert r.outcome == "balanced"
