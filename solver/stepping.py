@@ -360,6 +360,44 @@ class StepPlan:
 _PIVOT_INSET_M = 0.02
 
 
+def upright_with_yaw(xmat: np.ndarray) -> np.ndarray:
+    """(3, 3) the upright rotation (Z up) with the heading (yaw about Z) of ``xmat`` (a body's
+    world rotation, 9 numbers or 3x3): the target of the pelvis-upright tasks."""
+    R = np.asarray(xmat, float).reshape(3, 3)
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _task_posture_weights(
+    character: Character, base: FeetPlantedController
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(upper-body hinges, w_post)`` of a task-QP controller: the posture term's
+    weights are the feet-planted ``weights`` on the upper body, 0.01 on the legs (their
+    motion comes from the tasks) and 1e-4 on the root."""
+    legs = _leg_dofs(character, "l") + _leg_dofs(character, "r")
+    lower = np.array(sorted(legs))
+    upper = np.array([i for i in base.hinges if i not in set(legs)])
+    w = np.zeros(character.nv)
+    w[upper] = base.weights[upper]
+    w[lower] = 0.01
+    w[:6] = 1e-4
+    return upper, w
+
+
+def _frame_rows(base: "PositionContactController", q: np.ndarray, v: np.ndarray, t: float,
+                push: Push) -> tuple:  # fmt: skip
+    """The start of a task-QP frame at state ``(q, v)``, time ``t``: ``(f_push, push point,
+    contact rows Jc, bc at the predicted pose, ground wrench map)``."""
+    dyn = base.dyn
+    dyn.update(q, v)
+    f_push = push.force_at(t)
+    p_push = dyn.push_point_world(push)
+    qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
+    Jc, bc = base.contact_rows()
+    return f_push, p_push, Jc, bc, dyn.ground_wrench_map(qfrc_push)
+
+
 def _leg_dofs(character: Character, side: str) -> list[int]:
     return character.dofs(*(f"{g}_{side}" for g in LEGS))
 
@@ -793,14 +831,9 @@ class SingleSupportController:
         self.stance_site_rot = d.site_xmat[st.site].reshape(3, 3).copy()
         self.swing_site = sw.site
         pelvis = character.body_id("pelvis")
-        R_p = d.xmat[pelvis].reshape(3, 3)
-        yaw = np.arctan2(R_p[1, 0], R_p[0, 0])
-        c, s = np.cos(yaw), np.sin(yaw)
-        self.pelvis_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.pelvis_rot = upright_with_yaw(d.xmat[pelvis])
         self.pelvis = pelvis
-        lower = _leg_dofs(character, "l") + _leg_dofs(character, "r")
-        self.lower = np.array(sorted(lower))
-        self.upper = np.array([i for i in self.base.hinges if i not in set(lower)])
+        self.upper, self.w_post = _task_posture_weights(character, self.base)
         self.swing_dofs = np.array(_leg_dofs(character, plan.swing))
         self._swing_pos = np.searchsorted(self.base.hinges, self.swing_dofs)
         # Braking deceleration per hinge: the swing leg's own (larger) bound, eq. 14's elsewhere.
@@ -819,11 +852,6 @@ class SingleSupportController:
             cfg.min_width_m,
         )
         nv = m.nv
-        w = np.zeros(nv)
-        w[self.upper] = self.base.weights[self.upper]
-        w[self.lower] = 0.01
-        w[:6] = 1e-4
-        self.w_post = w
         self._jr = np.zeros((3, nv))
         self._jp = np.zeros((3, nv))
         self._jdp = np.zeros((3, nv))
@@ -987,13 +1015,8 @@ class SingleSupportController:
         """Accelerations for state ``(q, v)`` at time ``t`` (s)."""
         base, m = self.base, self.model
         dyn = base.dyn
-        dyn.update(q, v)
         d = dyn.data
-        f_push = push.force_at(t)
-        p_push = dyn.push_point_world(push)
-        qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
-        Jc, bc = base.contact_rows()
-        wmap = dyn.ground_wrench_map(qfrc_push)
+        f_push, p_push, Jc, bc, wmap = _frame_rows(base, q, v, t, push)
         G, g = self._ground_rows(wmap)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
@@ -1307,18 +1330,9 @@ class LandingController:
         self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
         self.com_z = stand_com_z(m, self.qpos_ref)
         pelvis = character.body_id("pelvis")
-        R_p = d.xmat[pelvis].reshape(3, 3)
-        yaw = np.arctan2(R_p[1, 0], R_p[0, 0])
-        c, s = np.cos(yaw), np.sin(yaw)
-        self.pelvis_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.pelvis_rot = upright_with_yaw(d.xmat[pelvis])
         self.pelvis = pelvis
-        lower = _leg_dofs(character, "l") + _leg_dofs(character, "r")
-        self.upper = np.array([i for i in self.base.hinges if i not in set(lower)])
-        w = np.zeros(m.nv)
-        w[self.upper] = self.base.weights[self.upper]
-        w[np.array(sorted(lower))] = 0.01
-        w[:6] = 1e-4
-        self.w_post = w
+        self.upper, self.w_post = _task_posture_weights(character, self.base)
         self._jr = np.zeros((3, m.nv))
         self._jdp = np.zeros((3, m.nv))
         self._jdr = np.zeros((3, m.nv))
@@ -1326,13 +1340,8 @@ class LandingController:
     def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
         base, m = self.base, self.model
         dyn = base.dyn
-        dyn.update(q, v)
         d = dyn.data
-        f_push = push.force_at(t)
-        p_push = dyn.push_point_world(push)
-        qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
-        Jc, bc = base.contact_rows()
-        wmap = dyn.ground_wrench_map(qfrc_push)
+        f_push, p_push, Jc, bc, wmap = _frame_rows(base, q, v, t, push)
         G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
         lo, hi = base.acc_bounds(q, v)
         com = dyn.com_world
@@ -1414,14 +1423,11 @@ def recovery_reference(
     upper = [i for i in range(6, m.nv) if i not in set(lower)]
     q[qidx[upper]] = stand[qidx[upper]]
     mid = 0.5 * (d.site_xpos[feet["l"].site] + d.site_xpos[feet["r"].site])
-    pel = d.xmat[1].reshape(3, 3)
-    yaw = np.arctan2(pel[1, 0], pel[0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
     # Stand up as far as the stance allows: the CoM toward the standing height (low weight, so
     # the feet and the CoM over the support come first).
     com_z = np.array([*mid[:2], stand_com_z(m, stand)])
-    tasks = [IKTask("com_xy", mid, 1.0), IKTask("com", com_z, stand_up_weight), IKTask("body_rot", np.array(
-        [[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), 1.0, 1)]  # fmt: skip
+    tasks = [IKTask("com_xy", mid, 1.0), IKTask("com", com_z, stand_up_weight),
+             IKTask("body_rot", upright_with_yaw(d.xmat[1]), 1.0, 1)]  # fmt: skip
     for f in feet.values():
         tasks.append(IKTask("site_pos", d.site_xpos[f.site].copy(), 10.0, f.site))
         tasks.append(IKTask("site_rot", d.site_xmat[f.site].reshape(3, 3).copy(), 5.0, f.site))
