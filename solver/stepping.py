@@ -280,18 +280,17 @@ class StepPlan:
         if self.v_offset is None or t < self.t_lift:
             z = np.zeros(3)
             return z, z, z
-        tau = self.offset_tau_s
-        e = math.exp(-(t - self.t_lift) / tau)
+        kc, kv, ka = _offset_factors(math.exp(-(t - self.t_lift) / self.offset_tau_s),
+                                     self.offset_tau_s)  # fmt: skip
         vr = self.v_offset
-        return vr * tau * (1.0 - e), vr * e, -vr * e / tau
+        return kc * vr, kv * vr, ka * vr
 
     def _dip(self, t: float) -> tuple[float, float, float]:
         T = self.t_contact - self.t_lift
         x = (t - self.t_lift) / T
         if x <= 0.0 or x >= 1.0:
             return self.dip_m * float(x >= 1.0), 0.0, 0.0
-        return (self.dip_m * x * x * (3.0 - 2.0 * x), self.dip_m * 6.0 * x * (1.0 - x) / T,
-                self.dip_m * (6.0 - 12.0 * x) / T**2)  # fmt: skip
+        return _dip_profile(x, self.dip_m, T)
 
     def targets(self, t: float) -> np.ndarray:
         """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip,
@@ -331,17 +330,17 @@ class StepPlan:
             e = np.where(s >= 0.0, np.exp(-np.maximum(s, 0.0) / tau), 1.0)
             on = (s >= 0.0)[:, None]
             vr = self.v_offset
-            table[:, 0] += np.where(on, (tau * (1.0 - e))[:, None] * vr, 0.0)
-            table[:, 1] += np.where(on, e[:, None] * vr, 0.0)
-            table[:, 2] -= np.where(on, (e / tau)[:, None] * vr, 0.0)
+            for row, k in enumerate(_offset_factors(e, tau)):
+                table[:, row] += np.where(on, k[:, None] * vr, 0.0)
         T = self.t_contact - self.t_lift
         x = s / T
         # The contact frame (x = 1 up to rounding) still ends the dip's deceleration.
         inside = (x > 0.0) & (x < 1.0 + 1e-9)
         d = self.dip_m
-        table[:, 0, 2] -= np.where(inside, d * x * x * (3.0 - 2.0 * x), d * (x >= 1.0))
-        table[:, 1, 2] -= np.where(inside, d * 6.0 * x * (1.0 - x) / T, 0.0)
-        table[:, 2, 2] -= np.where(inside, d * (6.0 - 12.0 * x) / T**2, 0.0)
+        dz, dv, da = _dip_profile(x, d, T)
+        table[:, 0, 2] -= np.where(inside, dz, d * (x >= 1.0))
+        table[:, 1, 2] -= np.where(inside, dv, 0.0)
+        table[:, 2, 2] -= np.where(inside, da, 0.0)
         table.flags.writeable = False
         return table
 
@@ -354,6 +353,18 @@ class StepPlan:
 
     def com_acceleration(self, t: float) -> np.ndarray:
         return self.targets(t)[2].copy()
+
+
+def _offset_factors(e, tau: float) -> tuple:
+    """Factors of the lift-off velocity offset ``v_offset`` in the plan's (CoM, velocity,
+    acceleration) with ``e = exp(-(t - t_lift) / tau)`` (floats or arrays)."""
+    return tau * (1.0 - e), e, -(e / tau)
+
+
+def _dip_profile(x, d: float, T: float) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a smoothstep dip of depth ``d``
+    (m) over a swing of ``T`` (s) at swing fraction ``x`` (floats or arrays; 0 < x < 1)."""
+    return d * x * x * (3.0 - 2.0 * x), d * 6.0 * x * (1.0 - x) / T, d * (6.0 - 12.0 * x) / T**2
 
 
 #: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
