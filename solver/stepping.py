@@ -900,7 +900,7 @@ class SingleSupportController:
         # touch_tol_m: the contact comes at a known frame (the landing point is chosen for the
         # CoM at that frame; one frame of error is ~0.07 in alpha/theta at a running step).
         self._h_hover = 0.6 * cfg.touch_tol_m / cfg.touchdown_ratio
-        self._z_path: tuple | None = None  # (plan times, path heights at frame times)
+        self._z_frames: np.ndarray | None = None  # the path's heights at the frame times
         # The late correction of the landing may be larger by how far the rigid pendulum is
         # known to be off (the horizontal lift-off velocity it dropped, over the swing), up to
         # max_retarget_run_m: a running step lifts off as the other foot lands.
@@ -918,9 +918,9 @@ class SingleSupportController:
         plan = self.plan
         t_c = self._contact_time(t)
         rest = max(t_c - t, 0.0)
-        now = plan.targets(t)
+        now, at_c = plan.targets(t), plan.targets(t_c)
         c_t, v_t = now[0].tolist(), now[1].tolist()
-        c_c = plan.targets(t_c)[0].tolist()
+        c_c = at_c[0].tolist()
         c, vc = com.tolist(), vcom.tolist()
         cx, cy, cz = (c_c[i] + (c[i] - c_t[i]) + (vc[i] - v_t[i]) * rest for i in range(3))
         # landing_ankle() for that CoM (in floats: this runs every single-support frame).
@@ -929,7 +929,7 @@ class SingleSupportController:
         nrm = math.hypot(rx, ry)
         theta = math.atan2(nrm, cz - pz)
         if plan.aim_capture:  # aimed at the capture point at contact
-            v_c = plan.targets(t_c)[1].tolist()
+            v_c = at_c[1].tolist()
             w = math.sqrt(9.81 / max(cz, 1e-3))
             rx = rx + (v_c[0] + vc[0] - v_t[0]) / w
             ry = ry + (v_c[1] + vc[1] - v_t[1]) / w
@@ -954,13 +954,12 @@ class SingleSupportController:
         tol = cfg.touch_tol_m
         t_end = plan.t_contact + cfg.max_late_s
         if step_kernels.AVAILABLE:
-            key = (plan.t_lift, plan.t_contact)
-            if self._z_path is None or self._z_path[0] != key:  # path heights at frame times
+            if self._z_frames is None:  # the plan is this controller's for its lifetime
                 n = round((t_end - plan.t_lift) / dt) + 2
-                z = np.array([self.path._at(plan.t_lift + k * dt)[2] for k in range(n)])
-                self._z_path = (key, z)
+                self._z_frames = np.array([self.path._at(plan.t_lift + k * dt)[2]
+                                           for k in range(n)])  # fmt: skip
             return step_kernels.contact_time(
-                h, t, dt, plan.t_lift, self._z_path[1], t_end, tol, self._t_mid,
+                h, t, dt, plan.t_lift, self._z_frames, t_end, tol, self._t_mid,
                 cfg.touchdown_height_m, plan.t_contact, cfg.touchdown_ratio, self._h_hover,
             )  # fmt: skip
         tk = t
@@ -1308,9 +1307,6 @@ class LandingController:
     """
 
     COM_W, COM_Z_W, COM_KZ, CP_GAIN = 30.0, 30.0, 50.0, 1.5
-    #: The capture-point gain rises from ``CP_GAIN`` up to ``CP_GAIN_MAX * omega`` (1/s) while
-    #: the virtual ZMP that needs stays ``CP_ZMP_MARGIN_M`` (m) inside the feet (:meth:`_cp_gain`).
-    CP_GAIN_MAX, CP_ZMP_MARGIN_M = 1.0, 0.02
     PELVIS_KP, PELVIS_W = 200.0, 10.0
     POSTURE_W0 = 6.0
 
