@@ -1445,6 +1445,24 @@ def recovery_reference(
     return q
 
 
+def _settling_controller(
+    character: Character,
+    qpos: np.ndarray,
+    qpos_ref: np.ndarray,
+    balance: BalanceConfig,
+    cfg: StepConfig,
+    anchors: dict,
+) -> "PositionContactController":
+    """The feet-planted controller that settles the body over both feet after a step: PD
+    toward ``qpos_ref``, the soles in ``anchors`` held there, any other planted where it is
+    at ``qpos``."""
+    ctrl = PositionContactController(character, qpos_ref, balance, planted=(True, True))
+    ctrl.brake = cfg.brake_at_limits
+    ctrl.plant(qpos)
+    ctrl.anchors.update(anchors)
+    return ctrl
+
+
 _KEYS = ("qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin", "com",
          "push_force", "push_point", "body_pos", "body_quat", "support")  # fmt: skip
 
@@ -1597,16 +1615,17 @@ def simulate_stepping(
                 "spring_compression_m": round(spring.max_compression_m, 4),
             })  # fmt: skip
             # -- double support and recovery ----------------------------------------------------
+            # The stance sole stays on its anchor, the landed one is planted where it is. First
+            # brake the CoM (a QP with CoM tasks), then settle with the feet-planted controller
+            # once the body is nearly still over the support.
             ref = recovery_reference(character, q, stand, step.stand_up_weight)
-            ds = PositionContactController(character, ref, bal_land, planted=(True, True))
-            ds.brake = step.brake_at_limits
-            ds.plant(q)
-            ds.anchors[plan.stance] = anchors[plan.stance]
-            anchors = dict(ds.anchors)
-            # First brake the CoM (a QP with CoM tasks), then settle with the feet-planted
-            # controller once the body is nearly still over the support.
-            braking = LandingController(character, q, ref, bal_land, step, anchors) if (
-                step.brake_after_landing) else None  # fmt: skip
+            held = {plan.stance: anchors[plan.stance]}
+            if step.brake_after_landing:
+                braking, ds = LandingController(character, q, ref, bal_land, step, held), None
+                anchors = dict(braking.base.anchors)
+            else:
+                braking, ds = None, _settling_controller(character, q, ref, bal_land, step, held)
+                anchors = dict(ds.anchors)
             settled = 0
             support = (True, True)
             exit_frame: int | None = None
@@ -1631,12 +1650,7 @@ def simulate_stepping(
                     if settled >= 5:
                         braking = None
                         ref = recovery_reference(character, q, stand, step.stand_up_weight)
-                        ds = PositionContactController(
-                            character, ref, bal_land, planted=(True, True)
-                        )
-                        ds.brake = step.brake_at_limits
-                        ds.plant(q)
-                        ds.anchors.update(anchors)
+                        ds = _settling_controller(character, q, ref, bal_land, step, anchors)
                 if out.capture_margin < 0.0:
                     if exit_frame is None:
                         exit_frame = k
