@@ -154,18 +154,24 @@ def test_fig7_stepped(character, fig7):
             assert c["ratio"] == pytest.approx(1.20, abs=0.02)
 
 
-@pytest.mark.parametrize("direction, leg", [("left", "l"), ("right", "r")])
-def test_sideways_push_steps_with_that_leg(character, direction, leg):
-    res, push = _run(character, 0.1, "immediate", direction=direction)
+def _first_side_step(res, leg: str) -> float:
+    """How far (m) the first step moved the ``leg`` foot out to its own side, after asserting
+    that the run stepped and that its first step was with ``leg``."""
     assert res.outcome == "stepped", res.summary.get("reason")
     first = res.summary["contacts"][0]
     assert first["swing"] == leg
-    # The foot moves out to the pushed side, away from the stance foot (no crossing).
     side = 1.0 if leg == "l" else -1.0
     m = res.motion
-    k = first["frame"]
     foot = m.body_names.index(f"foot_{leg}")
-    assert side * (m.body_pos[k][foot][1] - m.body_pos[0][foot][1]) > 0.1
+    return side * (m.body_pos[first["frame"]][foot][1] - m.body_pos[0][foot][1])
+
+
+@pytest.mark.parametrize("direction, leg", [("left", "l"), ("right", "r")])
+def test_sideways_push_steps_with_that_leg(character, direction, leg):
+    res, push = _run(character, 0.1, "immediate", direction=direction)
+    # The foot moves out to the pushed side, away from the stance foot (no crossing).
+    assert _first_side_step(res, leg) > 0.1
+    m = res.motion
     for c in res.summary["contacts"]:
         assert c["ratio"] == pytest.approx(1.20, abs=0.02)
     check_physical_validity(character, m, push)
@@ -183,15 +189,11 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
     land flat, and the lean-directed landing left the capture point behind the feet): one side
     step with the near leg, no crossing, then upright and still over the new support."""
     res, push = _run(character, duration_s, "auto", magnitude=magnitude, direction=direction)
-    assert res.outcome == "stepped", res.summary.get("reason")
-    first = res.summary["contacts"][0]
-    assert first["swing"] == leg
+    assert _first_side_step(res, leg) > 0.2
     side = 1.0 if leg == "l" else -1.0
     m = res.motion
     foot = m.body_names.index(f"foot_{leg}")
     other = m.body_names.index(f"foot_{'r' if leg == 'l' else 'l'}")
-    k = first["frame"]
-    assert side * (m.body_pos[k][foot][1] - m.body_pos[0][foot][1]) > 0.2
     assert np.all(side * (m.body_pos[:, foot, 1] - m.body_pos[:, other, 1]) > 0.1)
     assert_upright_and_still(character, res)
     check_physical_validity(character, m, push)
