@@ -1323,10 +1323,8 @@ class LandingController:
         self.cfg = cfg
         m = character.model
         self.model = m
-        self.base = PositionContactController(character, qpos_ref, balance, planted=(True, True))
-        self.base.brake = cfg.brake_at_limits
-        self.base.plant(qpos)
-        self.base.anchors.update({s: a for s, a in anchors.items() if s in "lr"})
+        self.base = _settling_controller(character, qpos, qpos_ref, balance, cfg,
+                                         {s: a for s, a in anchors.items() if s in "lr"})  # fmt: skip
         self.base.dyn.update(qpos, np.zeros(character.nv))
         d = self.base.dyn.data
         self.dt = self.base.dt
@@ -1453,9 +1451,10 @@ def _settling_controller(
     cfg: StepConfig,
     anchors: dict,
 ) -> "PositionContactController":
-    """The feet-planted controller that settles the body over both feet after a step: PD
-    toward ``qpos_ref``, the soles in ``anchors`` held there, any other planted where it is
-    at ``qpos``."""
+    """A feet-planted controller over both feet after a step (the one that settles the body,
+    and the landing controller's base): PD toward ``qpos_ref``, joints braking before their
+    range limits as ``cfg`` says, the soles in ``anchors`` held there, any other planted
+    where it is at ``qpos``."""
     ctrl = PositionContactController(character, qpos_ref, balance, planted=(True, True))
     ctrl.brake = cfg.brake_at_limits
     ctrl.plant(qpos)
