@@ -515,14 +515,14 @@ def qp_arrays(
         px, py, ww, mg = task[12], task[13], task[14], task[15]
         cx = (bw[3] - px * bw[2]) / mg
         cy = (bw[4] - py * bw[2]) / mg
+        C = np.empty((2, nv))  # the task's two rows, formed once
+        for j in range(nv):
+            C[0, j] = (Aw[3, j] - px * Aw[2, j]) / mg
+            C[1, j] = (Aw[4, j] - py * Aw[2, j]) / mg
         for i in range(nv):
-            ci0 = (Aw[3, i] - px * Aw[2, i]) / mg
-            ci1 = (Aw[4, i] - py * Aw[2, i]) / mg
-            f[i] += ww * (ci0 * cx + ci1 * cy)
+            f[i] += ww * (C[0, i] * cx + C[1, i] * cy)
             for j in range(nv):
-                cj0 = (Aw[3, j] - px * Aw[2, j]) / mg
-                cj1 = (Aw[4, j] - py * Aw[2, j]) / mg
-                H[i, j] += ww * (ci0 * cj0 + ci1 * cj1)
+                H[i, j] += ww * (C[0, i] * C[0, j] + C[1, i] * C[1, j])
         return True
     cw, gain, margin, mass = task[1], task[2], task[3], task[4]
     xi_x, xi_y, vx, vy, omega = task[7], task[8], task[9], task[10], task[11]
