@@ -13,9 +13,13 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    can meet with the sole flat (else earlier, or narrowed). A sideways step is aimed at the
    capture point at contact (``land_toward_capture``), and so is a backward one
    (``backward_toward_capture``: the heel is short). The stepping leg must reach: the CoM is
-   lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``; if that is
-   not enough the foot lands earlier; if even the shortest swing cannot reach, the foot lands at
-   the reach limit (the ratio is then not met, and more steps follow).
+   lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``, arriving at
+   rest (smoothstep); if that is not enough the foot lands earlier; if no contact time is within
+   reach so and the stance knee is already bent, the body falls into the step (the dip at
+   constant acceleration, still sinking at the contact, ``fall_dip_acc``); if even that cannot
+   reach, the foot lands at the reach limit (the ratio is then not met, and more steps follow):
+   after the shortest swing, or, when the rule's landing is within ``near_reach_m`` of reach
+   along the lean, at the contact time whose clamped step comes nearest the rule.
 3. **Single support, each frame.** One QP over all joint accelerations (paper eq. 11-15): the
    stance sole stays on its anchor, the ZMP stays in the stance foot's polygon, the contact is
    unilateral and within friction, joint bounds hold (the light swing leg gets a larger
@@ -94,7 +98,30 @@ class StepConfig:
         reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg.
         max_dip_m: How far the CoM may be lowered below the pendulum to let the leg reach (m).
         max_dip_acc: Peak vertical acceleration of that lowering (m/s^2): a dip of d over a
-            swing of T needs ``6 d / T^2``, and the ground cannot pull, so it stays well below g.
+            swing of T that arrives at rest (smoothstep) needs ``6 d / T^2``, and the ground
+            cannot pull, so it stays well below g.
+        fall_dip_acc: Where no smoothstep dip lets the rule's landing be reached, the body may
+            fall into the step: the dip at this constant downward acceleration (m/s^2, so the
+            ground still carries ``1 - a / g`` of the weight) from lift-off to the contact,
+            ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak), arriving
+            still sinking at ``2 d / T``; the landing leg takes that speed. Fig. 7's third
+            contact (0.2 s swing, 5.6 cm) meets the rule so, where the smoothstep's 1.7 cm left
+            it 1.8 cm short (alpha/theta 1.03). 0 off.
+        near_reach_m: When no contact time lets the rule's landing be reached, the landing is
+            clamped to the leg's reach. If the rule's landing is at best this little (m) beyond
+            reach, a step along the lean (not aimed at the capture point) lands at the contact
+            time whose clamped step comes nearest the rule (forward 200 N x 0.2 s: 1 mm short,
+            alpha/theta 1.217 at a 0.3 s swing, against 0.975 at the shortest); otherwise at
+            the shortest swing (``min_swing_s``), which stops the fall soonest. Sideways and
+            backward steps always take the shortest: landing later there (backward 550 N x
+            0.1 s, 0.3 s) let the CoM leave the IPM by 15 % and the body was still moving 2 s
+            after the contact.
+        fall_min_knee_rad: Falling into the step needs the stance knee bent at least this much
+            (rad) at lift-off. From a nearly straight knee the CoM height has no first-order
+            dependence on the knee, so the QP cannot lower it at the start of the swing: from
+            standing (knee 0.06 rad, forward 250 N x 0.4 s) the knee straightened to its range
+            limit instead, the ground force swung between 0.05 and 4.9 body weights, the foot
+            came down 5 frames after the planned contact and the body fell in the next swing.
         clearance_m: Swing-foot lift at mid-swing (m).
         min_width_m: The swing ankle stays this far to its own side of the stance ankle (m).
         max_steps: Steps allowed before the outcome is ``fell``.
@@ -240,6 +267,9 @@ class StepConfig:
     side_pivot_under_com: bool = True
     backward_toward_capture: bool = True
     closing_steps: bool = True
+    fall_dip_acc: float = 4.5
+    fall_min_knee_rad: float = 0.2
+    near_reach_m: float = 0.01
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -269,6 +299,7 @@ class StepPlan:
     ratio_met: bool
     note: str = ""
     shortfall_m: float = 0.0
+    dip_falls: bool = False
     v_offset: np.ndarray | None = None
     offset_tau_s: float = 0.15
     aim_capture: bool = False
@@ -288,6 +319,8 @@ class StepPlan:
     def _dip(self, t: float) -> tuple[float, float, float]:
         T = self.t_contact - self.t_lift
         x = (t - self.t_lift) / T
+        if self.dip_falls:
+            return _fall_profile(x, self.dip_m, T) if x > 0.0 else (0.0, 0.0, 0.0)
         if x <= 0.0 or x >= 1.0:
             return self.dip_m * float(x >= 1.0), 0.0, 0.0
         return _dip_profile(x, self.dip_m, T)
@@ -335,12 +368,19 @@ class StepPlan:
         T = self.t_contact - self.t_lift
         x = s / T
         # The contact frame (x = 1 up to rounding) still ends the dip's deceleration.
-        inside = (x > 0.0) & (x < 1.0 + 1e-9)
         d = self.dip_m
-        dz, dv, da = _dip_profile(x, d, T)
-        table[:, 0, 2] -= np.where(inside, dz, d * (x >= 1.0))
-        table[:, 1, 2] -= np.where(inside, dv, 0.0)
-        table[:, 2, 2] -= np.where(inside, da, 0.0)
+        if self.dip_falls:
+            on = x > 0.0
+            dz, dv, da = _fall_profile(np.where(on, x, 0.0), d, T)
+            table[:, 0, 2] -= np.where(on, dz, 0.0)
+            table[:, 1, 2] -= np.where(on, dv, 0.0)
+            table[:, 2, 2] -= np.where(on, da, 0.0)
+        else:
+            inside = (x > 0.0) & (x < 1.0 + 1e-9)
+            dz, dv, da = _dip_profile(x, d, T)
+            table[:, 0, 2] -= np.where(inside, dz, d * (x >= 1.0))
+            table[:, 1, 2] -= np.where(inside, dv, 0.0)
+            table[:, 2, 2] -= np.where(inside, da, 0.0)
         table.flags.writeable = False
         return table
 
@@ -365,6 +405,18 @@ def _dip_profile(x, d: float, T: float) -> tuple:
     """(lowering m, its rate m/s, its acceleration m/s^2) of a smoothstep dip of depth ``d``
     (m) over a swing of ``T`` (s) at swing fraction ``x`` (floats or arrays; 0 < x < 1)."""
     return d * x * x * (3.0 - 2.0 * x), d * 6.0 * x * (1.0 - x) / T, d * (6.0 - 12.0 * x) / T**2
+
+
+def _fall_profile(x, d: float, T: float) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip falling into the step: depth
+    ``d`` (m) at the contact (``x = 1`` of a swing of ``T`` s) at constant acceleration from
+    lift-off, then at that speed (a late contact). Floats or arrays, ``x >= 0``."""
+    xa = np.minimum(x, 1.0)
+    late = np.maximum(x - 1.0, 0.0)
+    acc = np.where(x < 1.0, 2.0 * d / T**2, 0.0)
+    if np.ndim(x) == 0:
+        xa, late, acc = float(xa), float(late), float(acc)
+    return d * xa * xa + 2.0 * d * late, 2.0 * d * xa / T, acc
 
 
 #: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
@@ -505,7 +557,7 @@ def plan_step(
     backward = float(h_unit[:2] @ R_st[:2, 0]) < 0.0
     aim_capture = aim_capture or (cfg.backward_toward_capture and backward)
 
-    def aim(i: int, c_d: np.ndarray) -> np.ndarray | None:
+    def aim(ipm: IPMTrajectory, i: int, c_d: np.ndarray) -> np.ndarray | None:
         """Where the step is aimed at sample ``i``: the capture point, or None (the lean)."""
         if not aim_capture:
             return None
@@ -514,66 +566,102 @@ def plan_step(
         )
         return c_d[:2] + v[:2] / math.sqrt(9.81 / max(float(c_d[2]), 1e-3))
 
-    chosen = None
-    for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
-        c_c = ipm.com[i]
-        dip = 0.0
-        for _ in range(4):  # landing point and dip depend on each other
-            c_d = c_c - np.array([0.0, 0.0, dip])
-            target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
-            target = target - off
-            hip_c = hip + (c_d - com)
-            need = target - hip_c
-            horiz2 = float(need[:2] @ need[:2])
-            if horiz2 >= reach**2:
-                dip = np.inf
-                break
-            # Lower the hip until the ankle is within reach.
-            dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
-        T = float(ipm.time[i] - ipm.time[0])
-        if dip <= min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0) and roll_sw.fits(target, hip_c):
-            chosen = (i, dip, target, th, al, True, "")
-            break
+    def fitted(target: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """The landing narrowed to the swing ankle's roll range and kept off the stance leg's
+        side, with the notes saying which (none: unchanged)."""
+        target, notes = target.copy(), []
+        xy, moved = roll_sw.clamp(target, hip_c)
+        if moved:
+            target[:2] = xy
+            notes.append("landing narrowed to the swing ankle's roll range")
+        xy, moved = keep_on_side(target[:2], pivot[:2], left_axis, swing, cfg.min_width_m)
+        if moved:
+            target[:2] = xy
+            notes.append("landing moved to avoid crossing the stance leg")
+        return target, notes
+
+    def dip_limit(T: float, falls: bool) -> float:
+        """Deepest dip (m) over a swing of ``T`` s: the smoothstep, or falling into the step."""
+        if falls:
+            return min(cfg.max_dip_m, 0.5 * cfg.fall_dip_acc * T * T)
+        return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
+
+    def contact_meeting_rule(falls: bool):
+        """The latest contact sample at which the rule's landing is within reach (with a dip)
+        and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
+        None."""
+        for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
+            c_c = ipm.com[i]
+            dip = 0.0
+            for _ in range(4):  # landing point and dip depend on each other
+                c_d = c_c - np.array([0.0, 0.0, dip])
+                target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
+                                               aim(ipm, i, c_d))  # fmt: skip
+                target = target - off
+                hip_c = hip + (c_d - com)
+                need = target - hip_c
+                horiz2 = float(need[:2] @ need[:2])
+                if horiz2 >= reach**2:
+                    dip = np.inf
+                    break
+                # Lower the hip until the ankle is within reach.
+                dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
+            T = float(ipm.time[i] - ipm.time[0])
+            if dip <= dip_limit(T, falls) and roll_sw.fits(target, hip_c):
+                return (i, dip, target, th, al, True, "")
+        return None
+
+    chosen, falls = contact_meeting_rule(False), False
+    model = character.model
+    knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
+    can_fall = cfg.fall_dip_acc > 0.0 and knee >= cfg.fall_min_knee_rad
+    if chosen is None and can_fall:
+        chosen, falls = contact_meeting_rule(True), True
     shortfall = 0.0
-    if chosen is None:  # even the shortest swing overreaches: land at the reach limit
-        # How much longer than the leg the rule's landing is at best (over every contact time,
-        # with the deepest dip allowed there): the evidence that the rule cannot be met.
+    if chosen is None:  # no contact time lets the rule's landing be reached
+        # Land at the reach limit, at the contact time (and dip) whose clamped landing comes
+        # nearest the rule (the largest alpha/theta below r). ``shortfall`` is how much longer
+        # than the leg the rule's landing is at best (over every contact time, with the deepest
+        # dip allowed there): the evidence that the rule cannot be met.
         shortfall = np.inf
-        for j in range(n_min, n_max + 1):
+        best, first = None, None
+        for j in range(n_min, min(n_max, max(i_roll, n_min)) + 1):
             T = float(ipm.time[j] - ipm.time[0])
-            c_d = ipm.com[j] - np.array(
-                [0.0, 0.0, min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)]
-            )
-            tgt, _, _ = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(j, c_d))
-            tgt = tgt - off
-            shortfall = min(shortfall, float(np.linalg.norm(tgt - (hip + c_d - com))) - reach)
-        i = n_min
-        T = float(ipm.time[i] - ipm.time[0])
-        dip = min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
-        c_d = ipm.com[i] - np.array([0.0, 0.0, dip])
-        target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h, aim(i, c_d))
-        target = target - off
-        hip_c = hip + (c_d - com)
-        vert = hip_c[2] - ankle_h
-        horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
-        d = target[:2] - hip_c[:2]
-        target[:2] = hip_c[:2] + d / max(np.linalg.norm(d), 1e-9) * horiz
+            for fall in (False, True) if can_fall else (False,):
+                dip_j = dip_limit(T, fall)
+                c_d = ipm.com[j] - np.array([0.0, 0.0, dip_j])
+                tgt, th_j, al_j = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
+                                                aim(ipm, j, c_d))  # fmt: skip
+                tgt = tgt - off
+                hip_c = hip + (c_d - com)
+                shortfall = min(shortfall, float(np.linalg.norm(tgt - hip_c)) - reach)
+                vert = hip_c[2] - ankle_h
+                horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
+                dxy = tgt[:2] - hip_c[:2]
+                if float(np.linalg.norm(dxy)) > horiz:
+                    tgt[:2] = hip_c[:2] + dxy / max(float(np.linalg.norm(dxy)), 1e-9) * horiz
+                ratio_j = tilt(c_d - fitted(tgt, hip_c)[0] - off) / max(th_j, 1e-9)
+                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), fall)
+                if first is None and not fall:
+                    first = cand
+                if best is None or ratio_j > best[0] + 1e-9:
+                    best = cand
+        # Nearly within reach, a step along the lean lands when the clamped step is nearest
+        # the rule. Far beyond it the rule's timing means nothing, and a step aimed at the
+        # capture point (sideways, backward) loses the pendulum the longer it swings: the
+        # shortest swing stops the fall soonest.
+        wait = shortfall <= cfg.near_reach_m and not aim_capture
+        _, chosen, falls = best if wait else first
         why = "landing clamped to leg reach"
         if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
             why += " (the rule's landings within reach need more ankle roll)"
-        chosen = (i, dip, target, th, al, False, why)
+        chosen = (*chosen[:6], why)
     i, dip, target, th, al, ok, note = chosen
     hip_c = hip + (ipm.com[i] - np.array([0.0, 0.0, dip]) - com)
-    xy, moved = roll_sw.clamp(target, hip_c)
-    if moved:
-        target[:2] = xy
+    target, notes = fitted(target, hip_c)
+    if notes:
         ok = False
-        note = (note + "; " if note else "") + "landing narrowed to the swing ankle's roll range"
-    xy, moved = keep_on_side(target[:2], pivot[:2], left_axis, swing, cfg.min_width_m)
-    if moved:
-        target[:2] = xy
-        ok = False
-        note = (note + "; " if note else "") + "landing moved to avoid crossing the stance leg"
+        note = "; ".join(([note] if note else []) + notes)
     assert within_reach(target, hip + (ipm.com[i] - np.array([0, 0, dip]) - com), reach + 0.02)
     site_off = R_st @ character.model.site_pos[feet[swing].site]
     return StepPlan(
@@ -590,6 +678,7 @@ def plan_step(
         ratio_met=bool(ok),
         note=note,
         shortfall_m=float(shortfall),
+        dip_falls=falls,
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,
         aim_capture=aim_capture,
@@ -1608,6 +1697,7 @@ def simulate_stepping(
                 "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
                 "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
                 "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
+                "dip_profile": "falling" if plan.dip_falls else "smooth",
                 "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
                 "note": plan.note, "soft_ik_frames": ss.soft_frames,
                 "spring_peak_force_n": round(spring.max_force_n, 1),

@@ -146,8 +146,13 @@ def test_fig7_stepped(character, fig7):
     assert res.outcome == "stepped", res.summary.get("reason")
     assert_upright_and_still(character, res)
     check_physical_validity(character, res.motion, push)
+    m = character.model
     for c in res.summary["contacts"]:
         assert c["lean_gap"] <= 0.10
+        if c["dip_profile"] == "falling":  # only from a stance knee already bent at lift-off
+            stance = "r" if c["swing"] == "l" else "l"
+            knee = res.motion.qpos[c["lift_frame"], m.jnt_qposadr[m.joint(f"knee_{stance}").id]]
+            assert knee >= StepConfig().fall_min_knee_rad
         if c["rule_shortfall_m"] > 0.0:
             assert not c["ratio_met"] and "reach" in c["note"]
         else:
@@ -410,9 +415,36 @@ def test_plan_keeps_the_lift_off_velocity(character):
     assert np.linalg.norm(v_late - plan.ipm.sample(t_late)[1]) < 0.01 * np.linalg.norm(vel)
 
 
-def test_plan_table_matches_the_interpolated_plan(character):
+@pytest.mark.parametrize("falls", [False, True])
+def test_dip_profiles_are_consistent(falls):
+    """Each dip profile's rate and acceleration are the time derivatives of its lowering
+    (central differences); the smoothstep reaches ``d`` at rest, the falling dip reaches it at
+    constant acceleration ``2 d / T^2`` and then goes on at its contact speed."""
+    from solver.stepping import _dip_profile, _fall_profile
+
+    d, T, h = 0.05, 0.25, 1e-6
+    profile = _fall_profile if falls else _dip_profile
+    for x in np.linspace(0.05, 1.3 if falls else 0.95, 12):
+        _, v, a = profile(float(x), d, T)
+        zp, vp, _ = profile(float(x) + h / T, d, T)
+        zm, vm, _ = profile(float(x) - h / T, d, T)
+        assert (zp - zm) / (2 * h) == pytest.approx(v, rel=1e-6, abs=1e-9)
+        if abs(x - 1.0) > 1e-3:
+            assert (vp - vm) / (2 * h) == pytest.approx(a, rel=1e-5, abs=1e-6)
+    z1, v1, _ = profile(1.0 - 1e-12, d, T)
+    assert z1 == pytest.approx(d)
+    if falls:
+        assert v1 == pytest.approx(2 * d / T)
+        assert profile(0.5, d, T)[2] == pytest.approx(2 * d / T**2)
+    else:
+        assert v1 == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("falls", [False, True])
+def test_plan_table_matches_the_interpolated_plan(character, falls):
     """The per-plan table of CoM targets (read at frame times) equals the plan evaluated away
-    from the sample times (pendulum interpolation, dip and lift-off offset added per call)."""
+    from the sample times (pendulum interpolation, dip and lift-off offset added per call),
+    for the smoothstep dip and for the dip falling into the step."""
     from solver.stepping import plan_step
 
     m = character.model
@@ -423,6 +455,7 @@ def test_plan_table_matches_the_interpolated_plan(character):
     push = Push.from_heading(300.0, "forward", start_s=0.4, duration_s=0.1)
     plan = plan_step(character, d, com, np.array([0.9, 0.0, -0.2]), 0.4, push, StepConfig())
     plan.dip_m = 0.03  # exercise the dip, which this standing start may not need
+    plan.dip_falls = falls
     dt, eps = 0.01, 1e-7
     # Strictly inside the swing: the dip's acceleration steps at lift-off and at the contact.
     for k in range(round(0.4 / dt) + 1, round(plan.t_contact / dt)):
