@@ -1,0 +1,155 @@
+"""Contact census: the issue's per-contact criteria over every push of the strategy map.
+
+For each push of ``strategy_map.py``'s grid (forward, backward, left, right; 50-600 N; 0.1, 0.2
+and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
+
+* ``ratio``: alpha_c / theta_c measured on the body at the contact, and its tag: ``ok`` within
+  +-0.02 of the configured r; ``reach`` when the planner showed the rule's landing beyond the
+  leg at every contact time it may choose (``rule_shortfall_m`` > 0); ``moved`` when the landing
+  was narrowed for the ankle's roll or moved off the stance leg; ``MISS`` otherwise (a planned
+  rule step whose body did not meet it);
+* ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %).
+
+Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
+>= 90 % of standing, CoM over the final support, and the motion's physical validity
+(:func:`solver.validate.check_motion`). A table of counts closes the print-out.
+
+Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
+[--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
+"""
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from experiments.strategy_map import DIRECTIONS, DURATIONS, _value
+from solver.balance import BalanceConfig
+from solver.character import default_character
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.stepping import StepConfig, simulate_stepping
+from solver.support import support_polygon
+from solver.validate import check_motion
+
+RATIO_TOL = 0.02
+LEAN_GAP_MAX = 0.10
+SETTLE_S = 2.0
+
+
+def _tag(c: dict, r: float) -> str:
+    ratio = c.get("ratio")
+    if ratio is not None and abs(ratio - r) <= RATIO_TOL:
+        return "ok"
+    if c["rule_shortfall_m"] > 0.0:
+        return "reach"
+    if not c["ratio_met"]:
+        return "moved"
+    return "MISS"
+
+
+def _settled(character, res) -> tuple[bool, float, float, bool]:
+    """(still, speed m/s at last contact + 2 s, final height / standing, CoM over support)."""
+    m = res.motion
+    k = min(res.summary["contacts"][-1]["frame"] + round(SETTLE_S / m.dt), len(m.time) - 1)
+    speed = float(np.linalg.norm(m.com[k] - m.com[k - 1]) / m.dt)
+    h = float(m.com[-1, 2] / m.com[0, 2])
+    d = mujoco.MjData(character.model)
+    d.qpos[:] = m.qpos[-1]
+    mujoco.mj_kinematics(character.model, d)
+    mujoco.mj_comPos(character.model, d)
+    poly = support_polygon(character, d, tuple(bool(x) for x in m.support[-1]))
+    inside = poly.signed_distance(d.subtree_com[1][:2]) > 0.0
+    return speed < 0.05, speed, h, inside
+
+
+def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
+    direction, dur, f, step_kw = args
+    character = default_character()
+    cfg = StepConfig(**step_kw)
+    push = Push.from_heading(float(f), direction, start_s=0.2, duration_s=dur)
+    # Long enough for the settle check after a late last contact.
+    res = simulate_stepping(character, push, SimulationConfig(total_s=4.5), cfg)
+    lines, counts = [], {}
+    for i, c in enumerate(res.summary.get("contacts", [])):
+        tag = _tag(c, cfg.alpha_ratio)
+        gap_ok = c["lean_gap"] <= LEAN_GAP_MAX
+        counts[tag] = counts.get(tag, 0) + 1
+        counts["gap>10%"] = counts.get("gap>10%", 0) + (not gap_ok)
+        ratio = c.get("ratio") or float("nan")
+        lines.append(
+            f"  c{i + 1} t={c['time_s']:.2f}s {c['swing']} ratio {ratio:.3f} {tag:<5} "
+            f"gap {100 * c['lean_gap']:5.1f}%{'' if gap_ok else ' >10%'} "
+            f"dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
+        )
+    head = f"{direction:>8} {dur:.1f}s {f:5.0f}N {res.outcome:>8} steps={res.summary['steps']}"
+    if res.outcome == "stepped":
+        still, speed, h, inside = _settled(character, res)
+        rep = check_motion(res.motion)
+        valid = (
+            rep.min_normal_force > 0.0
+            and rep.max_friction_ratio <= BalanceConfig().friction + 1e-9
+            and rep.max_cop_outside <= 1e-4
+            and rep.max_foot_drift <= 1e-3
+        )
+        counts["stepped"] = 1
+        counts["not still"] = int(not still)
+        counts["low"] = int(h < 0.9)
+        counts["outside"] = int(not inside)
+        counts["invalid"] = int(not valid)
+        head += (
+            f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
+            f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
+            f"{'' if valid else ' INVALID ' + str(rep)}"
+        )
+    elif res.outcome == "fell":
+        head += f" ({res.summary.get('reason')})"
+    return (direction, dur, f), head, lines, counts
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
+    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=DIRECTIONS)
+    ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="StepConfig overrides (numbers or words)")  # fmt: skip
+    args = ap.parse_args()
+    step_kw = {k: _value(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    tasks = [
+        (d, dur, float(f), step_kw)
+        for d in args.directions
+        for dur in args.durations
+        for f in np.arange(50.0, 600.0 + 1e-9, args.step)
+    ]
+    total: dict[str, int] = {}
+    fell_contacts: dict[str, int] = {}
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for _, head, lines, counts in pool.map(run_one, tasks):
+            if not lines:
+                continue  # balanced
+            print(head, flush=True)
+            for line in lines:
+                print(line)
+            into = total if counts.get("stepped") else fell_contacts
+            for k, v in counts.items():
+                into[k] = into.get(k, 0) + v
+    n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
+    print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
+    for k in ("ok", "reach", "moved", "MISS", "gap>10%"):
+        print(f"  {k:<8} {total.get(k, 0):4d}")
+    for k in ("not still", "low", "outside", "invalid"):
+        print(f"  pushes {k:<10} {total.get(k, 0):4d}")
+    m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
+    print(f"contacts of pushes that fell: {m}, " + ", ".join(
+        f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
