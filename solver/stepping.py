@@ -15,11 +15,12 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    (``backward_toward_capture``: the heel is short). The stepping leg must reach: the CoM is
    lowered (stance knee bends) by the dip the swing hip needs, up to ``max_dip_m``, arriving at
    rest (smoothstep); if that is not enough the foot lands earlier; if no contact time is within
-   reach so and the stance knee is already bent, the body falls into the step (the dip at
-   constant acceleration, still sinking at the contact, ``fall_dip_acc``); if even that cannot
-   reach, the foot lands at the reach limit (the ratio is then not met, and more steps follow):
-   after the shortest swing, or, when the rule's landing is within ``near_reach_m`` of reach
-   along the lean, at the contact time whose clamped step comes nearest the rule.
+   reach so, a step along the lean sinks into the step (still sinking at the contact,
+   ``fall_dip_acc``: at constant acceleration from a bent stance knee, with the acceleration
+   rising from zero from a nearly straight one); if even that cannot reach, the foot lands at
+   the reach limit (the ratio is then not met, and more steps follow): after the shortest
+   swing, or, when the rule's landing is within ``near_reach_m`` of reach along the lean, at the
+   contact time whose clamped step comes nearest the rule.
 3. **Single support, each frame.** One QP over all joint accelerations (paper eq. 11-15): the
    stance sole stays on its anchor, the ZMP stays in the stance foot's polygon, the contact is
    unilateral and within friction, joint bounds hold (the light swing leg gets a larger
@@ -100,13 +101,17 @@ class StepConfig:
         max_dip_acc: Peak vertical acceleration of that lowering (m/s^2): a dip of d over a
             swing of T that arrives at rest (smoothstep) needs ``6 d / T^2``, and the ground
             cannot pull, so it stays well below g.
-        fall_dip_acc: Where no smoothstep dip lets the rule's landing be reached, the body may
-            fall into the step: the dip at this constant downward acceleration (m/s^2, so the
-            ground still carries ``1 - a / g`` of the weight) from lift-off to the contact,
-            ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak), arriving
-            still sinking at ``2 d / T``; the landing leg takes that speed. Fig. 7's third
-            contact (0.2 s swing, 5.6 cm) meets the rule so, where the smoothstep's 1.7 cm left
-            it 1.8 cm short (alpha/theta 1.03). 0 off.
+        fall_dip_acc: Where no smoothstep dip lets the rule's landing be reached, a step along
+            the lean (not aimed at the capture point) may sink into the step, arriving at the
+            contact still sinking; the landing leg takes that speed. From a bent stance knee
+            (``fall_min_knee_rad``) the body falls into it: the dip at this constant downward
+            acceleration (m/s^2, so the ground still carries ``1 - a / g`` of the weight),
+            ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak). Fig. 7's
+            third contact (0.23 s swing, 5.6 cm) meets the rule so, where the smoothstep's
+            1.7 cm left it 1.8 cm short (alpha/theta 1.03). From a nearly straight one the dip
+            ramps: its acceleration rises from 0 to this at the contact, ``d = a T^2 / 6``
+            (:func:`_ramp_profile`; forward 350 N x 0.1 s: 4.4 cm in 0.3 s, alpha/theta 1.21,
+            where the smoothstep's 3.7 cm left it 5 mm short, 1.16). 0 off.
         near_reach_m: When no contact time lets the rule's landing be reached, the landing is
             clamped to the leg's reach. If the rule's landing is at best this little (m) beyond
             reach, a step along the lean (not aimed at the capture point) lands at the contact
@@ -117,11 +122,12 @@ class StepConfig:
             0.1 s, 0.3 s) let the CoM leave the IPM by 15 % and the body was still moving 2 s
             after the contact.
         fall_min_knee_rad: Falling into the step needs the stance knee bent at least this much
-            (rad) at lift-off. From a nearly straight knee the CoM height has no first-order
-            dependence on the knee, so the QP cannot lower it at the start of the swing: from
-            standing (knee 0.06 rad, forward 250 N x 0.4 s) the knee straightened to its range
-            limit instead, the ground force swung between 0.05 and 4.9 body weights, the foot
-            came down 5 frames after the planned contact and the body fell in the next swing.
+            (rad) at lift-off; below it the dip ramps. From a nearly straight knee the CoM
+            height has no first-order dependence on the knee, so the QP cannot lower it at the
+            start of the swing: falling from standing (knee 0.06 rad, forward 250 N x 0.4 s)
+            the knee straightened to its range limit instead, the ground force swung between
+            0.05 and 4.9 body weights, the foot came down 5 frames after the planned contact
+            and the body fell in the next swing.
         clearance_m: Swing-foot lift at mid-swing (m).
         min_width_m: The swing ankle stays this far to its own side of the stance ankle (m).
         max_steps: Steps allowed before the outcome is ``fell``.
@@ -188,7 +194,11 @@ class StepConfig:
             the ground (within ``touch_tol_m / touchdown_ratio``) and is put down in the planned
             contact frame, so the contact frame is known in advance and the landing point is
             chosen for the CoM of that frame (one frame late changes alpha/theta by ~0.07 at a
-            running step, against the rule's +-0.02).
+            running step, against the rule's +-0.02). Not with the ramp dip (``fall_dip_acc``):
+            the hip then keeps sinking toward the hovering foot at the end of a nearly straight
+            swing leg, which it cannot do at first order, and the CoM stalls above its plan
+            (forward 350 N x 0.1 s: alpha/theta 1.265 with the hover, 1.209 without). The
+            falling dip keeps it (Fig. 7's third contact: 1.189 with, 1.167 without).
         land_toward_capture: At a sideways step (the swing leg chosen by the fall's side, see
             :func:`~.swing.choose_swing_leg`) the landing lies at the rule's distance
             ``alpha_c = r theta_c`` but in the direction of the capture point at contact
@@ -299,7 +309,7 @@ class StepPlan:
     ratio_met: bool
     note: str = ""
     shortfall_m: float = 0.0
-    dip_falls: bool = False
+    dip_profile: str = "smooth"
     v_offset: np.ndarray | None = None
     offset_tau_s: float = 0.15
     aim_capture: bool = False
@@ -319,8 +329,10 @@ class StepPlan:
     def _dip(self, t: float) -> tuple[float, float, float]:
         T = self.t_contact - self.t_lift
         x = (t - self.t_lift) / T
-        if self.dip_falls:
-            return _fall_profile(x, self.dip_m, T) if x > 0.0 else (0.0, 0.0, 0.0)
+        if self.dip_profile != "smooth":
+            if x <= 0.0:
+                return 0.0, 0.0, 0.0
+            return _SINKING_PROFILES[self.dip_profile](x, self.dip_m, T)
         if x <= 0.0 or x >= 1.0:
             return self.dip_m * float(x >= 1.0), 0.0, 0.0
         return _dip_profile(x, self.dip_m, T)
@@ -369,9 +381,9 @@ class StepPlan:
         x = s / T
         # The contact frame (x = 1 up to rounding) still ends the dip's deceleration.
         d = self.dip_m
-        if self.dip_falls:
+        if self.dip_profile != "smooth":
             on = x > 0.0
-            dz, dv, da = _fall_profile(np.where(on, x, 0.0), d, T)
+            dz, dv, da = _SINKING_PROFILES[self.dip_profile](np.where(on, x, 0.0), d, T)
             table[:, 0, 2] -= np.where(on, dz, 0.0)
             table[:, 1, 2] -= np.where(on, dv, 0.0)
             table[:, 2, 2] -= np.where(on, da, 0.0)
@@ -417,6 +429,25 @@ def _fall_profile(x, d: float, T: float) -> tuple:
     if np.ndim(x) == 0:
         xa, late, acc = float(xa), float(late), float(acc)
     return d * xa * xa + 2.0 * d * late, 2.0 * d * xa / T, acc
+
+
+def _ramp_profile(x, d: float, T: float) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip sinking into the step with
+    its acceleration rising from 0 at lift-off to ``6 d / T^2`` at the contact (``d x^3``),
+    then at the contact speed ``3 d / T`` (a late contact). From a nearly straight stance knee
+    the CoM height has no first-order dependence on the knee: a dip that starts at its full
+    acceleration needs ~370 rad/s^2 of knee acceleration there (4.5 m/s^2 from 0.06 rad), this
+    one at most ~40. Floats or arrays, ``x >= 0``."""
+    xa = np.minimum(x, 1.0)
+    late = np.maximum(x - 1.0, 0.0)
+    acc = np.where(x < 1.0, 6.0 * d * xa / T**2, 0.0)
+    if np.ndim(x) == 0:
+        xa, late, acc = float(xa), float(late), float(acc)
+    return d * xa**3 + 3.0 * d * late, 3.0 * d * xa * xa / T, acc
+
+
+#: Dips that arrive at the contact still sinking, by name (``StepPlan.dip_profile``).
+_SINKING_PROFILES = {"falling": _fall_profile, "ramp": _ramp_profile}
 
 
 #: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
@@ -580,13 +611,15 @@ def plan_step(
             notes.append("landing moved to avoid crossing the stance leg")
         return target, notes
 
-    def dip_limit(T: float, falls: bool) -> float:
-        """Deepest dip (m) over a swing of ``T`` s: the smoothstep, or falling into the step."""
-        if falls:
+    def dip_limit(T: float, profile: str) -> float:
+        """Deepest dip (m) over a swing of ``T`` s with the named profile."""
+        if profile == "falling":
             return min(cfg.max_dip_m, 0.5 * cfg.fall_dip_acc * T * T)
+        if profile == "ramp":
+            return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / 6.0)
         return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
 
-    def contact_meeting_rule(falls: bool):
+    def contact_meeting_rule(profile: str):
         """The latest contact sample at which the rule's landing is within reach (with a dip)
         and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
         None."""
@@ -607,16 +640,23 @@ def plan_step(
                 # Lower the hip until the ankle is within reach.
                 dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
             T = float(ipm.time[i] - ipm.time[0])
-            if dip <= dip_limit(T, falls) and roll_sw.fits(target, hip_c):
+            if dip <= dip_limit(T, profile) and roll_sw.fits(target, hip_c):
                 return (i, dip, target, th, al, True, "")
         return None
 
-    chosen, falls = contact_meeting_rule(False), False
+    profile = "smooth"
+    chosen = contact_meeting_rule(profile)
     model = character.model
     knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
-    can_fall = cfg.fall_dip_acc > 0.0 and knee >= cfg.fall_min_knee_rad
-    if chosen is None and can_fall:
-        chosen, falls = contact_meeting_rule(True), True
+    # Sinking into the step: at constant acceleration from a bent stance knee, with the
+    # acceleration rising from zero from a nearly straight one.
+    # Only along the lean: a step aimed at the capture point (sideways, backward) loses the
+    # pendulum the longer it swings, and a deeper dip lets it swing longer.
+    sinking = () if cfg.fall_dip_acc <= 0.0 or aim_capture else (
+        ("falling",) if knee >= cfg.fall_min_knee_rad else ("ramp",))  # fmt: skip
+    if chosen is None and sinking:
+        profile = sinking[0]
+        chosen = contact_meeting_rule(profile)
     shortfall = 0.0
     if chosen is None:  # no contact time lets the rule's landing be reached
         # Land at the reach limit, at the contact time (and dip) whose clamped landing comes
@@ -627,8 +667,8 @@ def plan_step(
         best, first = None, None
         for j in range(n_min, min(n_max, max(i_roll, n_min)) + 1):
             T = float(ipm.time[j] - ipm.time[0])
-            for fall in (False, True) if can_fall else (False,):
-                dip_j = dip_limit(T, fall)
+            for prof in ("smooth", *sinking):
+                dip_j = dip_limit(T, prof)
                 c_d = ipm.com[j] - np.array([0.0, 0.0, dip_j])
                 tgt, th_j, al_j = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
                                                 aim(ipm, j, c_d))  # fmt: skip
@@ -641,8 +681,8 @@ def plan_step(
                 if float(np.linalg.norm(dxy)) > horiz:
                     tgt[:2] = hip_c[:2] + dxy / max(float(np.linalg.norm(dxy)), 1e-9) * horiz
                 ratio_j = tilt(c_d - fitted(tgt, hip_c)[0] - off) / max(th_j, 1e-9)
-                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), fall)
-                if first is None and not fall:
+                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), prof)
+                if first is None and prof == "smooth":
                     first = cand
                 if best is None or ratio_j > best[0] + 1e-9:
                     best = cand
@@ -651,7 +691,7 @@ def plan_step(
         # capture point (sideways, backward) loses the pendulum the longer it swings: the
         # shortest swing stops the fall soonest.
         wait = shortfall <= cfg.near_reach_m and not aim_capture
-        _, chosen, falls = best if wait else first
+        _, chosen, profile = best if wait else first
         why = "landing clamped to leg reach"
         if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
             why += " (the rule's landings within reach need more ankle roll)"
@@ -678,7 +718,7 @@ def plan_step(
         ratio_met=bool(ok),
         note=note,
         shortfall_m=float(shortfall),
-        dip_falls=falls,
+        dip_profile=profile,
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,
         aim_capture=aim_capture,
@@ -944,7 +984,11 @@ class SingleSupportController:
             plan.landing_site - np.array([0.0, 0.0, cfg.land_below_m]),
             plan.t_lift,
             cfg.path_fraction * (plan.t_contact - plan.t_lift)
-            - (cfg.hover_frames * character.model.opt.timestep if plan.ratio_met else 0.0),
+            - (
+                cfg.hover_frames * character.model.opt.timestep
+                if plan.ratio_met and plan.dip_profile != "ramp"
+                else 0.0
+            ),
             cfg.clearance_m,
             self.stance_site_pos[:2],
             self.stance_site_rot[:2, 1],
@@ -1697,7 +1741,7 @@ def simulate_stepping(
                 "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
                 "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
                 "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
-                "dip_profile": "falling" if plan.dip_falls else "smooth",
+                "dip_profile": plan.dip_profile,
                 "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
                 "note": plan.note, "soft_ik_frames": ss.soft_frames,
                 "spring_peak_force_n": round(spring.max_force_n, 1),

@@ -149,10 +149,14 @@ def test_fig7_stepped(character, fig7):
     m = character.model
     for c in res.summary["contacts"]:
         assert c["lean_gap"] <= 0.10
-        if c["dip_profile"] == "falling":  # only from a stance knee already bent at lift-off
-            stance = "r" if c["swing"] == "l" else "l"
-            knee = res.motion.qpos[c["lift_frame"], m.jnt_qposadr[m.joint(f"knee_{stance}").id]]
+        # Falling into the step only from a stance knee bent at lift-off, the ramp from a
+        # nearly straight one.
+        stance = "r" if c["swing"] == "l" else "l"
+        knee = res.motion.qpos[c["lift_frame"], m.jnt_qposadr[m.joint(f"knee_{stance}").id]]
+        if c["dip_profile"] == "falling":
             assert knee >= StepConfig().fall_min_knee_rad
+        elif c["dip_profile"] == "ramp":
+            assert knee < StepConfig().fall_min_knee_rad
         if c["rule_shortfall_m"] > 0.0:
             assert not c["ratio_met"] and "reach" in c["note"]
         else:
@@ -412,39 +416,46 @@ def test_plan_keeps_the_lift_off_velocity(character):
     assert np.linalg.norm(plan.ipm.com_vel[0] - vel) > 0.05  # the rigid rod drops some of it
     t_late = plan.t_lift + 6 * cfg.offset_tau_s
     v_late = plan.targets(t_late)[1]
-    assert np.linalg.norm(v_late - plan.ipm.sample(t_late)[1]) < 0.01 * np.linalg.norm(vel)
+    v_plan = plan.ipm.sample(t_late)[1]
+    v_plan[2] -= plan._dip(t_late)[1]  # a dip that sinks into the contact goes on sinking
+    assert np.linalg.norm(v_late - v_plan) < 0.01 * np.linalg.norm(vel)
 
 
-@pytest.mark.parametrize("falls", [False, True])
-def test_dip_profiles_are_consistent(falls):
+@pytest.mark.parametrize("name", ["smooth", "falling", "ramp"])
+def test_dip_profiles_are_consistent(name):
     """Each dip profile's rate and acceleration are the time derivatives of its lowering
-    (central differences); the smoothstep reaches ``d`` at rest, the falling dip reaches it at
-    constant acceleration ``2 d / T^2`` and then goes on at its contact speed."""
-    from solver.stepping import _dip_profile, _fall_profile
+    (central differences). The smoothstep reaches ``d`` at rest; the sinking ones reach it
+    still sinking (falling: at constant acceleration ``2 d / T^2``; ramp: acceleration rising
+    from 0 to ``6 d / T^2``) and then go on at their contact speed."""
+    from solver.stepping import _SINKING_PROFILES, _dip_profile
 
     d, T, h = 0.05, 0.25, 1e-6
-    profile = _fall_profile if falls else _dip_profile
-    for x in np.linspace(0.05, 1.3 if falls else 0.95, 12):
+    profile = _SINKING_PROFILES.get(name, _dip_profile)
+    sinking = name != "smooth"
+    for x in np.linspace(0.05, 1.3 if sinking else 0.95, 12):
         _, v, a = profile(float(x), d, T)
         zp, vp, _ = profile(float(x) + h / T, d, T)
         zm, vm, _ = profile(float(x) - h / T, d, T)
         assert (zp - zm) / (2 * h) == pytest.approx(v, rel=1e-6, abs=1e-9)
         if abs(x - 1.0) > 1e-3:
             assert (vp - vm) / (2 * h) == pytest.approx(a, rel=1e-5, abs=1e-6)
-    z1, v1, _ = profile(1.0 - 1e-12, d, T)
+    z1, v1, a1 = profile(1.0 - 1e-12, d, T)
     assert z1 == pytest.approx(d)
-    if falls:
+    if name == "falling":
         assert v1 == pytest.approx(2 * d / T)
         assert profile(0.5, d, T)[2] == pytest.approx(2 * d / T**2)
+    elif name == "ramp":
+        assert v1 == pytest.approx(3 * d / T) and a1 == pytest.approx(6 * d / T**2)
+        assert profile(1e-9, d, T)[2] == pytest.approx(0.0, abs=1e-6)
     else:
         assert v1 == pytest.approx(0.0, abs=1e-9)
 
 
-@pytest.mark.parametrize("falls", [False, True])
-def test_plan_table_matches_the_interpolated_plan(character, falls):
+@pytest.mark.parametrize("profile", ["smooth", "falling", "ramp"])
+def test_plan_table_matches_the_interpolated_plan(character, profile):
     """The per-plan table of CoM targets (read at frame times) equals the plan evaluated away
     from the sample times (pendulum interpolation, dip and lift-off offset added per call),
-    for the smoothstep dip and for the dip falling into the step."""
+    for each dip profile."""
     from solver.stepping import plan_step
 
     m = character.model
@@ -455,7 +466,7 @@ def test_plan_table_matches_the_interpolated_plan(character, falls):
     push = Push.from_heading(300.0, "forward", start_s=0.4, duration_s=0.1)
     plan = plan_step(character, d, com, np.array([0.9, 0.0, -0.2]), 0.4, push, StepConfig())
     plan.dip_m = 0.03  # exercise the dip, which this standing start may not need
-    plan.dip_falls = falls
+    plan.dip_profile = profile
     dt, eps = 0.01, 1e-7
     # Strictly inside the swing: the dip's acceleration steps at lift-off and at the contact.
     for k in range(round(0.4 / dt) + 1, round(plan.t_contact / dt)):
