@@ -478,6 +478,22 @@ def test_plan_table_matches_the_interpolated_plan(character, profile):
         assert np.allclose(table[2], off[2], atol=2e-3)
 
 
+def test_first_step_from_standing_sinks_into_the_rule(character):
+    """Forward 350 N for 0.1 s: from straight standing legs the rule's landing is beyond reach
+    with a smoothstep dip (5 mm at best); the dip ramps into the step instead (its acceleration
+    rising from zero, which a nearly straight stance knee can follow), and the contact meets
+    alpha/theta = 1.20 +- 0.02 with the lean within 10 % of the IPM; the body ends upright,
+    still and the motion is physically valid."""
+    res, push = _run(character, 0.1, "auto", magnitude=350.0, total_s=3.5)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    c = res.summary["contacts"][0]
+    assert c["dip_profile"] == "ramp" and c["ratio_met"], c
+    assert c["ratio"] == pytest.approx(1.20, abs=0.02)
+    assert c["lean_gap"] <= 0.10
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, res.motion, push)
+
+
 def test_auto_steps_when_the_capture_point_first_leaves(character):
     """450 N for 0.1 s forward: the feet-planted controller pulls the capture point back inside
     for a while by folding at the hips (~90 deg) before it leaves for good; stepping starts at
