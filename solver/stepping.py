@@ -34,7 +34,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    Touchdown: hard rows keep every swing-sole corner at ``z' >= rho z`` (never below the
    ground, descent slowing geometrically near it), and once the sole is within
    ``touchdown_height_m`` it stops horizontally where it is, levels, descends at that rate to a
-   hover height just above ``touch_tol_m`` and is put down in the planned contact frame. Contact
+   hover height just above ``touch_tol_m`` and is put down in the frame whose alpha/theta comes
+   nearest r (``contact_by_ratio``; a step clamped to reach: the planned frame). Contact
    is declared once the swing sole is on the ground (within ``touch_tol_m``) and at rest
    (corners slower than ``touch_speed_mps``) in the second half of the swing, never while it is
    in the air, so planting it does not demand a one-frame stop the joints and ground cannot
@@ -192,13 +193,22 @@ class StepConfig:
         hover_frames: A step whose plan meets the ratio rule has its swing path reach the
             ground this many frames before the planned contact; the foot then hovers just above
             the ground (within ``touch_tol_m / touchdown_ratio``) and is put down in the planned
-            contact frame, so the contact frame is known in advance and the landing point is
-            chosen for the CoM of that frame (one frame late changes alpha/theta by ~0.07 at a
+            contact frame (or, ``contact_by_ratio``, in the frame nearest the rule), so the
+            contact frame is known in advance and the landing point is chosen for the CoM of
+            that frame (one frame late changes alpha/theta by ~0.07 at a
             running step, against the rule's +-0.02). Not with the ramp dip (``fall_dip_acc``):
             the hip then keeps sinking toward the hovering foot at the end of a nearly straight
             swing leg, which it cannot do at first order, and the CoM stalls above its plan
             (forward 350 N x 0.1 s: alpha/theta 1.265 with the hover, 1.209 without). The
             falling dip keeps it (Fig. 7's third contact: 1.189 with, 1.167 without).
+        contact_by_ratio: A rule step's foot is put down, from its hover just above the ground,
+            in the frame whose alpha/theta comes nearest ``alpha_ratio`` (the paper's rule read
+            as the contact's timing: "foot contact when the stepping angle reaches r theta"),
+            rather than in the planned frame. Off, the landing point chosen for the planned
+            frame missed the rule wherever the body left the plan: a sideways first step lands
+            with its CoM 1-2 cm farther out than planned and alpha/theta was 1.23-1.30 (left
+            350-400 N x 0.1 s, 200-250 N x 0.2 s); timed by the ratio it is 1.18-1.20. The
+            ratio changes by up to ~0.08 per frame there, which bounds how near it comes.
         land_toward_capture: At a sideways step (the swing leg chosen by the fall's side, see
             :func:`~.swing.choose_swing_leg`) the landing lies at the rule's distance
             ``alpha_c = r theta_c`` but in the direction of the capture point at contact
@@ -277,6 +287,7 @@ class StepConfig:
     side_pivot_under_com: bool = True
     backward_toward_capture: bool = True
     closing_steps: bool = True
+    contact_by_ratio: bool = True
     fall_dip_acc: float = 4.5
     fall_min_knee_rad: float = 0.2
     near_reach_m: float = 0.01
@@ -1113,6 +1124,35 @@ class SingleSupportController:
             return max(rho * h, self._h_hover)
         return max(h_path, rho * h)
 
+    def _height_by_rule(self, t: float, h: float, h_path: float, com: np.ndarray,
+                        vcom: np.ndarray) -> float:  # fmt: skip
+        """Sole-centre height (m) commanded for ``t + dt`` in the touchdown phase of a rule step
+        (``contact_by_ratio``): the sole hovers until the frame whose alpha/theta (the CoM
+        carried on at its velocity, the landed ankle where the sole is now) comes nearest
+        ``r``, then goes down (the contact is declared the frame it arrives). The ratio falls
+        as the CoM moves toward the landing point, so a ratio already below ``r`` puts it down
+        at once; at the latest it goes down ``max_late_s`` after the planned contact."""
+        cfg = self.cfg
+        rho = cfg.touchdown_ratio
+        if h >= cfg.touchdown_height_m:
+            return max(h_path, rho * h)
+        d = self.base.dyn.data
+        off = self.plan.foot_offset if self.plan.foot_offset is not None else np.zeros(3)
+        st = d.xpos[self.character.feet[self.plan.stance].body] + off
+        sw = d.xpos[self.character.feet[self.plan.swing].body] + off
+        sw = np.array([sw[0], sw[1], self.plan.landing_ankle[2]])
+        r = cfg.alpha_ratio
+
+        def ratio(c):
+            th = tilt(c - st)
+            return tilt(c - sw) / th if th > 1e-6 else np.inf
+
+        now, nxt = ratio(com + vcom * self.dt), ratio(com + 2.0 * vcom * self.dt)
+        late = t + self.dt >= self.plan.t_contact + cfg.max_late_s - 2.0 * self.dt
+        if late or now <= r or abs(now - r) <= abs(nxt - r):
+            return rho * h
+        return max(rho * h, self._h_hover)
+
     def _ground_rows(self, wmap) -> tuple[np.ndarray, np.ndarray]:
         """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
         the swing sole's touchdown rows, in one buffer reused frame after frame."""
@@ -1186,7 +1226,10 @@ class SingleSupportController:
         touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
         if touchdown:
             p_next[:2] = sole[:2]
-            p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
+            if self.cfg.contact_by_ratio and self.plan.ratio_met and t >= self._t_mid:
+                p_next[2] = self._height_by_rule(t, h_sole, float(p_next[2]), com, vcom)
+            else:
+                p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)

@@ -196,9 +196,14 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
     """Auto timing, pushes that used to fall without a step (the stance ankle's roll braking at
     its range limit: the plan's side step needed the swing ankle to roll past its own range to
     land flat, and the lean-directed landing left the capture point behind the feet): one side
-    step with the near leg, no crossing, then upright and still over the new support."""
+    step with the near leg, no crossing, then upright and still over the new support. Its
+    contact meets the ratio rule: the foot hovers until alpha/theta comes nearest r
+    (``contact_by_ratio``; put down in the planned frame it was 1.28 and 1.30)."""
     res, push = _run(character, duration_s, "auto", magnitude=magnitude, direction=direction)
     assert _first_side_step(res, leg) > 0.2
+    first = res.summary["contacts"][0]
+    assert first["ratio_met"] and first["ratio"] == pytest.approx(1.20, abs=0.02)
+    assert first["lean_gap"] <= 0.10
     side = 1.0 if leg == "l" else -1.0
     m = res.motion
     foot = m.body_names.index(f"foot_{leg}")
