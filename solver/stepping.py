@@ -660,9 +660,9 @@ def plan_step(
     model = character.model
     knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
     # Sinking into the step: at constant acceleration from a bent stance knee, with the
-    # acceleration rising from zero from a nearly straight one.
-    # Only along the lean: a step aimed at the capture point (sideways, backward) loses the
-    # pendulum the longer it swings, and a deeper dip lets it swing longer.
+    # acceleration rising from zero from a nearly straight one; only along the lean (a step
+    # aimed at the capture point loses the pendulum the longer it swings, and a deeper dip
+    # lets it swing longer).
     sinking = () if cfg.fall_dip_acc <= 0.0 or aim_capture else (
         ("falling",) if knee >= cfg.fall_min_knee_rad else ("ramp",))  # fmt: skip
     if chosen is None and sinking:
@@ -1226,7 +1226,7 @@ class SingleSupportController:
         touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
         if touchdown:
             p_next[:2] = sole[:2]
-            if self.cfg.contact_by_ratio and self.plan.ratio_met and t >= self._t_mid:
+            if self.cfg.contact_by_ratio and self.plan.ratio_met:
                 p_next[2] = self._height_by_rule(t, h_sole, float(p_next[2]), com, vcom)
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
