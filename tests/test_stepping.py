@@ -394,7 +394,9 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
 def test_rule_contacts_come_at_the_planned_frame(fig7, fig9):
     """A step planned to meet the ratio rule puts its foot down in the planned contact frame
     (the sole hovers just above the ground until then), the frame the landing point is chosen
-    for: one frame late changes alpha/theta by ~0.07 at a running step."""
+    for: one frame late changes alpha/theta by ~0.07 at a running step. (The foot goes down in
+    the frame nearest the rule, ``contact_by_ratio``; where the body follows its plan, as in
+    Figs. 7 and 9, that is the planned frame; ``swing_s`` is the planned swing.)"""
     for res, _ in (fig7, fig9):
         met = [c for c in res.summary["contacts"] if c["ratio_met"]]
         assert met
