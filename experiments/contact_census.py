@@ -10,6 +10,10 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
   rule step whose body did not meet it);
 * ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %).
 
+Per stepped push also the largest single-support twist of the ground (its moment about the
+vertical through the ZMP, as an arm ``|tau_n| / F_z``), against what a sole's friction can give
+(``mu`` x 0.06 m): counted as ``twist``; the controllers do not bound it yet.
+
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
 >= 90 % of standing, CoM over the final support, and the motion's physical validity
 (:func:`solver.validate.check_motion`). A table of counts closes the print-out.
@@ -40,6 +44,9 @@ from solver.validate import check_motion
 RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
+#: A sole's friction bounds its twist to about mu F_z times this arm (m): 0.25 x 0.09 m under
+#: even pressure (see ValidityReport.max_torsion_arm).
+SOLE_TWIST_ARM_M = 0.06
 
 
 def _tag(c: dict, r: float) -> str:
@@ -102,10 +109,14 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["low"] = int(h < 0.9)
         counts["outside"] = int(not inside)
         counts["invalid"] = int(not valid)
+        twist_limit = BalanceConfig().friction * SOLE_TWIST_ARM_M
+        counts["twist"] = int(rep.max_torsion_arm > twist_limit)
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
             f"{'' if valid else ' INVALID ' + str(rep)}"
+            f" twist arm {rep.max_torsion_arm:.3f} m"
+            f"{' > mu x 0.06' if rep.max_torsion_arm > twist_limit else ''}"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -144,7 +155,7 @@ def main() -> None:
     print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
     for k in ("ok", "reach", "moved", "MISS", "gap>10%"):
         print(f"  {k:<8} {total.get(k, 0):4d}")
-    for k in ("not still", "low", "outside", "invalid"):
+    for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(

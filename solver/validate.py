@@ -28,6 +28,12 @@ class ValidityReport:
         max_qvel_error: Largest |qvel[k] - (qpos[k] - qpos[k-1]) / dt| (rad/s, m/s).
         max_qacc_error: Largest |qacc[k-1] - (qvel[k] - qvel[k-1]) / dt|.
         max_foot_drift: Largest displacement of a planted sole corner since it was planted (m).
+        max_torsion_arm: Largest ``|tau_n| / F_z`` (m) in single support, ``tau_n`` the ground's
+            moment about the vertical through the ZMP (its free, twisting moment). With one foot
+            down it is that sole's own twist, which its friction bounds by about
+            ``mu F_z 0.06 m`` (a 0.25 x 0.09 m sole under even pressure); in double support a
+            twist can also come from opposite shear on the two feet, so those frames are not
+            counted. Reported, not part of :meth:`ok`: the controllers do not bound it yet.
     """
 
     min_normal_force: float
@@ -36,6 +42,7 @@ class ValidityReport:
     max_qvel_error: float
     max_qacc_error: float
     max_foot_drift: float
+    max_torsion_arm: float = 0.0
 
     def ok(self, friction: float = 0.8, cop_tol: float = 0.005, drift_tol: float = 0.001) -> bool:
         """All checks pass. The friction ratio is recomputed by a different route (``mj_rne``)
@@ -58,16 +65,19 @@ def check_motion(motion: Motion) -> ValidityReport:
     dt = motion.dt
     # The push point is stored in world coordinates; its body only matters for the Jacobian.
     push_body = character.body_id(motion.summary.get("push", {}).get("body", "pelvis"))
-    fz_min, cop_out, fr_max, drift = np.inf, 0.0, 0.0, 0.0
+    fz_min, cop_out, fr_max, drift, torsion = np.inf, 0.0, 0.0, 0.0, 0.0
     anchors: dict[str, np.ndarray] = {}
     for k in range(len(motion.time)):
-        force, _tau, zmp = ground_reaction_from_motion(
+        force, tau, zmp = ground_reaction_from_motion(
             character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
             motion.push_force[k], motion.push_point[k], push_body, d,
         )  # fmt: skip
         fz_min = min(fz_min, float(force[2]))
         fr_max = max(fr_max, float(np.linalg.norm(force[:2]) / max(force[2], 1e-12)))
         planted = tuple(bool(x) for x in motion.support[k])
+        if sum(planted) == 1 and force[2] > 0.0:
+            tau_n = float(tau[2] - (zmp[0] * force[1] - zmp[1] * force[0]))
+            torsion = max(torsion, abs(tau_n) / float(force[2]))
         if any(planted):
             cop_out = max(cop_out, support_polygon(character, d, planted).outside_distance(zmp))
         for j, s in enumerate("lr"):
@@ -85,4 +95,4 @@ def check_motion(motion: Motion) -> ValidityReport:
         qv_err = max(qv_err, float(np.abs(dq - motion.qvel[k]).max()))
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
-    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift)
+    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion)

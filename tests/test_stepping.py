@@ -129,6 +129,22 @@ def test_fig9_physically_valid(character, fig9):
     check_physical_validity(character, res.motion, push)
 
 
+def test_torsion_arm_is_about_the_zmp(fig9):
+    """The single-support twist is the ground's moment about the vertical through the ZMP: the
+    same wherever the world origin is (the motion shifted by 1 m and 2 m gives the same arm),
+    and nonzero while the swing foot is up (reported, not yet bounded: see ValidityReport)."""
+    import dataclasses
+
+    motion = fig9[0].motion
+    shift = np.array([1.0, 2.0, 0.0])
+    qpos = motion.qpos.copy()
+    qpos[:, :3] += shift
+    moved = dataclasses.replace(motion, qpos=qpos, push_point=motion.push_point + shift)
+    a, b = check_motion(motion), check_motion(moved)
+    assert a.max_torsion_arm > 0.0
+    assert b.max_torsion_arm == pytest.approx(a.max_torsion_arm, rel=1e-6, abs=1e-9)
+
+
 def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
     res7, push7 = fig7
     assert res7.summary["steps"] >= 1
