@@ -113,16 +113,9 @@ def _contiguous(a: np.ndarray, dtype=np.float64) -> np.ndarray:
 
 
 def _solve_daqp(p: QPProblem) -> QPSolution:
-    x, _fval, exitflag, info = daqp.solve(
-        _contiguous(p.H),
-        _contiguous(p.f),
-        _contiguous(p.A),
-        _contiguous(p.upper),
-        _contiguous(p.lower),
-        _contiguous(p.sense, np.int32),
-    )
-    found = exitflag in (1, 2)  # optimal, soft-optimal
-    return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
+    return solve_qp_arrays(_contiguous(p.H), _contiguous(p.f), _contiguous(p.A),
+                           _contiguous(p.lower), _contiguous(p.upper), "daqp",
+                           _contiguous(p.sense, np.int32))  # fmt: skip
 
 
 def _solve_slsqp(p: QPProblem) -> QPSolution:
