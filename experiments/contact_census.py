@@ -27,7 +27,6 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -38,8 +37,7 @@ from solver.character import default_character
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
-from solver.support import support_polygon
-from solver.validate import check_motion
+from solver.validate import check_motion, end_state
 
 RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
@@ -58,21 +56,6 @@ def _tag(c: dict, r: float) -> str:
     if not c["ratio_met"]:
         return "moved"
     return "MISS"
-
-
-def _settled(character, res) -> tuple[bool, float, float, bool]:
-    """(still, speed m/s at last contact + 2 s, final height / standing, CoM over support)."""
-    m = res.motion
-    k = min(res.summary["contacts"][-1]["frame"] + round(SETTLE_S / m.dt), len(m.time) - 1)
-    speed = float(np.linalg.norm(m.com[k] - m.com[k - 1]) / m.dt)
-    h = float(m.com[-1, 2] / m.com[0, 2])
-    d = mujoco.MjData(character.model)
-    d.qpos[:] = m.qpos[-1]
-    mujoco.mj_kinematics(character.model, d)
-    mujoco.mj_comPos(character.model, d)
-    poly = support_polygon(character, d, tuple(bool(x) for x in m.support[-1]))
-    inside = poly.signed_distance(d.subtree_com[1][:2]) > 0.0
-    return speed < 0.05, speed, h, inside
 
 
 def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
@@ -96,14 +79,10 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         )
     head = f"{direction:>8} {dur:.1f}s {f:5.0f}N {res.outcome:>8} steps={res.summary['steps']}"
     if res.outcome == "stepped":
-        still, speed, h, inside = _settled(character, res)
+        speed, h, inside = end_state(res.motion, res.summary["contacts"][-1]["frame"], SETTLE_S)
+        still = speed < 0.05
         rep = check_motion(res.motion)
-        valid = (
-            rep.min_normal_force > 0.0
-            and rep.max_friction_ratio <= BalanceConfig().friction + 1e-9
-            and rep.max_cop_outside <= 1e-4
-            and rep.max_foot_drift <= 1e-3
-        )
+        valid = rep.min_normal_force > 0.0 and rep.ok(BalanceConfig().friction, cop_tol=1e-4)
         counts["stepped"] = 1
         counts["not still"] = int(not still)
         counts["low"] = int(h < 0.9)

@@ -111,8 +111,8 @@ class StepConfig:
             third contact (0.23 s swing, 5.6 cm) meets the rule so, where the smoothstep's
             1.7 cm left it 1.8 cm short (alpha/theta 1.03). From a nearly straight one the dip
             ramps: its acceleration rises from 0 to this at the contact, ``d = a T^2 / 6``
-            (:func:`_ramp_profile`; forward 350 N x 0.1 s: 4.4 cm in 0.3 s, alpha/theta 1.21,
-            where the smoothstep's 3.7 cm left it 5 mm short, 1.16). 0 off.
+            (:func:`_sinking_profile` with ``n = 3``; forward 350 N x 0.1 s: 4.4 cm in 0.3 s,
+            alpha/theta 1.21, where the smoothstep's 3.7 cm left it 5 mm short, 1.16). 0 off.
         near_reach_m: When no contact time lets the rule's landing be reached, the landing is
             clamped to the leg's reach. If the rule's landing is at best this little (m) beyond
             reach, a step along the lean (not aimed at the capture point) lands at the contact
@@ -326,6 +326,15 @@ class StepPlan:
     aim_capture: bool = False
     foot_offset: np.ndarray | None = None
 
+    def contact_angles(
+        self, com: np.ndarray, stance_ankle: np.ndarray, swing_ankle: np.ndarray
+    ) -> tuple[float, float]:
+        """``(theta, alpha)`` (rad) of the CoM ``com`` with the swing foot down at
+        ``swing_ankle``: its leans about the pendulum's pivot and about the landed foot's same
+        point (``foot_offset`` from each ankle), as the rule ``alpha = r theta`` reads them."""
+        off = self.foot_offset if self.foot_offset is not None else np.zeros(3)
+        return tilt(com - stance_ankle - off), tilt(com - swing_ankle - off)
+
     def _offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration) added to the IPM at ``t``: the lift-off velocity
         the rigid pendulum dropped (``v_offset``), decaying with ``offset_tau_s``."""
@@ -343,7 +352,7 @@ class StepPlan:
         if self.dip_profile != "smooth":
             if x <= 0.0:
                 return 0.0, 0.0, 0.0
-            return _SINKING_PROFILES[self.dip_profile](x, self.dip_m, T)
+            return _sinking_profile(x, self.dip_m, T, _SINKING_POWER[self.dip_profile])
         if x <= 0.0 or x >= 1.0:
             return self.dip_m * float(x >= 1.0), 0.0, 0.0
         return _dip_profile(x, self.dip_m, T)
@@ -394,16 +403,16 @@ class StepPlan:
         d = self.dip_m
         if self.dip_profile != "smooth":
             on = x > 0.0
-            dz, dv, da = _SINKING_PROFILES[self.dip_profile](np.where(on, x, 0.0), d, T)
-            table[:, 0, 2] -= np.where(on, dz, 0.0)
-            table[:, 1, 2] -= np.where(on, dv, 0.0)
-            table[:, 2, 2] -= np.where(on, da, 0.0)
+            n = _SINKING_POWER[self.dip_profile]
+            dz, dv, da = _sinking_profile(np.where(on, x, 0.0), d, T, n)
+            rest = 0.0
         else:
-            inside = (x > 0.0) & (x < 1.0 + 1e-9)
+            on = (x > 0.0) & (x < 1.0 + 1e-9)
             dz, dv, da = _dip_profile(x, d, T)
-            table[:, 0, 2] -= np.where(inside, dz, d * (x >= 1.0))
-            table[:, 1, 2] -= np.where(inside, dv, 0.0)
-            table[:, 2, 2] -= np.where(inside, da, 0.0)
+            rest = d * (x >= 1.0)  # held at its depth after the contact
+        table[:, 0, 2] -= np.where(on, dz, rest)
+        table[:, 1, 2] -= np.where(on, dv, 0.0)
+        table[:, 2, 2] -= np.where(on, da, 0.0)
         table.flags.writeable = False
         return table
 
@@ -430,35 +439,26 @@ def _dip_profile(x, d: float, T: float) -> tuple:
     return d * x * x * (3.0 - 2.0 * x), d * 6.0 * x * (1.0 - x) / T, d * (6.0 - 12.0 * x) / T**2
 
 
-def _fall_profile(x, d: float, T: float) -> tuple:
-    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip falling into the step: depth
-    ``d`` (m) at the contact (``x = 1`` of a swing of ``T`` s) at constant acceleration from
-    lift-off, then at that speed (a late contact). Floats or arrays, ``x >= 0``."""
+def _sinking_profile(x, d: float, T: float, n: int) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip sinking into the step:
+    ``d x^n`` (m) over a swing of ``T`` s, reaching ``d`` at the contact (``x = 1``) still
+    sinking at ``n d / T``, then going on at that speed (a late contact). Floats or arrays,
+    ``x >= 0``. ``n = 2`` falls at the constant acceleration ``2 d / T^2``; ``n = 3`` ramps its
+    acceleration from 0 at lift-off to ``6 d / T^2``: from a nearly straight stance knee the
+    CoM height has no first-order dependence on the knee, and a dip that starts at its full
+    acceleration needs ~370 rad/s^2 of knee acceleration there (4.5 m/s^2 from 0.06 rad), the
+    ramp at most ~40."""
     xa = np.minimum(x, 1.0)
     late = np.maximum(x - 1.0, 0.0)
-    acc = np.where(x < 1.0, 2.0 * d / T**2, 0.0)
+    acc = np.where(x < 1.0, n * (n - 1) * d * xa ** (n - 2) / T**2, 0.0)
     if np.ndim(x) == 0:
         xa, late, acc = float(xa), float(late), float(acc)
-    return d * xa * xa + 2.0 * d * late, 2.0 * d * xa / T, acc
+    return d * xa**n + n * d * late, n * d * xa ** (n - 1) / T, acc
 
 
-def _ramp_profile(x, d: float, T: float) -> tuple:
-    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip sinking into the step with
-    its acceleration rising from 0 at lift-off to ``6 d / T^2`` at the contact (``d x^3``),
-    then at the contact speed ``3 d / T`` (a late contact). From a nearly straight stance knee
-    the CoM height has no first-order dependence on the knee: a dip that starts at its full
-    acceleration needs ~370 rad/s^2 of knee acceleration there (4.5 m/s^2 from 0.06 rad), this
-    one at most ~40. Floats or arrays, ``x >= 0``."""
-    xa = np.minimum(x, 1.0)
-    late = np.maximum(x - 1.0, 0.0)
-    acc = np.where(x < 1.0, 6.0 * d * xa / T**2, 0.0)
-    if np.ndim(x) == 0:
-        xa, late, acc = float(xa), float(late), float(acc)
-    return d * xa**3 + 3.0 * d * late, 3.0 * d * xa * xa / T, acc
-
-
-#: Dips that arrive at the contact still sinking, by name (``StepPlan.dip_profile``).
-_SINKING_PROFILES = {"falling": _fall_profile, "ramp": _ramp_profile}
+#: Dips that arrive at the contact still sinking (``StepPlan.dip_profile``): the power ``n``
+#: of :func:`_sinking_profile`, whose peak acceleration is ``n (n - 1) d / T^2``.
+_SINKING_POWER = {"falling": 2, "ramp": 3}
 
 
 #: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
@@ -623,12 +623,12 @@ def plan_step(
         return target, notes
 
     def dip_limit(T: float, profile: str) -> float:
-        """Deepest dip (m) over a swing of ``T`` s with the named profile."""
-        if profile == "falling":
-            return min(cfg.max_dip_m, 0.5 * cfg.fall_dip_acc * T * T)
-        if profile == "ramp":
-            return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / 6.0)
-        return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
+        """Deepest dip (m) over a swing of ``T`` s with the named profile: its peak
+        acceleration at ``max_dip_acc`` (smoothstep, ``6 d / T^2``) or ``fall_dip_acc``."""
+        if profile == "smooth":
+            return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
+        n = _SINKING_POWER[profile]
+        return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / (n * (n - 1)))
 
     def contact_meeting_rule(profile: str):
         """The latest contact sample at which the rule's landing is within reach (with a dip)
@@ -713,7 +713,7 @@ def plan_step(
     if notes:
         ok = False
         note = "; ".join(([note] if note else []) + notes)
-    assert within_reach(target, hip + (ipm.com[i] - np.array([0, 0, dip]) - com), reach + 0.02)
+    assert within_reach(target, hip_c, reach + 0.02)
     site_off = R_st @ character.model.site_pos[feet[swing].site]
     return StepPlan(
         stance=stance,
@@ -1124,28 +1124,24 @@ class SingleSupportController:
             return max(rho * h, self._h_hover)
         return max(h_path, rho * h)
 
-    def _height_by_rule(self, t: float, h: float, h_path: float, com: np.ndarray,
-                        vcom: np.ndarray) -> float:  # fmt: skip
+    def _height_by_rule(self, t: float, h: float, com: np.ndarray, vcom: np.ndarray) -> float:
         """Sole-centre height (m) commanded for ``t + dt`` in the touchdown phase of a rule step
         (``contact_by_ratio``): the sole hovers until the frame whose alpha/theta (the CoM
         carried on at its velocity, the landed ankle where the sole is now) comes nearest
         ``r``, then goes down (the contact is declared the frame it arrives). The ratio falls
         as the CoM moves toward the landing point, so a ratio already below ``r`` puts it down
         at once; at the latest it goes down ``max_late_s`` after the planned contact."""
-        cfg = self.cfg
+        cfg, plan = self.cfg, self.plan
         rho = cfg.touchdown_ratio
-        if h >= cfg.touchdown_height_m:
-            return max(h_path, rho * h)
         d = self.base.dyn.data
-        off = self.plan.foot_offset if self.plan.foot_offset is not None else np.zeros(3)
-        st = d.xpos[self.character.feet[self.plan.stance].body] + off
-        sw = d.xpos[self.character.feet[self.plan.swing].body] + off
-        sw = np.array([sw[0], sw[1], self.plan.landing_ankle[2]])
+        st = d.xpos[self.character.feet[plan.stance].body]
+        sw = d.xpos[self.character.feet[plan.swing].body].copy()
+        sw[2] = plan.landing_ankle[2]  # the ankle as it will be with the sole down
         r = cfg.alpha_ratio
 
         def ratio(c):
-            th = tilt(c - st)
-            return tilt(c - sw) / th if th > 1e-6 else np.inf
+            th, al = plan.contact_angles(c, st, sw)
+            return al / th if th > 1e-6 else np.inf
 
         now, nxt = ratio(com + vcom * self.dt), ratio(com + 2.0 * vcom * self.dt)
         late = t + self.dt >= self.plan.t_contact + cfg.max_late_s - 2.0 * self.dt
@@ -1227,7 +1223,7 @@ class SingleSupportController:
         if touchdown:
             p_next[:2] = sole[:2]
             if self.cfg.contact_by_ratio and self.plan.ratio_met:
-                p_next[2] = self._height_by_rule(t, h_sole, float(p_next[2]), com, vcom)
+                p_next[2] = self._height_by_rule(t, h_sole, com, vcom)
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
@@ -1769,9 +1765,7 @@ def simulate_stepping(
             feet = character.feet
             st_ank = data.xpos[feet[plan.stance].body].copy()
             sw_ank = data.xpos[feet[plan.swing].body].copy()
-            # Leans about the pendulum's pivot and the landed foot's same point.
-            off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
-            theta_c, alpha_c = tilt(com - st_ank - off), tilt(com - sw_ank - off)
+            theta_c, alpha_c = plan.contact_angles(com, st_ank, sw_ank)
             theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
                                                     len(plan.ipm.time) - 1)])  # fmt: skip
             spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,

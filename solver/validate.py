@@ -96,3 +96,20 @@ def check_motion(motion: Motion) -> ValidityReport:
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
     return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion)
+
+
+def end_state(motion: Motion, last_contact_frame: int, settle_s: float = 2.0) -> tuple:
+    """How a stepping motion ends: ``(speed, height, inside)``: the CoM speed (m/s) ``settle_s``
+    after the frame of the last foot contact (or at the end), the final CoM height as a
+    fraction of the first frame's, and whether the final CoM is over the final support
+    polygon (the issue's "upright and still" criteria: < 0.05 m/s, >= 0.9, inside)."""
+    character = character_from_xml(motion.model_xml, default_skeleton())
+    k = min(last_contact_frame + round(settle_s / motion.dt), len(motion.time) - 1)
+    speed = float(np.linalg.norm(motion.com[k] - motion.com[k - 1]) / motion.dt)
+    height = float(motion.com[-1, 2] / motion.com[0, 2])
+    d = mujoco.MjData(character.model)
+    d.qpos[:] = motion.qpos[-1]
+    mujoco.mj_kinematics(character.model, d)
+    mujoco.mj_comPos(character.model, d)
+    poly = support_polygon(character, d, tuple(bool(x) for x in motion.support[-1]))
+    return speed, height, bool(poly.signed_distance(d.subtree_com[1][:2]) > 0.0)

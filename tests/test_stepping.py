@@ -9,9 +9,8 @@ from solver.ipm import landing_ankle, simulate_ipm, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, braking_bounds, simulate_stepping
-from solver.support import support_polygon
 from solver.swing import choose_swing_leg
-from solver.validate import check_motion
+from solver.validate import check_motion, end_state
 
 FRICTION = 0.8
 
@@ -105,18 +104,10 @@ def test_fig9_immediate_step(character, fig9):
 def assert_upright_and_still(character, res):
     """CoM speed < 0.05 m/s 2 s after the last contact, CoM height >= 90 % of standing, CoM
     projection inside the final support polygon."""
-    m = res.motion
-    last_contact = res.summary["contacts"][-1]["frame"]
-    k = min(last_contact + round(2.0 / m.dt), len(m.time) - 1)
-    speed = np.linalg.norm(m.com[k] - m.com[k - 1]) / m.dt
+    speed, height, inside = end_state(res.motion, res.summary["contacts"][-1]["frame"])
     assert speed < 0.05
-    assert m.com[-1, 2] >= 0.9 * m.com[0, 2]
-    d = mujoco.MjData(character.model)
-    d.qpos[:] = m.qpos[-1]
-    mujoco.mj_kinematics(character.model, d)
-    mujoco.mj_comPos(character.model, d)
-    poly = support_polygon(character, d, tuple(bool(x) for x in m.support[-1]))
-    assert poly.signed_distance(d.subtree_com[1][:2]) > 0.0
+    assert height >= 0.9
+    assert inside
 
 
 def test_fig9_ends_upright_and_still(character, fig9):
@@ -450,10 +441,16 @@ def test_dip_profiles_are_consistent(name):
     (central differences). The smoothstep reaches ``d`` at rest; the sinking ones reach it
     still sinking (falling: at constant acceleration ``2 d / T^2``; ramp: acceleration rising
     from 0 to ``6 d / T^2``) and then go on at their contact speed."""
-    from solver.stepping import _SINKING_PROFILES, _dip_profile
+    from solver.stepping import _SINKING_POWER, _dip_profile, _sinking_profile
 
     d, T, h = 0.05, 0.25, 1e-6
-    profile = _SINKING_PROFILES.get(name, _dip_profile)
+    if name == "smooth":
+        profile = _dip_profile
+    else:
+
+        def profile(x, d, T):
+            return _sinking_profile(x, d, T, _SINKING_POWER[name])
+
     sinking = name != "smooth"
     for x in np.linspace(0.05, 1.3 if sinking else 0.95, 12):
         _, v, a = profile(float(x), d, T)
