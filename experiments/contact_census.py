@@ -10,9 +10,10 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
   rule step whose body did not meet it);
 * ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %).
 
-Per stepped push also the largest single-support twist of the ground (its moment about the
-vertical through the ZMP, as an arm ``|tau_n| / F_z``), against what a sole's friction can give
-(``mu`` x 0.06 m): counted as ``twist``; the controllers do not bound it yet.
+Per stepped push also the ground's twist (its moment about the vertical): the largest part of
+it that the planted soles' Coulomb friction could not give (``ValidityReport.max_twist_excess``,
+N m, counted as ``twist`` above 1e-3 N m), and the largest single-support twist as an arm
+``|tau_n| / F_z`` (m). ``--set bound_twist=True`` bounds it in single support.
 
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
 >= 90 % of standing, CoM over the final support, and the motion's physical validity
@@ -42,9 +43,7 @@ from solver.validate import check_motion, end_state
 RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
-#: A sole's friction bounds its twist to about mu F_z times this arm (m): 0.25 x 0.09 m under
-#: even pressure (see ValidityReport.max_torsion_arm).
-SOLE_TWIST_ARM_M = 0.06
+TWIST_TOL = 1e-3  # N m
 
 
 def _tag(c: dict, r: float) -> str:
@@ -81,21 +80,22 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
     if res.outcome == "stepped":
         speed, h, inside = end_state(res.motion, res.summary["contacts"][-1]["frame"], SETTLE_S)
         still = speed < 0.05
-        rep = check_motion(res.motion)
-        valid = rep.min_normal_force > 0.0 and rep.ok(BalanceConfig().friction, cop_tol=1e-4)
+        mu = BalanceConfig().friction
+        rep = check_motion(res.motion, mu)
+        # Valid apart from the twist, which is counted on its own.
+        valid = rep.min_normal_force > 0.0 and rep.ok(mu, cop_tol=1e-4, twist_tol=np.inf)
         counts["stepped"] = 1
         counts["not still"] = int(not still)
         counts["low"] = int(h < 0.9)
         counts["outside"] = int(not inside)
         counts["invalid"] = int(not valid)
-        twist_limit = BalanceConfig().friction * SOLE_TWIST_ARM_M
-        counts["twist"] = int(rep.max_torsion_arm > twist_limit)
+        counts["twist"] = int(rep.max_twist_excess > TWIST_TOL)
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
             f"{'' if valid else ' INVALID ' + str(rep)}"
-            f" twist arm {rep.max_torsion_arm:.3f} m"
-            f"{' > mu x 0.06' if rep.max_torsion_arm > twist_limit else ''}"
+            f" twist arm {rep.max_torsion_arm:.3f} m, beyond friction"
+            f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''}"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"

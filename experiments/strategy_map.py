@@ -94,8 +94,11 @@ def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations
     plt.close(fig)
 
 
-def _value(text: str) -> float | str:
-    """A ``--set`` value: a number if it reads as one, else the text (e.g. ``timing=auto``)."""
+def _value(text: str) -> bool | float | str:
+    """A ``--set`` value: ``True``/``False`` (any case), a number if it reads as one, else the
+    text (e.g. ``timing=auto``)."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
     try:
         return float(text)
     except ValueError:

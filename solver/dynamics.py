@@ -202,6 +202,15 @@ class Dynamics:
         wy = r[3] * tx + r[4] * ty + r[5] * tz
         return np.array([fx, fy, fz, ox * fz - wy - oz * fx, oy * fz + wx - oz * fy])
 
+    def ground_twist_row(self, qfrc_push: np.ndarray) -> tuple[np.ndarray, float]:
+        """The ground's moment about the vertical through the world origin, ``T_z`` (N m), as
+        ``(row (nv,), const)`` with ``T_z = row @ qacc + const``: the sixth ground row beside
+        :meth:`ground_wrench_map`'s five (``T_z = (R_root w[3:6])_z + o_x F_y - o_y F_x``)."""
+        R = self.root_mat_world
+        o = self.root_pos_world
+        L = np.array([-o[1], o[0], 0.0, R[6], R[7], R[8]])
+        return L @ self.M[:6], float(L @ (self.bias[:6] - qfrc_push[:6]))
+
     def ground_wrench_map(self, qfrc_push: np.ndarray) -> GroundWrenchMap:
         """The ground reaction (force, scaled ZMP) as an affine map of ``qacc``."""
         if kernels.AVAILABLE:

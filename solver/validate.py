@@ -15,6 +15,7 @@ from .dynamics import ground_reaction_from_motion
 from .motion_file import Motion
 from .skeleton import default_skeleton
 from .support import sole_corners_world, support_polygon
+from .wrench_cone import twist_excess
 
 
 @dataclass
@@ -29,11 +30,13 @@ class ValidityReport:
         max_qacc_error: Largest |qacc[k-1] - (qvel[k] - qvel[k-1]) / dt|.
         max_foot_drift: Largest displacement of a planted sole corner since it was planted (m).
         max_torsion_arm: Largest ``|tau_n| / F_z`` (m) in single support, ``tau_n`` the ground's
-            moment about the vertical through the ZMP (its free, twisting moment). With one foot
-            down it is that sole's own twist, which its friction bounds by about
-            ``mu F_z 0.06 m`` (a 0.25 x 0.09 m sole under even pressure); in double support a
-            twist can also come from opposite shear on the two feet, so those frames are not
-            counted. Reported, not part of :meth:`ok`: the controllers do not bound it yet.
+            moment about the vertical through the ZMP (its free, twisting moment): how hard the
+            motion twists the stance sole (reported; :attr:`max_twist_excess` is the check).
+        max_twist_excess: Largest moment about the vertical (N m) that the planted soles could
+            not exert on top of the rest of the ground's wrench: 0 where Coulomb friction at
+            the soles' corners (which span a flat sole's wrench cone) gives the whole wrench
+            (:func:`.wrench_cone.twist_excess`). Frames whose force or CoP no corner forces can
+            give are left to the CoP and friction checks.
     """
 
     min_normal_force: float
@@ -43,12 +46,21 @@ class ValidityReport:
     max_qacc_error: float
     max_foot_drift: float
     max_torsion_arm: float = 0.0
+    max_twist_excess: float = 0.0
 
-    def ok(self, friction: float = 0.8, cop_tol: float = 0.005, drift_tol: float = 0.001) -> bool:
+    def ok(
+        self,
+        friction: float = 0.8,
+        cop_tol: float = 0.005,
+        drift_tol: float = 0.001,
+        twist_tol: float = 1e-3,
+    ) -> bool:
         """All checks pass. The friction ratio is recomputed by a different route (``mj_rne``)
-        than the controller's constraint, so equality with mu is allowed to rounding (1e-9)."""
+        than the controller's constraint, so equality with mu is allowed to rounding (1e-9);
+        the twist excess to ``twist_tol`` (N m, the LP's tolerance)."""
         return (
-            self.min_normal_force >= 0.0
+            self.max_twist_excess <= twist_tol
+            and self.min_normal_force >= 0.0
             and self.max_cop_outside <= cop_tol
             and self.max_friction_ratio <= friction + 1e-9
             and self.max_qvel_error < 1e-6
@@ -57,15 +69,16 @@ class ValidityReport:
         )
 
 
-def check_motion(motion: Motion) -> ValidityReport:
-    """Validity of ``motion`` (see :class:`ValidityReport`)."""
+def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
+    """Validity of ``motion`` (see :class:`ValidityReport`); ``friction`` is the Coulomb
+    coefficient the twist check gives the soles."""
     character = character_from_xml(motion.model_xml, default_skeleton())
     m = character.model
     d = mujoco.MjData(m)
     dt = motion.dt
     # The push point is stored in world coordinates; its body only matters for the Jacobian.
     push_body = character.body_id(motion.summary.get("push", {}).get("body", "pelvis"))
-    fz_min, cop_out, fr_max, drift, torsion = np.inf, 0.0, 0.0, 0.0, 0.0
+    fz_min, cop_out, fr_max, drift, torsion, twist = np.inf, 0.0, 0.0, 0.0, 0.0, 0.0
     anchors: dict[str, np.ndarray] = {}
     for k in range(len(motion.time)):
         force, tau, zmp = ground_reaction_from_motion(
@@ -80,6 +93,12 @@ def check_motion(motion: Motion) -> ValidityReport:
             torsion = max(torsion, abs(tau_n) / float(force[2]))
         if any(planted):
             cop_out = max(cop_out, support_polygon(character, d, planted).outside_distance(zmp))
+            if force[2] > 0.0:
+                corners = np.vstack([sole_corners_world(character, d, s) for s, on
+                                     in zip("lr", planted, strict=True) if on])  # fmt: skip
+                excess = twist_excess(force, tau, corners, friction)
+                if excess == excess:  # not NaN
+                    twist = max(twist, excess)
         for j, s in enumerate("lr"):
             if not planted[j]:
                 anchors.pop(s, None)
@@ -95,7 +114,7 @@ def check_motion(motion: Motion) -> ValidityReport:
         qv_err = max(qv_err, float(np.abs(dq - motion.qvel[k]).max()))
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
-    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion)
+    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist)
 
 
 def end_state(motion: Motion, last_contact_frame: int, settle_s: float = 2.0) -> tuple:

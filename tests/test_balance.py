@@ -94,6 +94,7 @@ def test_motion_is_physically_valid(run, force, duration, direction):
     assert rep.max_qvel_error < 1e-6
     assert rep.max_qacc_error < 1e-6
     assert rep.max_foot_drift <= 0.001
+    assert rep.max_twist_excess <= 1e-3
 
 
 def test_whole_body_strategy_beats_ankle_strategy(run):

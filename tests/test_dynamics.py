@@ -79,6 +79,25 @@ def test_ground_wrench_map_matches_mj_rne(character, state):
     np.testing.assert_allclose(zmp, zmp_ref, rtol=1e-9, atol=1e-9)
 
 
+def test_ground_twist_row_matches_mj_rne(character, state):
+    """The sixth ground row, the moment about the world's vertical, is mj_rne's (and so, by the
+    momentum test below, the rate of angular momentum)."""
+    q, v = state
+    rng = np.random.default_rng(4)
+    qacc = rng.normal(0.0, 3.0, character.nv)
+    push = Push(body="thorax", force_world=(120.0, -40.0, 10.0), point_body=(0.05, 0.1, 0.1))
+    dyn = Dynamics(character)
+    dyn.update(q, v)
+    qfrc = dyn.push_generalized_force(push, np.asarray(push.force_world))
+    row, const = dyn.ground_twist_row(qfrc)
+    _f, tau_ref, _zmp = ground_reaction_from_motion(
+        character, q, v, qacc, np.asarray(push.force_world), dyn.push_point_world(push),
+        character.body_id("thorax"),
+    )  # fmt: skip
+    assert abs(tau_ref[2]) > 1.0  # a twist to get right
+    np.testing.assert_allclose(row @ qacc + const, tau_ref[2], rtol=1e-9, atol=1e-8)
+
+
 def test_ground_wrench_is_the_momentum_rate(character, state):
     """F_ground + f_push + m g = dp/dt and the moment balance about the CoM = dL/dt (finite diff.)."""
     q, v = state
