@@ -228,7 +228,7 @@ def ss_tasks(
     sw_pos: np.ndarray,
     sw_lo: np.ndarray,
     sw_hi: np.ndarray,
-    amax: float,
+    amax: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     p_next: np.ndarray,
@@ -256,15 +256,16 @@ def ss_tasks(
     a_ref: np.ndarray,
 ) -> None:
     """The single-support frame's algebra around the MuJoCo queries (numpy form in
-    :meth:`.stepping.SingleSupportController.step`): the swing leg's own acceleration bounds
-    into ``lo, hi``; the task right-hand sides ``tt`` (swing sole position and attitude at the
-    predicted pose, CoM on the plan ``targets = [c, v, a]`` from the ground reaction, pelvis
-    upright) and the CoM rows ``T[6:9]``; the posture reference ``a_ref``."""
+    :meth:`.stepping.SingleSupportController.step`): the own acceleration bounds ``amax`` of the
+    swing leg's and the arms' hinges (``sw_*``, ranges ``sw_lo, sw_hi``) into ``lo, hi``; the
+    task right-hand sides ``tt`` (swing sole position and attitude at the predicted pose, CoM on
+    the plan ``targets = [c, v, a]`` from the ground reaction, pelvis upright) and the CoM rows
+    ``T[6:9]``; the posture reference ``a_ref``."""
     inv_dt2 = 1.0 / (dt * dt)
     for i in range(sw_pos.shape[0]):
         free = q[sw_qadr[i]] + v[sw_dofs[i]] * dt
-        h = min(amax, (sw_hi[i] - free) * inv_dt2)
-        lo[sw_pos[i]] = min(max(-amax, (sw_lo[i] - free) * inv_dt2), h)
+        h = min(amax[i], (sw_hi[i] - free) * inv_dt2)
+        lo[sw_pos[i]] = min(max(-amax[i], (sw_lo[i] - free) * inv_dt2), h)
         hi[sw_pos[i]] = h
     err = np.empty(3)
     for k in range(3):
@@ -350,3 +351,106 @@ def contact_time(
             h = max(z_path[k], rho * h)
         tk += dt
     return t_end
+
+
+@njit(cache=True)
+def twist_frame(
+    M: np.ndarray,
+    bias: np.ndarray,
+    qfrc_push: np.ndarray,
+    root_pos: np.ndarray,
+    root_mat: np.ndarray,
+    Aw: np.ndarray,
+    bw: np.ndarray,
+    A6: np.ndarray,
+    b6: np.ndarray,
+) -> None:
+    """The six ground rows ``y = A6 a + b6``, ``y = [F, P_x, P_y, T_z]``: the wrench map's five
+    (``Aw, bw``) and the moment about the world's vertical (as ``Dynamics.ground_twist_row``:
+    ``L (M[:6] a + c[:6] - f_push[:6])``, ``L = [-o_y, o_x, 0, R[6:9]]``)."""
+    nv = M.shape[0]
+    L = np.empty(6)
+    L[0], L[1], L[2] = -root_pos[1], root_pos[0], 0.0
+    L[3], L[4], L[5] = root_mat[6], root_mat[7], root_mat[8]
+    for r in range(5):
+        b6[r] = bw[r]
+        for j in range(nv):
+            A6[r, j] = Aw[r, j]
+    s = 0.0
+    for i in range(6):
+        s += L[i] * (bias[i] - qfrc_push[i])
+    b6[5] = s
+    for j in range(nv):
+        s = 0.0
+        for i in range(6):
+            s += L[i] * M[i, j]
+        A6[5, j] = s
+
+
+@njit(cache=True)
+def twist_check(
+    P: np.ndarray,
+    A6: np.ndarray,
+    b6: np.ndarray,
+    qacc: np.ndarray,
+    active: np.ndarray,
+    tol: float,
+    keep: float,
+) -> int:
+    """How many rows ``P y <= 0`` outside ``active`` the solution ``qacc`` breaks by more than
+    ``tol``; those become active. With none broken, ``active`` becomes the rows within ``keep``
+    of binding (as ``stepping._LazyTwistRows.accept``)."""
+    y = np.empty(6)
+    for r in range(6):
+        s = b6[r]
+        for j in range(qacc.shape[0]):
+            s += A6[r, j] * qacc[j]
+        y[r] = s
+    R = P.shape[0]
+    value = np.empty(R)
+    broken = 0
+    for k in range(R):
+        s = 0.0
+        for r in range(6):
+            s += P[k, r] * y[r]
+        value[k] = s
+        if s > tol and not active[k]:
+            broken += 1
+    if broken:
+        for k in range(R):
+            if value[k] > tol:
+                active[k] = True
+        return broken
+    for k in range(R):
+        active[k] = value[k] > -keep
+    return 0
+
+
+@njit(cache=True)
+def twist_rows_into(
+    P: np.ndarray,
+    active: np.ndarray,
+    A6: np.ndarray,
+    b6: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    start: int,
+) -> int:
+    """Write the ``active`` rows of ``P y <= 0`` as ``G a <= g`` from row ``start`` on; returns
+    how many."""
+    nv = A6.shape[1]
+    n = start
+    for k in range(P.shape[0]):
+        if not active[k]:
+            continue
+        s = 0.0
+        for r in range(6):
+            s -= P[k, r] * b6[r]
+        g[n] = s
+        for j in range(nv):
+            s = 0.0
+            for r in range(6):
+                s += P[k, r] * A6[r, j]
+            G[n, j] = s
+        n += 1
+    return n - start

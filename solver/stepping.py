@@ -21,27 +21,29 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    the reach limit (the ratio is then not met, and more steps follow): after the shortest
    swing, or, when the rule's landing is within ``near_reach_m`` of reach along the lean, at the
    contact time whose clamped step comes nearest the rule.
-3. **Single support, each frame.** One QP over all joint accelerations (paper eq. 11-15): the
-   stance sole stays on its anchor, the ZMP stays in the stance foot's polygon, the contact is
-   unilateral and within friction, joint bounds hold (the light swing leg gets a larger
-   acceleration bound, ``swing_max_joint_acc``). The lower-body kinematics of Section 4 are
-   weighted acceleration-level IK rows: the swing sole on its B-spline (position-level rows at
-   the predicted next pose), the CoM on the (dipped) IPM, the pelvis upright; the upper body
-   returns to the reference posture at low weight, so its redundancy keeps the ZMP in the foot.
-   While the ratio rule is met, the landing point is corrected each frame for the CoM the body
-   will really have at contact, at the frame the contact will come
-   (:meth:`SingleSupportController._contact_time`).
-   Touchdown: hard rows keep every swing-sole corner at ``z' >= rho z`` (never below the
-   ground, descent slowing geometrically near it), and once the sole is within
-   ``touchdown_height_m`` it stops horizontally where it is, levels, descends at that rate to a
-   hover height just above ``touch_tol_m`` and is put down in the frame whose alpha/theta comes
-   nearest r (``contact_by_ratio``; a step clamped to reach: the planned frame). Contact
-   is declared once the swing sole is on the ground (within ``touch_tol_m``) and at rest
-   (corners slower than ``touch_speed_mps``) in the second half of the swing, never while it is
-   in the air, so planting it does not demand a one-frame stop the joints and ground cannot
-   supply. Joint accelerations are bounded so every joint can still stop before its range
-   limit (:func:`braking_bounds`). The plan's rigid pendulum drops the radial part of the
-   lift-off velocity; the CoM target keeps that difference, decaying (``offset_tau_s``).
+3. **Single support, each frame.** One QP over all joint accelerations (paper eq. 11-15): the stance
+   sole stays on its anchor, the ZMP stays in the stance foot's polygon, the contact is unilateral
+   and within friction, its twist within what the sole's friction holds (``bound_twist``: the
+   contact wrench cone's twist faces, handed to the QP lazily), joint bounds hold (the light swing
+   leg gets a larger acceleration bound, ``swing_max_joint_acc``, and the arms, which carry the
+   swing leg's yaw momentum, ``arm_max_joint_acc``). The lower-body kinematics of Section 4 are
+   weighted acceleration-level IK rows: the swing sole on its B-spline (position-level rows at the
+   predicted next pose), the CoM on the (dipped) IPM, the pelvis upright; the upper body returns to
+   the reference posture at low weight, so its redundancy keeps the ZMP in the foot. While the ratio
+   rule is met, the landing point is corrected each frame for the CoM the body will really have at
+   contact, at the frame the contact will come (:meth:`SingleSupportController._contact_time`).
+   Touchdown: hard rows keep every swing-sole corner at ``z' >= rho z`` (never below the ground,
+   descent slowing geometrically near it), and once the sole is within ``touchdown_height_m`` it
+   closes on the landing point at no more than ``touchdown_catch_up_mps``, levels, descends at that
+   rate to a hover height just above ``touch_tol_m`` and is put down in the frame whose alpha/theta
+   comes nearest r (``contact_by_ratio``, in one frame to ``final_descent_ratio`` of the hover; a
+   step clamped to reach: the planned frame). Contact is declared once the swing sole is on the
+   ground (within ``touch_tol_m``) and at rest (corners slower than ``touch_speed_mps``) in the
+   second half of the swing, never while it is in the air, so planting it does not demand a
+   one-frame stop the joints and ground cannot supply. Joint accelerations are bounded so every
+   joint can still stop before its range limit (:func:`braking_bounds`). The plan's rigid pendulum
+   drops the radial part of the lift-off velocity; the CoM target keeps that difference, decaying
+   (``offset_tau_s``).
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
    gives the impact the landing leg absorbs (its peak force and compression are reported); the
    whole-body motion then continues in double support, re-planted where the feet are, with a
@@ -73,6 +75,7 @@ import numpy as np
 from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
+from .dynamics import Dynamics, GroundWrenchMap
 from .errors import InvalidInputError, QPInfeasibleError
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_contact, tilt
@@ -80,8 +83,9 @@ from .motion_file import Motion
 from .push import Push
 from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
 from .simulate import SimulationConfig, SimulationResult, peak_angles, simulate
-from .support import support_polygon
+from .support import sole_corners_world, support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
+from .wrench_cone import shrink_rectangle, twist_rows
 
 LEGS = ("hip", "knee", "ankle")
 
@@ -249,6 +253,26 @@ class StepConfig:
             step, as people shuffle sideways). The CoM has by then moved across to the landed
             foot: with the far foot as the stance its leg is tilted to the roll limit at lift-off
             (left 500 N x 0.1 s: +0.400 rad of 0.4) and no single-support motion exists.
+        bound_twist: The stance sole's twist (the ground's moment about the vertical) stays in
+            its contact wrench cone (:func:`.wrench_cone.twist_rows`: the QP's octagonal
+            friction polygon at the corners of the support rectangle shrunk by the ZMP margin).
+            Without it the floor may hold the foot against a twist no sole could: the swing
+            leg's yaw momentum then needs nothing from the arms (the unbounded motions of the
+            strategy map twisted their soles by up to 530 N m more than friction gives).
+            Double support (the landing QP) bounds the two soles' joint twist the same way.
+        arm_max_joint_acc: Acceleration bound of the shoulders and elbows in single support
+            (rad/s^2; eq. 14's ``max_joint_acc`` elsewhere): with the twist bounded, swinging
+            the arms against the swing leg is how the body keeps its yaw momentum, and at
+            eq. 14's 80 they were pinned at the bound through most of Fig. 7's swings.
+        touchdown_catch_up_mps: Once the swing sole skims the ground (``touchdown_height_m``) it
+            goes on closing on the retargeted landing point at no more than this speed (m/s)
+            instead of stopping where it is: with the twist bounded the sole arrives a few mm
+            short, which moved alpha_c/theta_c by ~0.02 (Fig. 9: 1.176 against 1.188).
+        final_descent_ratio: A rule step's hovering sole goes down to this fraction of its
+            height in one frame (the touchdown rows allow it in that frame), so the contact
+            comes in the frame chosen for the ratio; at ``touchdown_ratio`` the hover had to sit
+            within 0.25 mm of the contact tolerance, and the QP's height tracking, looser with
+            the twist bounded, put the sole down a frame early or late.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -291,6 +315,10 @@ class StepConfig:
     fall_dip_acc: float = 4.5
     fall_min_knee_rad: float = 0.2
     near_reach_m: float = 0.01
+    bound_twist: bool = True
+    arm_max_joint_acc: float = 200.0
+    touchdown_catch_up_mps: float = 0.1
+    final_descent_ratio: float = 0.2
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -493,14 +521,82 @@ def _task_posture_weights(
 def _frame_rows(base: "PositionContactController", q: np.ndarray, v: np.ndarray, t: float,
                 push: Push) -> tuple:  # fmt: skip
     """The start of a task-QP frame at state ``(q, v)``, time ``t``: ``(f_push, push point,
-    contact rows Jc, bc at the predicted pose, ground wrench map)``."""
+    contact rows Jc, bc at the predicted pose, ground wrench map, generalised push force)``."""
     dyn = base.dyn
     dyn.update(q, v)
     f_push = push.force_at(t)
     p_push = dyn.push_point_world(push)
     qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
     Jc, bc = base.contact_rows()
-    return f_push, p_push, Jc, bc, dyn.ground_wrench_map(qfrc_push)
+    return f_push, p_push, Jc, bc, dyn.ground_wrench_map(qfrc_push), qfrc_push
+
+
+class _LazyTwistRows:
+    """A support's twist rows ``P y <= 0`` (:func:`.wrench_cone.twist_rows`) handed to a QP
+    lazily: only the rows active or nearly so at the last solution go in, and a solution that
+    breaks one left out is solved again with it (a convex QP's optimum with a row left out
+    that the optimum satisfies anyway is the optimum with it). The full set has 68 rows for
+    one sole and about 400 for two; a frame needs a few.
+
+    ``P`` rows are on the six ground rows ``y = [F, P_x, P_y, T_z]``: the wrench map's five
+    and :meth:`.Dynamics.ground_twist_row`."""
+
+    KEEP_N = 2.0  # a row within this (N, the rows are unit vectors) of binding stays in
+    TOL_N = 1e-6  # a row broken by more than this brings a second solve
+
+    def __init__(self, P: np.ndarray, nv: int):
+        self.P = np.ascontiguousarray(P)
+        self.active = np.zeros(len(P), dtype=bool)
+        self.solves = 0  # QP solves made again for a row left out
+        self._A6, self._b6 = np.zeros((6, nv)), np.zeros(6)
+        self._nv = nv
+        self._buf = (np.empty((0, nv)), np.empty(0))
+
+    def frame(self, dyn: Dynamics, wmap: GroundWrenchMap, qfrc_push: np.ndarray) -> None:
+        """Take this frame's six ground rows."""
+        A6, b6 = self._A6, self._b6
+        if step_kernels.AVAILABLE:
+            step_kernels.twist_frame(dyn.M, dyn.bias, qfrc_push, dyn.root_pos_world,
+                                     dyn.root_mat_world, wmap.A, wmap.b, A6, b6)  # fmt: skip
+            return
+        A6[:5], b6[:5] = wmap.A, wmap.b
+        A6[5], b6[5] = dyn.ground_twist_row(qfrc_push)
+
+    def head(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The first ``n`` rows of the row buffer, for the caller's own rows (``G a <= g``):
+        :meth:`with_rows` puts the active twist rows after them."""
+        if self._buf[1].shape[0] != n + len(self.P):
+            self._buf = (np.empty((n + len(self.P), self._nv)), np.empty(n + len(self.P)))
+        return self._buf[0][:n], self._buf[1][:n]
+
+    def with_rows(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The caller's ``n`` rows (:meth:`head`) followed by the active twist rows (views)."""
+        G, g = self._buf
+        if step_kernels.AVAILABLE:
+            k = step_kernels.twist_rows_into(self.P, self.active, self._A6, self._b6, G, g, n)
+        else:
+            P = self.P[self.active]
+            k = len(P)
+            np.matmul(P, self._A6, out=G[n : n + k])
+            g[n : n + k] = -(P @ self._b6)
+        return G[: n + k], g[: n + k]
+
+    def accept(self, qacc: np.ndarray) -> bool:
+        """Whether ``qacc`` keeps every row; if not, the rows it breaks become active. The rows
+        within ``KEEP_N`` of binding at ``qacc`` are the next frame's active set."""
+        if step_kernels.AVAILABLE:
+            broken = step_kernels.twist_check(self.P, self._A6, self._b6, qacc, self.active,
+                                              self.TOL_N, self.KEEP_N)  # fmt: skip
+        else:
+            value = self.P @ (self._A6 @ qacc + self._b6)
+            new = (value > self.TOL_N) & ~self.active
+            broken = int(new.sum())
+            if broken:
+                self.active |= value > self.TOL_N
+            else:
+                self.active = value > -self.KEEP_N
+        self.solves += bool(broken)
+        return not broken
 
 
 def _leg_dofs(character: Character, side: str) -> list[int]:
@@ -941,9 +1037,13 @@ class SingleSupportController:
     with PD feedback each task degrades gracefully and recovers its error in later frames.
     """
 
-    #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2).
+    #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2). With the
+    #: twist bounded (``bound_twist``) the QP gave up the CoM first (at 30, 30 Fig. 7's running
+    #: step left its pendulum by 47 %, the CoM 12 cm above its plan, pushing the sole down for
+    #: the twist friction that normal force buys); at 90, 40 the lean gaps over the strategy
+    #: map's contacts are within 10 % at all but 4 of 65 (16 of 69 unbounded at 30, 30).
     SWING_W, SWING_ROT_W = 30.0, 1.0
-    COM_KP, COM_W, COM_Z_W = 100.0, 30.0, 30.0
+    COM_KP, COM_W, COM_Z_W = 100.0, 90.0, 40.0
     #: The pelvis may tilt a little while stepping: at weight 10 its upright task held back
     #: the CoM on the IPM (lean gap 0.10-0.15 at Fig. 7's running steps), at 3 it stays < 0.06.
     PELVIS_KP, PELVIS_W = 200.0, 3.0
@@ -976,6 +1076,11 @@ class SingleSupportController:
         self.dt = self.base.dt
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
+        self._twist = None
+        if cfg.bound_twist:
+            sole = sole_corners_world(character, d, plan.stance, balance.support_front_fraction)
+            corners = shrink_rectangle(sole[:, :2], balance.zmp_margin_m)
+            self._twist = _LazyTwistRows(twist_rows(corners, balance.friction), m.nv)
         feet = character.feet
         st, sw = feet[plan.stance], feet[plan.swing]
         self.stance_site_pos = np.array(self.base.anchors[plan.stance][0], float)
@@ -990,6 +1095,20 @@ class SingleSupportController:
         # Braking deceleration per hinge: the swing leg's own (larger) bound, eq. 14's elsewhere.
         self._brake_amax = np.full(len(self.base.hinges), balance.max_joint_acc)
         self._brake_amax[self._swing_pos] = cfg.swing_max_joint_acc
+        # The arms' own bound (they carry much of the swing leg's yaw momentum, bound_twist).
+        hinge_names = [m.joint(int(m.dof_jntid[i])).name for i in self.base.hinges]
+        self._arm_pos = np.array(
+            [k for k, n in enumerate(hinge_names) if n.startswith(("shoulder", "elbow"))], int
+        )
+        self._brake_amax[self._arm_pos] = cfg.arm_max_joint_acc
+        # The hinges with their own bound (swing leg, arms): positions, dofs, qpos addresses,
+        # ranges and bounds.
+        self._own_pos = np.concatenate([self._swing_pos, self._arm_pos])
+        self._own_dofs = self.base.hinges[self._own_pos]
+        self._own_qadr = self.base.qidx[self._own_dofs]
+        self._own_lo = self.base.q_lo[self._own_pos].copy()
+        self._own_hi = self.base.q_hi[self._own_pos].copy()
+        self._own_amax = self._brake_amax[self._own_pos].copy()
         self.path = SwingPath(
             d.site_xpos[sw.site].copy(),
             plan.landing_site - np.array([0.0, 0.0, cfg.land_below_m]),
@@ -1023,9 +1142,6 @@ class SingleSupportController:
         self._sole_now = d.site_xpos[sw.site]
         self._pred_sole_pos, self._pred_sole_mat = pr.site_xpos[sw.site], pr.site_xmat[sw.site]
         self._pelvis_pos, self._pelvis_mat = d.xpos[pelvis], d.xmat[pelvis]
-        self._sw_lo = self.base.q_lo[self._swing_pos].copy()
-        self._sw_hi = self.base.q_hi[self._swing_pos].copy()
-        self._sw_qadr = self.base.qidx[self.swing_dofs]
         self._pivot = tuple(float(x) for x in plan.ipm.pivot)
         off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
         self._foot_off = (float(off[0]), float(off[1]))
@@ -1042,9 +1158,13 @@ class SingleSupportController:
         self._t_mid = 0.5 * (plan.t_lift + plan.t_contact)
         # Hover just above the ground until the planned contact, then one frame down to within
         # touch_tol_m: the contact comes at a known frame (the landing point is chosen for the
-        # CoM at that frame; one frame of error is ~0.07 in alpha/theta at a running step).
-        self._h_hover = 0.6 * cfg.touch_tol_m / cfg.touchdown_ratio
+        # CoM at that frame; one frame of error is ~0.07 in alpha/theta at a running step). At
+        # 0.8 touch_tol / touchdown_ratio (1 mm) one frame at touchdown_ratio still ends within
+        # touch_tol_m, and the hover sits 0.5 mm clear of it (at 0.6 the QP's height tracking,
+        # looser with the twist bounded, let the sole touch a frame early).
+        self._h_hover = 0.8 * cfg.touch_tol_m / cfg.touchdown_ratio
         self._z_frames: np.ndarray | None = None  # the path's heights at the frame times
+        self._final_descent = False
         # The late correction of the landing may be larger by how far the rigid pendulum is
         # known to be off (the horizontal lift-off velocity it dropped, over the swing), up to
         # max_retarget_run_m: a running step lifts off as the other foot lands.
@@ -1146,21 +1266,29 @@ class SingleSupportController:
         now, nxt = ratio(com + vcom * self.dt), ratio(com + 2.0 * vcom * self.dt)
         late = t + self.dt >= self.plan.t_contact + cfg.max_late_s - 2.0 * self.dt
         if late or now <= r or abs(now - r) <= abs(nxt - r):
-            return rho * h
+            self._final_descent = True
+            return cfg.final_descent_ratio * h
         return max(rho * h, self._h_hover)
 
-    def _ground_rows(self, wmap) -> tuple[np.ndarray, np.ndarray]:
+    def _ground_rows(self, wmap, qfrc_push: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
-        the swing sole's touchdown rows, in one buffer reused frame after frame."""
+        the swing sole's touchdown rows, in one buffer reused frame after frame (and the
+        frame's rows for the twist, ``bound_twist``, handed to the lazy twist rows)."""
         base = self.base
         P, _ = base._row_projection(self.polygon, base.config.zmp_margin_m)
         n, k = len(P), len(self._sw_corners)
-        buf = self._ground_buf
-        if buf is None or buf[1].shape[0] != n + k:
-            buf = self._ground_buf = (np.empty((n + k, self.model.nv)), np.empty(n + k))
-        base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=buf)
-        self._touchdown_rows(buf[0][n:], buf[1][n:])
-        return buf
+        twist = self._twist
+        if twist is not None:
+            twist.frame(base.dyn, wmap, qfrc_push)
+            G, g = twist.head(n + k)
+        else:
+            buf = self._ground_buf
+            if buf is None or buf[1].shape[0] != n + k:
+                buf = self._ground_buf = (np.empty((n + k, self.model.nv)), np.empty(n + k))
+            G, g = buf
+        base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=(G, g))
+        self._touchdown_rows(G[n:], g[n:])
+        return G, g
 
     def _touchdown_rows(self, rows: np.ndarray, lims: np.ndarray) -> None:
         """Fill ``rows qacc <= lims`` with ``z' >= rho z`` for each swing sole corner:
@@ -1195,8 +1323,8 @@ class SingleSupportController:
         base, m = self.base, self.model
         dyn = base.dyn
         d = dyn.data
-        f_push, p_push, Jc, bc, wmap = _frame_rows(base, q, v, t, push)
-        G, g = self._ground_rows(wmap)
+        f_push, p_push, Jc, bc, wmap, qfrc_push = _frame_rows(base, q, v, t, push)
+        G, g = self._ground_rows(wmap, qfrc_push)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
         braking = self.cfg.brake_at_limits
@@ -1221,9 +1349,21 @@ class SingleSupportController:
         h_sole = float(sole[2])
         touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
         if touchdown:
-            p_next[:2] = sole[:2]
+            # Skimming the ground, the sole closes on the (retargeted) landing point at no more
+            # than touchdown_catch_up_mps instead of stopping where it is.
+            gap_x, gap_y = float(p_next[0] - sole[0]), float(p_next[1] - sole[1])
+            gap = math.hypot(gap_x, gap_y)
+            step = self.cfg.touchdown_catch_up_mps * self.dt
+            frac = min(1.0, step / gap) if gap > 1e-12 else 0.0
+            p_next[0], p_next[1] = sole[0] + frac * gap_x, sole[1] + frac * gap_y
             if self.cfg.contact_by_ratio and self.plan.ratio_met:
+                self._final_descent = False
                 p_next[2] = self._height_by_rule(t, h_sole, com, vcom)
+                if self._final_descent:  # this frame's touchdown rows allow the final descent
+                    k = len(self._sw_corners)
+                    z_now = d.xpos[self._sw_body][2] + self._sw_corners @ d.xmat[self._sw_body][6:9]
+                    rho_f = self.cfg.final_descent_ratio
+                    g[-k:] += (self.cfg.touchdown_ratio - rho_f) * np.maximum(z_now, 0.0)
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
@@ -1232,12 +1372,11 @@ class SingleSupportController:
         mujoco.mj_jacDot(m, d, self._jdp, self._jdr, self._pelvis_pos, self.pelvis)
         kc, kq, w0 = self.COM_KP, self.PELVIS_KP, self.POSTURE_W0
         mass = base.mass
-        amax = self.cfg.swing_max_joint_acc
-        sl = self._swing_pos
+        amax, own = self._own_amax, self._own_pos
         if step_kernels.AVAILABLE:
             a_ref, tg = self._a_ref, self.plan.targets(t)
-            step_kernels.ss_tasks(q, v, self.dt, self._sw_qadr, self.swing_dofs, sl, self._sw_lo,
-                                  self._sw_hi, amax, lo, hi, p_next, self._pred_sole_pos,
+            step_kernels.ss_tasks(q, v, self.dt, self._own_qadr, self._own_dofs, own, self._own_lo,
+                                  self._own_hi, amax, lo, hi, p_next, self._pred_sole_pos,
                                   self.stance_site_rot, self._pred_sole_mat, tg, com, vcom,
                                   wmap.A, wmap.b, f_push, mass, kc, self.pelvis_rot,
                                   self._pelvis_mat, self._jdr, kq, w0, self.upper,
@@ -1246,12 +1385,13 @@ class SingleSupportController:
                 step_kernels.braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo,
                                             base.q_hi, self._brake_amax, self.dt, lo, hi)  # fmt: skip
         else:
-            # The swing leg is light and moves fast: its own (larger) acceleration bound.
-            free = q[self._sw_qadr] + v[self.swing_dofs] * self.dt
+            # The swing leg is light and moves fast, the arms carry yaw momentum: their own
+            # (larger) acceleration bounds.
+            free = q[self._own_qadr] + v[self._own_dofs] * self.dt
             inv_dt2 = 1.0 / self.dt**2
-            h_sw = np.minimum(amax, (self._sw_hi - free) * inv_dt2)
-            hi[sl] = h_sw
-            lo[sl] = np.minimum(np.maximum(-amax, (self._sw_lo - free) * inv_dt2), h_sw)
+            h_own = np.minimum(amax, (self._own_hi - free) * inv_dt2)
+            hi[own] = h_own
+            lo[own] = np.minimum(np.maximum(-amax, (self._own_lo - free) * inv_dt2), h_own)
             if braking:
                 lo, hi = braking_bounds(lo, hi, q[base._hinge_qadr], v[6:], base.q_lo, base.q_hi,
                                         self._brake_amax, self.dt)  # fmt: skip
@@ -1267,8 +1407,13 @@ class SingleSupportController:
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
-        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, T, tt, wt, self.w_post, a_ref,
-                               ("single-support QP", t))  # fmt: skip
+        twist = self._twist
+        while True:  # each pass that is not accepted adds a twist row: at most len(twist)
+            Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
+            qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
+                                   ("single-support QP", t))  # fmt: skip
+            if twist is None or twist.accept(qacc):
+                break
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)
@@ -1460,13 +1605,14 @@ class LandingController:
     """Double support right after a foot contact: a whole-body QP that brakes the CoM.
 
     Hard constraints as in single support, over both soles (position-level contact rows, ZMP in
-    both feet's polygon, unilateral, friction, joint bounds). Tasks: the CoM's horizontal
-    acceleration is the linear inverted pendulum's about a virtual ZMP that drives the capture
-    point to the middle of the support (``xi' = -k (xi - s)``), its height holds (then rises
-    toward) the recovery reference's, the pelvis stays upright, the upper body returns to the
-    reference posture. The feet-planted controller, which follows PD toward a pose and has no
-    CoM task while the capture point is inside, let the body fold at the hips and knees here
-    (the ZMP pinned on the front edge, the ground force dropping) instead of stopping it.
+    both feet's polygon, unilateral, friction, the two soles' joint twist, joint bounds). Tasks:
+    the CoM's horizontal acceleration is the linear inverted pendulum's about a virtual ZMP that
+    drives the capture point to the middle of the support (``xi' = -k (xi - s)``), its height
+    holds (then rises toward) the recovery reference's, the pelvis stays upright, the upper body
+    returns to the reference posture. The feet-planted controller, which follows PD toward a
+    pose and has no CoM task while the capture point is inside, let the body fold at the hips
+    and knees here (the ZMP pinned on the front edge, the ground force dropping) instead of
+    stopping it.
 
     With ``e = c - s`` the law is ``e'' = -omega k e - (omega + k) e'``: poles ``-omega`` and
     ``-k``. The QP meets it (the CoM acceleration within ~0.05 m/s^2 of the law's once the ZMP
@@ -1503,6 +1649,12 @@ class LandingController:
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
+        self._twist = None
+        if cfg.bound_twist:
+            corners = [shrink_rectangle(sole_corners_world(character, d, s,
+                                                           balance.support_front_fraction)[:, :2],
+                                        balance.zmp_margin_m) for s in "lr"]  # fmt: skip
+            self._twist = _LazyTwistRows(twist_rows(np.vstack(corners), balance.friction), m.nv)
         feet = character.feet
         self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
         self.com_z = stand_com_z(m, self.qpos_ref)
@@ -1518,8 +1670,14 @@ class LandingController:
         base, m = self.base, self.model
         dyn = base.dyn
         d = dyn.data
-        f_push, p_push, Jc, bc, wmap = _frame_rows(base, q, v, t, push)
-        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m)
+        f_push, p_push, Jc, bc, wmap, qfrc_push = _frame_rows(base, q, v, t, push)
+        twist = self._twist
+        out = None
+        if twist is not None:
+            twist.frame(dyn, wmap, qfrc_push)
+            n = len(base._row_projection(self.polygon, base.config.zmp_margin_m)[0])
+            out = twist.head(n)
+        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=out)
         lo, hi = base.acc_bounds(q, v)
         com = dyn.com_world
         vcom = dyn.com_velocity()
@@ -1543,9 +1701,13 @@ class LandingController:
         wts.append(np.full(3, self.PELVIS_W))
         a_ref = _posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                    self.qpos_ref)  # fmt: skip
-        qacc, iters = _task_qp(base, Jc, bc, G, g, lo, hi, np.vstack(rows), np.concatenate(rhs),
-                               np.concatenate(wts), self.w_post, a_ref,
-                               ("landing QP", t))  # fmt: skip
+        T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
+        while True:  # as in single support: each pass not accepted adds a twist row
+            Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
+            qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
+                                   ("landing QP", t))  # fmt: skip
+            if twist is None or twist.accept(qacc):
+                break
         return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                             p_push)  # fmt: skip
 

@@ -141,3 +141,46 @@ def test_building_blocks_match_their_numpy_forms(character):
     up = np.minimum(amax, (ctrl.q_hi - free) / dt**2)
     np.testing.assert_allclose(upper, up)
     np.testing.assert_allclose(lower, np.minimum(np.maximum(-amax, (ctrl.q_lo - free) / dt**2), up))
+
+
+def test_twist_row_kernels_match_their_numpy_forms(character):
+    """The lazy twist rows' kernels (``twist_frame``, ``twist_rows_into``, ``twist_check``)
+    against their numpy forms, on a real state and the octagonal cone of a sole."""
+    from solver import step_kernels
+    from solver.stepping import _LazyTwistRows
+    from solver.support import sole_corners_world
+    from solver.wrench_cone import twist_rows
+
+    if not step_kernels.AVAILABLE:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(8)
+    q = standing_pose(character)
+    q[7:] += rng.uniform(-0.2, 0.2, character.model.nq - 7)
+    v = rng.normal(0.0, 0.5, character.nv)
+    dyn = Dynamics(character)
+    dyn.update(q, v)
+    qfrc = rng.normal(size=character.nv)
+    wmap = dyn.ground_wrench_map(qfrc)
+    P = twist_rows(sole_corners_world(character, dyn.data, "l")[:, :2], 0.8)
+    lazy = _LazyTwistRows(P, character.nv)
+    lazy.frame(dyn, wmap, qfrc)
+    row, const = dyn.ground_twist_row(qfrc)
+    np.testing.assert_allclose(lazy._A6, np.vstack([wmap.A, row]), atol=1e-12)
+    np.testing.assert_allclose(lazy._b6, np.append(wmap.b, const), atol=1e-12)
+    lazy.active[::3] = True
+    G0, g0 = lazy.head(2)
+    G0[:], g0[:] = 1.0, 2.0
+    G, g = lazy.with_rows(2)
+    Pa = P[lazy.active]
+    np.testing.assert_allclose(G[2:], Pa @ lazy._A6, atol=1e-9)
+    np.testing.assert_allclose(g[2:], -(Pa @ lazy._b6), atol=1e-9)
+    assert (G[:2] == 1.0).all() and (g[:2] == 2.0).all()
+    qacc = rng.normal(0.0, 20.0, character.nv)
+    value = P @ (lazy._A6 @ qacc + lazy._b6)
+    assert (value > 0).any() and (value < 0).any()  # a case with both kinds of rows
+    before = lazy.active.copy()
+    accepted = lazy.accept(qacc)
+    assert accepted == (not ((value > lazy.TOL_N) & ~before).any())
+    np.testing.assert_array_equal(
+        lazy.active, before | (value > lazy.TOL_N) if not accepted else value > -lazy.KEEP_N
+    )

@@ -48,6 +48,7 @@ def check_physical_validity(character, motion, push):
     assert rep.max_foot_drift <= 1e-3, rep
     assert rep.max_qvel_error < 1e-6, rep
     assert rep.max_qacc_error < 1e-6, rep
+    assert rep.max_twist_excess <= 1e-3, rep  # the soles' friction also holds their twist
 
 
 def test_ipm_falls_forward_and_keeps_length():
@@ -122,8 +123,8 @@ def test_fig9_physically_valid(character, fig9):
 
 def test_torsion_arm_is_about_the_zmp(fig9):
     """The single-support twist is the ground's moment about the vertical through the ZMP: the
-    same wherever the world origin is (the motion shifted by 1 m and 2 m gives the same arm),
-    and nonzero while the swing foot is up (reported, not yet bounded: see ValidityReport)."""
+    same wherever the world origin is (the motion shifted by 1 m and 2 m gives the same arm and
+    the same excess over the soles' friction), and nonzero while the swing foot is up."""
     import dataclasses
 
     motion = fig9[0].motion
@@ -134,6 +135,22 @@ def test_torsion_arm_is_about_the_zmp(fig9):
     a, b = check_motion(motion), check_motion(moved)
     assert a.max_torsion_arm > 0.0
     assert b.max_torsion_arm == pytest.approx(a.max_torsion_arm, rel=1e-6, abs=1e-9)
+    assert b.max_twist_excess == pytest.approx(a.max_twist_excess, rel=1e-5, abs=1e-6)
+
+
+def test_twist_bound_keeps_the_soles_from_twisting_beyond_friction(character, fig9):
+    """Without ``bound_twist`` Fig. 9's step twists the stance sole by far more than its
+    friction holds (the swing leg's yaw momentum taken by the floor); with it (the default) the
+    soles hold the whole ground wrench, and the step still meets the rule."""
+    free = simulate_stepping(character, fig9[1], SimulationConfig(total_s=1.2),
+                             StepConfig(timing="immediate", bound_twist=False))  # fmt: skip
+    assert check_motion(free.motion).max_twist_excess > 10.0
+    bounded = check_motion(fig9[0].motion)
+    assert bounded.max_twist_excess <= 1e-3
+    # Friction at the corners gives at most mu times the sole's diagonal, about any point of it.
+    corners = character.feet["l"].corners_body
+    assert bounded.max_torsion_arm < 0.8 * np.linalg.norm(corners[2] - corners[0])
+    assert fig9[0].summary["contacts"][0]["ratio"] == pytest.approx(1.20, abs=0.02)
 
 
 def test_fig7_steps_farther_than_fig9(character, fig7, fig9):
@@ -221,13 +238,14 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 350 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
+    """Left 360 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
     limits, and the capture point later leaves the two feet to the left. Lifting the left foot
     again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
     0.1 s fell there with no valid single-support motion before the sideways pivot under the
     CoM; that push now needs one step); the right foot closes toward the landed left foot
-    instead, never crossing it, and the body ends upright and still."""
-    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
+    instead, never crossing it, and the body ends upright and still. (At 350 N, with the
+    stance sole's twist bounded, the one side step now captures.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left")
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
     assert swings[:2] == ["l", "r"]
@@ -398,17 +416,21 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
     check_physical_validity(character, res.motion, push)
 
 
-def test_rule_contacts_come_at_the_planned_frame(fig7, fig9):
-    """A step planned to meet the ratio rule puts its foot down in the planned contact frame
-    (the sole hovers just above the ground until then), the frame the landing point is chosen
-    for: one frame late changes alpha/theta by ~0.07 at a running step. (The foot goes down in
-    the frame nearest the rule, ``contact_by_ratio``; where the body follows its plan, as in
-    Figs. 7 and 9, that is the planned frame; ``swing_s`` is the planned swing.)"""
+def test_rule_contacts_come_when_the_ratio_is_met(fig7, fig9):
+    """A step planned to meet the ratio rule hovers its sole just above the ground from the
+    planned contact frame (``swing_s`` is the planned swing) and puts it down in the frame whose
+    alpha/theta comes nearest r (``contact_by_ratio``), at most ``max_late_s`` later: the
+    contacts of Figs. 7 and 9 come 0 to 2 frames after the planned one, each within 0.02 of r
+    (one frame changes alpha/theta by ~0.05 to 0.07, so a foot put down at the planned frame
+    regardless would miss by that much)."""
+    late = round(StepConfig().max_late_s / fig7[0].motion.dt)
     for res, _ in (fig7, fig9):
         met = [c for c in res.summary["contacts"] if c["ratio_met"]]
         assert met
         for c in met:
-            assert c["frame"] - c["lift_frame"] == round(c["swing_s"] / res.motion.dt)
+            planned = c["lift_frame"] + round(c["swing_s"] / res.motion.dt)
+            assert planned <= c["frame"] <= planned + late
+            assert c["ratio"] == pytest.approx(1.20, abs=0.02)
 
 
 def test_plan_keeps_the_lift_off_velocity(character):
