@@ -368,21 +368,29 @@ def ground_map(
 
 
 @njit(cache=True)
+def project_row(
+    p: np.ndarray, c: float, Aw: np.ndarray, bw: np.ndarray, G_row: np.ndarray
+) -> float:
+    """One ground row ``p y <= c`` on ``y = Aw a + bw`` as ``G_row a <= c - p bw``: fills
+    ``G_row = p Aw`` and returns ``c - p bw``."""
+    s = c
+    for i in range(p.shape[0]):
+        s -= p[i] * bw[i]
+    for j in range(Aw.shape[1]):
+        t = 0.0
+        for i in range(p.shape[0]):
+            t += p[i] * Aw[i, j]
+        G_row[j] = t
+    return s
+
+
+@njit(cache=True)
 def project_rows(
     P: np.ndarray, c: np.ndarray, Aw: np.ndarray, bw: np.ndarray, G: np.ndarray, g: np.ndarray
 ) -> None:
     """``G = P Aw`` and ``g = c - P bw``: the ground rows ``P y <= c`` as ``G a <= g``."""
-    nv = Aw.shape[1]
     for r in range(P.shape[0]):
-        s = c[r]
-        for i in range(5):
-            s -= P[r, i] * bw[i]
-        g[r] = s
-        for j in range(nv):
-            s = 0.0
-            for i in range(5):
-                s += P[r, i] * Aw[i, j]
-            G[r, j] = s
+        g[r] = project_row(P[r], c[r], Aw, bw, G[r])
 
 
 @njit(cache=True)
@@ -408,15 +416,21 @@ def hinge_acc_bounds(
 
 
 @njit(cache=True)
+def affine(A: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out = A x + b`` (small arrays, in order: the same sums as the loops it replaced)."""
+    for r in range(A.shape[0]):
+        s = b[r]
+        for j in range(x.shape[0]):
+            s += A[r, j] * x[j]
+        out[r] = s
+
+
+@njit(cache=True)
 def force_zmp(Aw: np.ndarray, bw: np.ndarray, qacc: np.ndarray, out: np.ndarray) -> None:
     """``out`` (6,) = ground force (N) and ZMP (m, z = 0; NaN without normal force) of
     ``qacc`` from the ground rows."""
     y = np.empty(5)
-    for r in range(5):
-        s = bw[r]
-        for j in range(qacc.shape[0]):
-            s += Aw[r, j] * qacc[j]
-        y[r] = s
+    affine(Aw, bw, qacc, y)
     out[0], out[1], out[2] = y[0], y[1], y[2]
     if abs(y[2]) > 1e-9:
         out[3], out[4], out[5] = y[3] / y[2], y[4] / y[2], 0.0

@@ -12,7 +12,7 @@ import numpy as np
 
 # numba if installed and not disabled (STEPBALANCE_NUMBA=0); AVAILABLE is re-exported.
 from .kernels import AVAILABLE as AVAILABLE
-from .kernels import njit
+from .kernels import affine, ground_map, njit, project_row
 
 
 @njit(cache=True)
@@ -360,27 +360,22 @@ def twist_frame(
     qfrc_push: np.ndarray,
     root_pos: np.ndarray,
     root_mat: np.ndarray,
-    Aw: np.ndarray,
-    bw: np.ndarray,
     A6: np.ndarray,
     b6: np.ndarray,
 ) -> None:
     """The six ground rows ``y = A6 a + b6``, ``y = [F, P_x, P_y, T_z]``: the wrench map's five
-    (``Aw, bw``) and the moment about the world's vertical (as ``Dynamics.ground_twist_row``:
-    ``L (M[:6] a + c[:6] - f_push[:6])``, ``L = [-o_y, o_x, 0, R[6:9]]``)."""
-    nv = M.shape[0]
+    (:func:`.kernels.ground_map`) and the moment about the world's vertical (as
+    ``Dynamics.ground_twist_row``: ``L (M[:6] a + c[:6] - f_push[:6])``,
+    ``L = [-o_y, o_x, 0, R[6:9]]``)."""
+    ground_map(M, bias, qfrc_push, root_pos, root_mat, A6[:5], b6[:5])
     L = np.empty(6)
     L[0], L[1], L[2] = -root_pos[1], root_pos[0], 0.0
     L[3], L[4], L[5] = root_mat[6], root_mat[7], root_mat[8]
-    for r in range(5):
-        b6[r] = bw[r]
-        for j in range(nv):
-            A6[r, j] = Aw[r, j]
     s = 0.0
     for i in range(6):
         s += L[i] * (bias[i] - qfrc_push[i])
     b6[5] = s
-    for j in range(nv):
+    for j in range(M.shape[0]):
         s = 0.0
         for i in range(6):
             s += L[i] * M[i, j]
@@ -401,11 +396,7 @@ def twist_check(
     ``tol``; those become active. With none broken, ``active`` becomes the rows within ``keep``
     of binding (as ``stepping._LazyTwistRows.accept``)."""
     y = np.empty(6)
-    for r in range(6):
-        s = b6[r]
-        for j in range(qacc.shape[0]):
-            s += A6[r, j] * qacc[j]
-        y[r] = s
+    affine(A6, b6, qacc, y)
     R = P.shape[0]
     value = np.empty(R)
     broken = 0
@@ -438,19 +429,9 @@ def twist_rows_into(
 ) -> int:
     """Write the ``active`` rows of ``P y <= 0`` as ``G a <= g`` from row ``start`` on; returns
     how many."""
-    nv = A6.shape[1]
     n = start
     for k in range(P.shape[0]):
-        if not active[k]:
-            continue
-        s = 0.0
-        for r in range(6):
-            s -= P[k, r] * b6[r]
-        g[n] = s
-        for j in range(nv):
-            s = 0.0
-            for r in range(6):
-                s += P[k, r] * A6[r, j]
-            G[n, j] = s
-        n += 1
+        if active[k]:
+            g[n] = project_row(P[k], 0.0, A6, b6, G[n])
+            n += 1
     return n - start

@@ -557,7 +557,7 @@ class _LazyTwistRows:
         A6, b6 = self._A6, self._b6
         if step_kernels.AVAILABLE:
             step_kernels.twist_frame(dyn.M, dyn.bias, qfrc_push, dyn.root_pos_world,
-                                     dyn.root_mat_world, wmap.A, wmap.b, A6, b6)  # fmt: skip
+                                     dyn.root_mat_world, A6, b6)  # fmt: skip
             return
         A6[:5], b6[:5] = wmap.A, wmap.b
         A6[5], b6[5] = dyn.ground_twist_row(qfrc_push)

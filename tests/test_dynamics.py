@@ -62,19 +62,25 @@ def test_jacobian_dot_matches_finite_differences(character, state):
     np.testing.assert_allclose(jdv, (Jp - Jm) @ v / (2 * h), atol=1e-5)
 
 
-def test_ground_wrench_map_matches_mj_rne(character, state):
+def _thorax_push_frame(character, state, seed: int, point_body=(0.05, 0.0, 0.1)):
+    """A random ``qacc`` at ``state`` with a thorax push: ``(dyn, qfrc_push, qacc, mj_rne's
+    ground force, moment about the origin and ZMP)``."""
     q, v = state
-    rng = np.random.default_rng(2)
-    qacc = rng.normal(0.0, 3.0, character.nv)
-    push = Push(body="thorax", force_world=(120.0, -40.0, 10.0), point_body=(0.05, 0.0, 0.1))
+    qacc = np.random.default_rng(seed).normal(0.0, 3.0, character.nv)
+    push = Push(body="thorax", force_world=(120.0, -40.0, 10.0), point_body=point_body)
     dyn = Dynamics(character)
     dyn.update(q, v)
     qfrc = dyn.push_generalized_force(push, np.asarray(push.force_world))
-    force, zmp = dyn.ground_wrench_map(qfrc).evaluate(qacc)
-    f_ref, _tau, zmp_ref = ground_reaction_from_motion(
+    ref = ground_reaction_from_motion(
         character, q, v, qacc, np.asarray(push.force_world), dyn.push_point_world(push),
         character.body_id("thorax"),
     )  # fmt: skip
+    return (dyn, qfrc, qacc, *ref)
+
+
+def test_ground_wrench_map_matches_mj_rne(character, state):
+    dyn, qfrc, qacc, f_ref, _tau, zmp_ref = _thorax_push_frame(character, state, 2)
+    force, zmp = dyn.ground_wrench_map(qfrc).evaluate(qacc)
     np.testing.assert_allclose(force, f_ref, rtol=1e-9, atol=1e-8)
     np.testing.assert_allclose(zmp, zmp_ref, rtol=1e-9, atol=1e-9)
 
@@ -82,18 +88,8 @@ def test_ground_wrench_map_matches_mj_rne(character, state):
 def test_ground_twist_row_matches_mj_rne(character, state):
     """The sixth ground row, the moment about the world's vertical, is mj_rne's (and so, by the
     momentum test below, the rate of angular momentum)."""
-    q, v = state
-    rng = np.random.default_rng(4)
-    qacc = rng.normal(0.0, 3.0, character.nv)
-    push = Push(body="thorax", force_world=(120.0, -40.0, 10.0), point_body=(0.05, 0.1, 0.1))
-    dyn = Dynamics(character)
-    dyn.update(q, v)
-    qfrc = dyn.push_generalized_force(push, np.asarray(push.force_world))
+    dyn, qfrc, qacc, _f, tau_ref, _zmp = _thorax_push_frame(character, state, 4, (0.05, 0.1, 0.1))
     row, const = dyn.ground_twist_row(qfrc)
-    _f, tau_ref, _zmp = ground_reaction_from_motion(
-        character, q, v, qacc, np.asarray(push.force_world), dyn.push_point_world(push),
-        character.body_id("thorax"),
-    )  # fmt: skip
     assert abs(tau_ref[2]) > 1.0  # a twist to get right
     np.testing.assert_allclose(row @ qacc + const, tau_ref[2], rtol=1e-9, atol=1e-8)
 
