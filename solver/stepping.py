@@ -1044,6 +1044,10 @@ class SingleSupportController:
     #: map's contacts are within 10 % at all but 4 of 65 (16 of 69 unbounded at 30, 30).
     SWING_W, SWING_ROT_W = 30.0, 1.0
     COM_KP, COM_W, COM_Z_W = 100.0, 90.0, 40.0
+    #: The swing sole's height row while it skims the ground: it hovers, and goes down, in the
+    #: frame the ratio rule picks. At SWING_W the other tasks let it sink onto the ground three
+    #: frames early (left 0.4 s x 200 N: alpha/theta 1.348) or stay a frame up (150 N: 1.154).
+    TOUCHDOWN_Z_W = 300.0
     #: The pelvis may tilt a little while stepping: at weight 10 its upright task held back
     #: the CoM on the IPM (lean gap 0.10-0.15 at Fig. 7's running steps), at 3 it stays < 0.06.
     PELVIS_KP, PELVIS_W = 200.0, 3.0
@@ -1367,6 +1371,7 @@ class SingleSupportController:
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
+        wt[2] = self.TOUCHDOWN_Z_W if touchdown else self.SWING_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)
         mujoco.mj_jacDot(m, d, self._jdp, self._jdr, self._pelvis_pos, self.pelvis)
