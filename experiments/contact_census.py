@@ -13,7 +13,8 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
 Per stepped push also the ground's twist (its moment about the vertical): the largest part of
 it that the planted soles' Coulomb friction could not give (``ValidityReport.max_twist_excess``,
 N m, counted as ``twist`` above 1e-3 N m), and the largest single-support twist as an arm
-``|tau_n| / F_z`` (m). ``--set bound_twist=True`` bounds it in single support.
+``|tau_n| / F_z`` (m). The QPs bound it (``StepConfig.bound_twist``); ``--set bound_twist=False``
+measures the motions without that bound.
 
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
 >= 90 % of standing, CoM over the final support, and the motion's physical validity
