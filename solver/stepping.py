@@ -1413,12 +1413,14 @@ class SingleSupportController:
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
         twist = self._twist
+        again = False
         while True:  # each pass that is not accepted adds a twist row: at most len(twist)
             Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
             qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
-                                   ("single-support QP", t))  # fmt: skip
+                                   ("single-support QP", t), again)  # fmt: skip
             if twist is None or twist.accept(qacc):
                 break
+            again = True
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)
@@ -1480,6 +1482,7 @@ def _task_qp(
     w_post: np.ndarray,
     a_ref: np.ndarray,
     what: str | tuple[str, float],
+    again: bool = False,
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc``, the ground rows ``G a <= g`` and the hinge bounds
@@ -1490,7 +1493,9 @@ def _task_qp(
     always invertible): ``a = [r0 - K x; x]`` over the hinge accelerations ``x``, whose bounds
     are then simple bounds; a second sole's rows become 6 equality rows on ``x``. Where DAQP
     finds no solution with those rows (straight knees make them rank deficient), the
-    equalities are eliminated through an SVD null space instead."""
+    equalities are eliminated through an SVD null space instead. ``again``: a second solve of
+    the same frame with more ground rows (the lazy twist rows), whose objective the numpy path
+    takes from the first."""
     hinges = base.hinges
     nh = len(hinges)
     n_eq = Jc.shape[0] - 6
@@ -1511,7 +1516,13 @@ def _task_qp(
             J1, b1, T, tt, wt, w_post, a_ref, Gx, gx, K, r0, Hn, fn, GN, up[nh:]
         )
         if not ok:
-            K, r0, Hn, fn, GN, gn = _ss_qp_terms(J1, b1, T, tt, wt, w_post, a_ref, Gx, gx)
+            terms = ws.get("numpy terms") if again else None
+            if terms is None:  # a second solve of the frame (``again``) only has more rows
+                K, r0, Hn, fn, GN, gn = _ss_qp_terms(J1, b1, T, tt, wt, w_post, a_ref, Gx, gx)
+                ws["numpy terms"] = (K, r0, Hn, fn)
+            else:
+                K, r0, Hn, fn = terms
+                GN, gn = Gx[:, 6:] - Gx[:, :6] @ K, gx - Gx[:, :6] @ r0
             up[nh:] = gn
         low[:nh] = lo
         up[:nh] = hi
@@ -1707,12 +1718,14 @@ class LandingController:
         a_ref = _posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                    self.qpos_ref)  # fmt: skip
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
+        again = False
         while True:  # as in single support: each pass not accepted adds a twist row
             Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
             qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
-                                   ("landing QP", t))  # fmt: skip
+                                   ("landing QP", t), again)  # fmt: skip
             if twist is None or twist.accept(qacc):
                 break
+            again = True
         return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                             p_push)  # fmt: skip
 
