@@ -1412,15 +1412,8 @@ class SingleSupportController:
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
-        twist = self._twist
-        again = False
-        while True:  # each pass that is not accepted adds a twist row: at most len(twist)
-            Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
-            qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
-                                   ("single-support QP", t), again)  # fmt: skip
-            if twist is None or twist.accept(qacc):
-                break
-            again = True
+        qacc, iters = _twist_bounded_qp(base, self._twist, Jc, bc, G, g, lo, hi, T, tt, wt,
+                                        self.w_post, a_ref, ("single-support QP", t))  # fmt: skip
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)
@@ -1557,6 +1550,21 @@ def _task_qp(
     if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
         raise QPInfeasibleError(f"{_label(what)} violates ground rows")
     return qacc, sol.iterations
+
+
+def _twist_bounded_qp(base, twist: "_LazyTwistRows | None", Jc, bc, G, g, lo, hi, T, tt, wt,
+                      w_post, a_ref, what) -> tuple[np.ndarray, int]:  # fmt: skip
+    """:func:`_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
+    twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
+    pass adds a row, so at most ``len(twist)`` passes)."""
+    again = False
+    while True:
+        Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
+        qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, w_post, a_ref, what,
+                               again)  # fmt: skip
+        if twist is None or twist.accept(qacc):
+            return qacc, iters
+        again = True
 
 
 def _label(what: str | tuple[str, float]) -> str:
@@ -1718,14 +1726,8 @@ class LandingController:
         a_ref = _posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                    self.qpos_ref)  # fmt: skip
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
-        again = False
-        while True:  # as in single support: each pass not accepted adds a twist row
-            Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
-            qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, self.w_post, a_ref,
-                                   ("landing QP", t), again)  # fmt: skip
-            if twist is None or twist.accept(qacc):
-                break
-            again = True
+        qacc, iters = _twist_bounded_qp(base, twist, Jc, bc, G, g, lo, hi, T, tt, wt,
+                                        self.w_post, a_ref, ("landing QP", t))  # fmt: skip
         return _task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                             p_push)  # fmt: skip
 
