@@ -111,9 +111,10 @@ class StepConfig:
             contact still sinking; the landing leg takes that speed. From a bent stance knee
             (``fall_min_knee_rad``) the body falls into it: the dip at this constant downward
             acceleration (m/s^2, so the ground still carries ``1 - a / g`` of the weight),
-            ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak). Fig. 7's
-            third contact (0.23 s swing, 5.6 cm) meets the rule so, where the smoothstep's
-            1.7 cm left it 1.8 cm short (alpha/theta 1.03). From a nearly straight one the dip
+            ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak). Before the
+            twist was bounded Fig. 7's third contact (0.23 s swing, 5.6 cm) met the rule so,
+            where the smoothstep's 1.7 cm left it 1.8 cm short (alpha/theta 1.03); now a
+            smoothstep reaches it there, and no step of the strategy map falls into its step. From a nearly straight one the dip
             ramps: its acceleration rises from 0 to this at the contact, ``d = a T^2 / 6``
             (:func:`_sinking_profile` with ``n = 3``; forward 350 N x 0.1 s: 4.4 cm in 0.3 s,
             alpha/theta 1.21, where the smoothstep's 3.7 cm left it 5 mm short, 1.16). 0 off.
@@ -204,7 +205,8 @@ class StepConfig:
             the hip then keeps sinking toward the hovering foot at the end of a nearly straight
             swing leg, which it cannot do at first order, and the CoM stalls above its plan
             (forward 350 N x 0.1 s: alpha/theta 1.265 with the hover, 1.209 without). The
-            falling dip keeps it (Fig. 7's third contact: 1.189 with, 1.167 without).
+            falling dip keeps it (Fig. 7's third contact before the twist was bounded: 1.189
+            with, 1.167 without).
         contact_by_ratio: A rule step's foot is put down, from its hover just above the ground,
             in the frame whose alpha/theta comes nearest ``alpha_ratio`` (the paper's rule read
             as the contact's timing: "foot contact when the stepping angle reaches r theta"),
@@ -547,14 +549,15 @@ class _LazyTwistRows:
     def __init__(self, P: np.ndarray, nv: int):
         self.P = np.ascontiguousarray(P)
         self.active = np.zeros(len(P), dtype=bool)
-        self.solves = 0  # QP solves made again for a row left out
         self._A6, self._b6 = np.zeros((6, nv)), np.zeros(6)
         self._nv = nv
         self._buf = (np.empty((0, nv)), np.empty(0))
 
     def frame(self, dyn: Dynamics, wmap: GroundWrenchMap, qfrc_push: np.ndarray) -> None:
-        """Take this frame's six ground rows."""
+        """Take this frame's six ground rows (nothing to take without rows)."""
         A6, b6 = self._A6, self._b6
+        if not len(self.P):
+            return
         if step_kernels.AVAILABLE:
             step_kernels.twist_frame(dyn.M, dyn.bias, qfrc_push, dyn.root_pos_world,
                                      dyn.root_mat_world, A6, b6)  # fmt: skip
@@ -595,7 +598,6 @@ class _LazyTwistRows:
                 self.active |= value > self.TOL_N
             else:
                 self.active = value > -self.KEEP_N
-        self.solves += bool(broken)
         return not broken
 
 
@@ -1080,11 +1082,12 @@ class SingleSupportController:
         self.dt = self.base.dt
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
-        self._twist = None
+        twist_P = np.zeros((0, 6))  # no twist rows without bound_twist
         if cfg.bound_twist:
             sole = sole_corners_world(character, d, plan.stance, balance.support_front_fraction)
             corners = shrink_rectangle(sole[:, :2], balance.zmp_margin_m)
-            self._twist = _LazyTwistRows(twist_rows(corners, balance.friction), m.nv)
+            twist_P = twist_rows(corners, balance.friction)
+        self._twist = _LazyTwistRows(twist_P, m.nv)
         feet = character.feet
         st, sw = feet[plan.stance], feet[plan.swing]
         self.stance_site_pos = np.array(self.base.anchors[plan.stance][0], float)
@@ -1137,7 +1140,6 @@ class SingleSupportController:
         self._T = np.zeros((12, nv))
         self._sw_body = sw.body
         self._sw_corners = np.ascontiguousarray(sw.corners_body)
-        self._ground_buf: tuple[np.ndarray, np.ndarray] | None = None
         # Views the frame reads (MjData arrays never move): task-row blocks, the swing sole at
         # the current and the predicted pose, the pelvis.
         self._T_swing_pos, self._T_swing_rot = self._T[0:3], self._T[3:6]
@@ -1168,7 +1170,6 @@ class SingleSupportController:
         # looser with the twist bounded, let the sole touch a frame early).
         self._h_hover = 0.8 * cfg.touch_tol_m / cfg.touchdown_ratio
         self._z_frames: np.ndarray | None = None  # the path's heights at the frame times
-        self._final_descent = False
         # The late correction of the landing may be larger by how far the rigid pendulum is
         # known to be off (the horizontal lift-off velocity it dropped, over the swing), up to
         # max_retarget_run_m: a running step lifts off as the other foot lands.
@@ -1248,13 +1249,17 @@ class SingleSupportController:
             return max(rho * h, self._h_hover)
         return max(h_path, rho * h)
 
-    def _height_by_rule(self, t: float, h: float, com: np.ndarray, vcom: np.ndarray) -> float:
-        """Sole-centre height (m) commanded for ``t + dt`` in the touchdown phase of a rule step
-        (``contact_by_ratio``): the sole hovers until the frame whose alpha/theta (the CoM
-        carried on at its velocity, the landed ankle where the sole is now) comes nearest
-        ``r``, then goes down (the contact is declared the frame it arrives). The ratio falls
-        as the CoM moves toward the landing point, so a ratio already below ``r`` puts it down
-        at once; at the latest it goes down ``max_late_s`` after the planned contact."""
+    def _height_by_rule(
+        self, t: float, h: float, com: np.ndarray, vcom: np.ndarray
+    ) -> tuple[float, bool]:
+        """``(height, down)``: the sole-centre height (m) commanded for ``t + dt`` in the
+        touchdown phase of a rule step (``contact_by_ratio``), and whether that is the final
+        descent. The sole hovers until the frame whose alpha/theta (the CoM carried on at its
+        velocity, the landed ankle where the sole is now) comes nearest ``r``, then goes down
+        to ``final_descent_ratio`` of its height (the contact is declared the frame it
+        arrives). The ratio falls as the CoM moves toward the landing point, so a ratio already
+        below ``r`` puts it down at once; at the latest it goes down ``max_late_s`` after the
+        planned contact."""
         cfg, plan = self.cfg, self.plan
         rho = cfg.touchdown_ratio
         d = self.base.dyn.data
@@ -1270,26 +1275,18 @@ class SingleSupportController:
         now, nxt = ratio(com + vcom * self.dt), ratio(com + 2.0 * vcom * self.dt)
         late = t + self.dt >= self.plan.t_contact + cfg.max_late_s - 2.0 * self.dt
         if late or now <= r or abs(now - r) <= abs(nxt - r):
-            self._final_descent = True
-            return cfg.final_descent_ratio * h
-        return max(rho * h, self._h_hover)
+            return cfg.final_descent_ratio * h, True
+        return max(rho * h, self._h_hover), False
 
     def _ground_rows(self, wmap, qfrc_push: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
-        the swing sole's touchdown rows, in one buffer reused frame after frame (and the
-        frame's rows for the twist, ``bound_twist``, handed to the lazy twist rows)."""
+        the swing sole's touchdown rows, at the head of the lazy twist rows' buffer (reused
+        frame after frame), which also takes the frame's rows for the twist."""
         base = self.base
         P, _ = base._row_projection(self.polygon, base.config.zmp_margin_m)
         n, k = len(P), len(self._sw_corners)
-        twist = self._twist
-        if twist is not None:
-            twist.frame(base.dyn, wmap, qfrc_push)
-            G, g = twist.head(n + k)
-        else:
-            buf = self._ground_buf
-            if buf is None or buf[1].shape[0] != n + k:
-                buf = self._ground_buf = (np.empty((n + k, self.model.nv)), np.empty(n + k))
-            G, g = buf
+        self._twist.frame(base.dyn, wmap, qfrc_push)
+        G, g = self._twist.head(n + k)
         base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=(G, g))
         self._touchdown_rows(G[n:], g[n:])
         return G, g
@@ -1310,13 +1307,18 @@ class SingleSupportController:
             step_kernels.touchdown_rows(jp, jr, pr.xpos[b], pr.xmat[b], d.xpos[b], d.xmat[b],
                                         corners, self.cfg.touchdown_ratio, self.dt, rows, lims)  # fmt: skip
         else:
-            z_now = d.xpos[b][2] + corners @ d.xmat[b][6:9]
+            z_now = self._corner_heights()
             r = corners @ pr.xmat[b].reshape(3, 3).T  # corners relative to the origin
             np.multiply(r[:, 1:2], jr[0], out=rows)
             rows -= r[:, 0:1] * jr[1]
             rows += jp[2]
             rows *= -(self.dt**2)
             lims[:] = pr.xpos[b][2] + r[:, 2] - self.cfg.touchdown_ratio * np.maximum(z_now, 0.0)
+
+    def _corner_heights(self) -> np.ndarray:
+        """Heights (m) of the swing sole's corners now (the last ``step`` state)."""
+        d, b = self.base.dyn.data, self._sw_body
+        return d.xpos[b][2] + self._sw_corners @ d.xmat[b][6:9]
 
     def swing_height(self) -> float:
         """Height (m) of the swing sole centre above the ground in the last ``step`` state."""
@@ -1361,13 +1363,12 @@ class SingleSupportController:
             frac = min(1.0, step / gap) if gap > 1e-12 else 0.0
             p_next[0], p_next[1] = sole[0] + frac * gap_x, sole[1] + frac * gap_y
             if self.cfg.contact_by_ratio and self.plan.ratio_met:
-                self._final_descent = False
-                p_next[2] = self._height_by_rule(t, h_sole, com, vcom)
-                if self._final_descent:  # this frame's touchdown rows allow the final descent
-                    k = len(self._sw_corners)
-                    z_now = d.xpos[self._sw_body][2] + self._sw_corners @ d.xmat[self._sw_body][6:9]
+                p_next[2], down = self._height_by_rule(t, h_sole, com, vcom)
+                if down:  # this frame's touchdown rows allow the final descent
                     rho_f = self.cfg.final_descent_ratio
-                    g[-k:] += (self.cfg.touchdown_ratio - rho_f) * np.maximum(z_now, 0.0)
+                    g[-len(self._sw_corners) :] += (self.cfg.touchdown_ratio - rho_f) * np.maximum(
+                        self._corner_heights(), 0.0
+                    )
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
         wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
@@ -1552,17 +1553,17 @@ def _task_qp(
     return qacc, sol.iterations
 
 
-def _twist_bounded_qp(base, twist: "_LazyTwistRows | None", Jc, bc, G, g, lo, hi, T, tt, wt,
-                      w_post, a_ref, what) -> tuple[np.ndarray, int]:  # fmt: skip
+def _twist_bounded_qp(base, twist: _LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, wt, w_post,
+                      a_ref, what) -> tuple[np.ndarray, int]:  # fmt: skip
     """:func:`_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
     twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
     pass adds a row, so at most ``len(twist)`` passes)."""
     again = False
     while True:
-        Gq, gq = twist.with_rows(len(g)) if twist is not None else (G, g)
+        Gq, gq = twist.with_rows(len(g))
         qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, w_post, a_ref, what,
                                again)  # fmt: skip
-        if twist is None or twist.accept(qacc):
+        if twist.accept(qacc):
             return qacc, iters
         again = True
 
@@ -1673,12 +1674,13 @@ class LandingController:
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
-        self._twist = None
+        twist_P = np.zeros((0, 6))  # no twist rows without bound_twist
         if cfg.bound_twist:
             corners = [shrink_rectangle(sole_corners_world(character, d, s,
                                                            balance.support_front_fraction)[:, :2],
                                         balance.zmp_margin_m) for s in "lr"]  # fmt: skip
-            self._twist = _LazyTwistRows(twist_rows(np.vstack(corners), balance.friction), m.nv)
+            twist_P = twist_rows(np.vstack(corners), balance.friction)
+        self._twist = _LazyTwistRows(twist_P, m.nv)
         feet = character.feet
         self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
         self.com_z = stand_com_z(m, self.qpos_ref)
@@ -1696,12 +1698,9 @@ class LandingController:
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = _frame_rows(base, q, v, t, push)
         twist = self._twist
-        out = None
-        if twist is not None:
-            twist.frame(dyn, wmap, qfrc_push)
-            n = len(base._row_projection(self.polygon, base.config.zmp_margin_m)[0])
-            out = twist.head(n)
-        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=out)
+        twist.frame(dyn, wmap, qfrc_push)
+        n = len(base._row_projection(self.polygon, base.config.zmp_margin_m)[0])
+        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=twist.head(n))
         lo, hi = base.acc_bounds(q, v)
         com = dyn.com_world
         vcom = dyn.com_velocity()
