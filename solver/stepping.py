@@ -1846,7 +1846,14 @@ def simulate_stepping(
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
     else:
         k_start = -1
-    if k_start < k_react < n_total:
+    if k_start < k_react and k_react >= n_total:
+        # The simulation ends before the body can react: no step within it, the feet-planted
+        # motion is the whole answer.
+        if step.timing != "auto":
+            pre = simulate(character, push, config, initial_qpos)
+        pre.summary.update(steps=0, step_lengths_m=[], contacts=[])
+        return pre
+    if k_start < k_react:
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)

@@ -416,6 +416,18 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
     check_physical_validity(character, res.motion, push)
 
 
+@pytest.mark.parametrize("timing", ["immediate", "auto"])
+def test_simulation_ending_before_the_reaction_takes_no_step(character, timing):
+    """A simulation shorter than the reaction delay ends feet-planted, with no step and the
+    whole time simulated (``immediate`` used to fail there with an UnboundLocalError)."""
+    push = Push.from_heading(600.0, "forward", start_s=0.0, duration_s=0.05)
+    cfg = SimulationConfig(total_s=0.15)
+    res = simulate_stepping(character, push, cfg, StepConfig(timing=timing))
+    assert res.summary["steps"] == 0 and res.summary["contacts"] == []
+    assert len(res.motion.time) == round(cfg.total_s / res.motion.dt) + 1
+    assert "step" not in set(res.motion.phase)
+
+
 def test_rule_contacts_come_when_the_ratio_is_met(fig7, fig9):
     """A step planned to meet the ratio rule hovers its sole just above the ground from the
     planned contact frame (``swing_s`` is the planned swing) and puts it down in the frame whose
