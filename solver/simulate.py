@@ -23,6 +23,7 @@ from .motion_file import Motion
 from .pose import check_qpos
 from .posture import place_on_ground, standing_pose
 from .push import Push
+from .threads import single_threaded_blas
 
 
 @dataclass
@@ -71,6 +72,7 @@ class SimulationResult:
     zmp_margin_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+@single_threaded_blas
 def simulate(
     character: Character,
     push: Push,

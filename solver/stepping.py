@@ -85,6 +85,7 @@ from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
 from .simulate import SimulationConfig, SimulationResult, peak_angles, simulate
 from .support import sole_corners_world, support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
+from .threads import single_threaded_blas
 from .wrench_cone import shrink_rectangle, twist_rows
 
 LEGS = ("hip", "knee", "ankle")
@@ -1819,6 +1820,7 @@ _KEYS = ("qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin
          "push_force", "push_point", "body_pos", "body_quat", "support")  # fmt: skip
 
 
+@single_threaded_blas
 def simulate_stepping(
     character: Character,
     push: Push,

@@ -25,7 +25,8 @@ MANIFEST = ROOT / "blender_manifest.toml"
 #: Run-time closure of ``import solver`` inside Blender. ``mujoco`` 4.x is split: the ``mujoco``
 #: wheel is the import shim, ``mujoco-core`` holds the bindings; ``mujoco-studio``, glfw and
 #: pyopengl are only imported lazily for viewers/rendering, which the add-on never uses.
-REQUIREMENTS = ("scipy==1.17.1", "mujoco==4.0.1", "mujoco-core==4.0.1", "daqp==0.11.0")
+REQUIREMENTS = ("scipy==1.17.1", "mujoco==4.0.1", "mujoco-core==4.0.1", "daqp==0.11.0",
+                "threadpoolctl==3.8.0")  # fmt: skip
 
 #: Blender platform -> pip ``--platform`` tags accepted for it.
 PLATFORMS = {
