@@ -40,6 +40,7 @@ Straight knees make the contact rows rank deficient; the null space is taken fro
 rank tolerance, so the problem stays well posed, and the knee range is a hard bound.
 """
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -74,6 +75,60 @@ UPPER_BODY = ("lumbar", "thorax", "neck", "shoulder", "elbow")
 _FRICTION_DIRS = np.array(
     [[np.cos(a), np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
 )
+
+
+_ANCHOR_STAMPS = itertools.count(1)
+
+
+class AnchorMap(dict):
+    """Where each planted sole is held: ``side -> (sole position (3,) m, world quaternion)``.
+
+    Every change (a sole planted, re-planted or lifted) takes a new stamp from a counter shared
+    by all maps, so a controller's cached rows know they are stale by comparing one integer
+    (the ``version`` a map had when they were built) instead of the pairs."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.version = next(_ANCHOR_STAMPS)
+
+    def _touch(self) -> None:
+        self.version = next(_ANCHOR_STAMPS)
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self._touch()
+
+    def __delitem__(self, key) -> None:
+        super().__delitem__(key)
+        self._touch()
+
+    def update(self, *args, **kwargs) -> None:
+        super().update(*args, **kwargs)
+        self._touch()
+
+    def pop(self, *args):
+        value = super().pop(*args)
+        self._touch()
+        return value
+
+    def popitem(self):
+        item = super().popitem()
+        self._touch()
+        return item
+
+    def setdefault(self, key, default=None):
+        value = super().setdefault(key, default)
+        self._touch()
+        return value
+
+    def clear(self) -> None:
+        super().clear()
+        self._touch()
+
+    def __ior__(self, other):
+        super().__ior__(other)
+        self._touch()
+        return self
 
 
 @dataclass
@@ -220,7 +275,7 @@ class FeetPlantedController:
                 (s, site, int(m.site_bodyid[site]), self._Jc[r], self._Jc[w], self._Jdc[r],
                  self._Jdc[w], d.site_xpos[site], d.site_xmat[site], self._err[r], self._err[w])
             )  # fmt: skip
-        self.anchors: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # sole position, quat
+        self.anchors = AnchorMap()  # sole position, quat
         self.mode = "pd"
         self._valid_streak = 0
         self.mass = character.total_mass
@@ -244,7 +299,7 @@ class FeetPlantedController:
         self._sites = np.array([character.feet[s].site for s in self._planted_sides], np.int64)
         self._site_xpos, self._site_xmat = self.dyn.data.site_xpos, self.dyn.data.site_xmat
         self._anchor_arrays: tuple = (np.zeros((0, 3)), np.zeros((0, 9)))
-        self._anchors_seen: dict[str, tuple] = {}
+        self._anchors_seen: dict[str, int] = {}
         self._work = np.zeros(m.nv * (m.nv + k + 1) + 2 * k * k + k)
         self.upper_dofs = np.array(character.dofs(*UPPER_BODY))
         self.hip_dofs = np.array(character.dofs("hip"))
@@ -497,16 +552,24 @@ class FeetPlantedController:
             mujoco.mju_quat2Mat(mats[i], self.anchors[s][1])
         self._anchor_arrays = (pos, mats)
 
+    @property
+    def anchors(self) -> AnchorMap:
+        """The planted soles' anchors; a plain dict assigned here becomes an :class:`AnchorMap`."""
+        return self._anchors
+
+    @anchors.setter
+    def anchors(self, value: dict) -> None:
+        self._anchors = value if isinstance(value, AnchorMap) else AnchorMap(value)
+
     def anchors_changed(self, user: str) -> bool:
         """Whether ``anchors`` has changed since ``user`` last asked (True the first time).
 
-        Callers re-plant a sole by assigning a new (position, rotation) pair to ``anchors``, so
-        identity tells the pairs apart; the pairs seen are kept, so their ids are not reused."""
-        key = tuple((s, id(a)) for s, a in self.anchors.items())
-        seen = self._anchors_seen.get(user)
-        if seen is not None and seen[0] == key:
+        Callers re-plant a sole by putting a new (position, rotation) pair into ``anchors``
+        (or assigning a new map); the map's version stamp tells."""
+        version = self.anchors.version
+        if self._anchors_seen.get(user) == version:
             return False
-        self._anchors_seen[user] = (key, list(self.anchors.values()))
+        self._anchors_seen[user] = version
         return True
 
     def _pd_frame_numpy(self, q, v, qfrc_push) -> tuple:

@@ -1495,26 +1495,22 @@ def _task_qp(
     nh = len(hinges)
     n_eq = Jc.shape[0] - 6
     qacc = None
-    if n_eq in (0, 6) and getattr(base, "hinges_after_root", False):
+    if n_eq in (0, 6) and base.__dict__.get("hinges_after_root", False):
         Gx, gx = (G, g) if n_eq == 0 else (np.concatenate((Jc[6:], G)), np.concatenate((bc[6:], g)))
         ng = len(gx)
-        ws = base.__dict__.setdefault("_ss_workspace", {})
-        if (ng, n_eq) not in ws:  # arrays reused frame after frame (DAQP copies its input)
-            sense = np.zeros(nh + ng, dtype=np.int32)
-            sense[nh : nh + n_eq] = EQUALITY
-            ws[ng, n_eq] = (np.empty((6, nh)), np.empty(6), np.empty((nh, nh)), np.empty(nh),
-                            np.empty((ng, nh)), np.empty(nh + ng), np.full(nh + ng, -1e30),
-                            sense)  # fmt: skip
-        K, r0, Hn, fn, GN, up, low, sense = ws[ng, n_eq]
+        ws = _ss_workspace(base, nh, n_eq, ng)
+        K, r0, Hn, fn = ws[:4]
+        m = nh + ng  # the workspace's leading rows (C-contiguous views, as DAQP needs)
+        GN, up, low, sense = ws[4][:ng], ws[5][:m], ws[6][:m], ws[7][:m]
         J1, b1 = (Jc, bc) if n_eq == 0 else (Jc[:6], bc[:6])
         ok = step_kernels.AVAILABLE and step_kernels.ss_qp_terms(
             J1, b1, T, tt, wt, w_post, a_ref, Gx, gx, K, r0, Hn, fn, GN, up[nh:]
         )
         if not ok:
-            terms = ws.get("numpy terms") if again else None
+            terms = base.__dict__.get("_ss_numpy_terms") if again else None
             if terms is None:  # a second solve of the frame (``again``) only has more rows
                 K, r0, Hn, fn, GN, gn = _ss_qp_terms(J1, b1, T, tt, wt, w_post, a_ref, Gx, gx)
-                ws["numpy terms"] = (K, r0, Hn, fn)
+                base.__dict__["_ss_numpy_terms"] = (K, r0, Hn, fn)
             else:
                 K, r0, Hn, fn = terms
                 GN, gn = Gx[:, 6:] - Gx[:, :6] @ K, gx - Gx[:, :6] @ r0
@@ -1552,6 +1548,23 @@ def _task_qp(
     if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
         raise QPInfeasibleError(f"{_label(what)} violates ground rows")
     return qacc, sol.iterations
+
+
+def _ss_workspace(base: FeetPlantedController, nh: int, n_eq: int, ng: int) -> tuple:
+    """The reduced QP's arrays for ``n_eq`` equality rows, reused frame after frame (DAQP
+    copies its input): ``(K, r0, Hn, fn, GN, upper, lower, sense)``, the last four with room
+    for at least ``ng`` rows (grown by doubling; the lazy twist rows change the count)."""
+    key = "_ss_workspace_eq6" if n_eq else "_ss_workspace_eq0"
+    ws = base.__dict__.get(key)
+    if ws is None or ws[4].shape[0] < ng:
+        cap = max(ng, 2 * ws[4].shape[0]) if ws is not None else ng
+        sense = np.zeros(nh + cap, dtype=np.int32)
+        sense[nh : nh + n_eq] = EQUALITY
+        ws = base.__dict__[key] = (
+            np.empty((6, nh)), np.empty(6), np.empty((nh, nh)), np.empty(nh),
+            np.empty((cap, nh)), np.empty(nh + cap), np.full(nh + cap, -1e30), sense,
+        )  # fmt: skip
+    return ws
 
 
 def _twist_bounded_qp(base, twist: _LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, wt, w_post,
