@@ -17,8 +17,9 @@ N m, counted as ``twist`` above 1e-3 N m), and the largest single-support twist 
 measures the motions without that bound.
 
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
->= 90 % of standing, CoM over the final support, and the motion's physical validity
-(:func:`solver.validate.check_motion`). A table of counts closes the print-out.
+>= 90 % of standing, CoM over the final support, the motion's physical validity
+(:func:`solver.validate.check_motion`) and the fastest shoulder or elbow (rad/s; the QPs cap
+them in single support, ``StepConfig.arm_max_speed``). A table of counts closes the print-out.
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
@@ -45,6 +46,7 @@ RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
 TWIST_TOL = 1e-3  # N m
+ARM_JOINTS = ("shoulder", "elbow")
 
 
 def _tag(c: dict, r: float) -> str:
@@ -91,12 +93,15 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["outside"] = int(not inside)
         counts["invalid"] = int(not valid)
         counts["twist"] = int(rep.max_twist_excess > TWIST_TOL)
+        arms = [i for i, n in enumerate(character.dof_names) if n.startswith(ARM_JOINTS)]
+        counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
             f"{'' if valid else ' INVALID ' + str(rep)}"
             f" twist arm {rep.max_torsion_arm:.3f} m, beyond friction"
-            f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''}"
+            f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''},"
+            f" arms at most {counts['arm speed']:.1f} rad/s"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -121,6 +126,7 @@ def main() -> None:
     ]
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
+    arm_speed = 0.0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
             if not lines:
@@ -129,6 +135,7 @@ def main() -> None:
             for line in lines:
                 print(line)
             into = total if counts.get("stepped") else fell_contacts
+            arm_speed = max(arm_speed, counts.pop("arm speed", 0.0))
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
@@ -137,6 +144,7 @@ def main() -> None:
         print(f"  {k:<8} {total.get(k, 0):4d}")
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
+    print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(
         f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip

@@ -320,6 +320,18 @@ def braking_bounds(
 
 
 @njit(cache=True)
+def speed_bounds(
+    lo: np.ndarray, hi: np.ndarray, pos: np.ndarray, v: np.ndarray, vmax: float, dt: float
+) -> None:
+    """:func:`.stepping.speed_bounds` (same arithmetic)."""
+    for i in range(pos.shape[0]):
+        j = pos[i]
+        h = max(min(hi[j], (vmax - v[i]) / dt), lo[j])
+        lo[j] = min(max(lo[j], (-vmax - v[i]) / dt), h)
+        hi[j] = h
+
+
+@njit(cache=True)
 def contact_time(
     h: float,
     t: float,

@@ -276,6 +276,13 @@ class StepConfig:
             comes in the frame chosen for the ratio; at ``touchdown_ratio`` the hover had to sit
             within 0.25 mm of the contact tolerance, and the QP's height tracking, looser with
             the twist bounded, put the sole down a frame early or late.
+        arm_max_speed: In single support the shoulders and elbows move no faster than this
+            (rad/s; ``inf`` off), a physiological cap: swung at ``arm_max_joint_acc`` against
+            the swing leg's yaw momentum they reached 24 rad/s in Fig. 7's first step. Capped
+            at 15, Fig. 7 takes a fourth step, with lean gaps of at most 3.5 % (6.3 % before),
+            and the running step of forward 400 N x 0.2 s leaves the pendulum by 14.5 % (25 %).
+            At 10 two pushes of the census missed the ratio rule. The landing QP is not capped:
+            there the arms help brake the CoM (capped too, left 350 N x 0.2 s fell).
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -322,6 +329,7 @@ class StepConfig:
     arm_max_joint_acc: float = 200.0
     touchdown_catch_up_mps: float = 0.1
     final_descent_ratio: float = 0.2
+    arm_max_speed: float = 15.0
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -332,6 +340,8 @@ class StepConfig:
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {v}")
         if self.min_swing_s > self.swing_s:
             raise InvalidInputError("min_swing_s must not exceed swing_s")
+        if not self.arm_max_speed > 0.0:  # inf (no cap) allowed, NaN not
+            raise InvalidInputError(f"arm_max_speed must be > 0 rad/s, got {self.arm_max_speed}")
 
 
 @dataclass
@@ -950,6 +960,32 @@ def braking_bounds(
     return lo2, hi2
 
 
+def speed_bounds(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    pos: np.ndarray,
+    v: np.ndarray,
+    vmax: float,
+    dt: float,
+) -> None:
+    """Tighten the hinge acceleration bounds ``lo <= qacc <= hi`` in place at hinge positions
+    ``pos`` (joint velocities ``v``, rad/s) so that those joints move no faster than ``vmax``
+    after the step (``|v + dt a| <= vmax``). Never outside the given bounds: a joint already
+    faster slows as fast as they allow."""
+    if step_kernels.AVAILABLE:
+        step_kernels.speed_bounds(lo, hi, pos, v, vmax, dt)
+        return
+    h = np.maximum(np.minimum(hi[pos], (vmax - v) / dt), lo[pos])
+    lo[pos] = np.minimum(np.maximum(lo[pos], (-vmax - v) / dt), h)
+    hi[pos] = h
+
+
+def _arm_positions(model: mujoco.MjModel, hinges: np.ndarray) -> np.ndarray:
+    """Positions in ``hinges`` (dof indices) of the shoulders' and elbows' dofs."""
+    names = [model.joint(int(model.dof_jntid[i])).name for i in hinges]
+    return np.array([k for k, n in enumerate(names) if n.startswith(("shoulder", "elbow"))], int)
+
+
 def _anchor_matrix(rot0) -> np.ndarray:
     """Rotation matrix of a planted-foot anchor (a scipy Rotation or a w x y z quaternion)."""
     if hasattr(rot0, "as_matrix"):
@@ -1104,10 +1140,8 @@ class SingleSupportController:
         self._brake_amax = np.full(len(self.base.hinges), balance.max_joint_acc)
         self._brake_amax[self._swing_pos] = cfg.swing_max_joint_acc
         # The arms' own bound (they carry much of the swing leg's yaw momentum, bound_twist).
-        hinge_names = [m.joint(int(m.dof_jntid[i])).name for i in self.base.hinges]
-        self._arm_pos = np.array(
-            [k for k, n in enumerate(hinge_names) if n.startswith(("shoulder", "elbow"))], int
-        )
+        self._arm_pos = _arm_positions(m, self.base.hinges)
+        self._arm_dofs = self.base.hinges[self._arm_pos]
         self._brake_amax[self._arm_pos] = cfg.arm_max_joint_acc
         # The hinges with their own bound (swing leg, arms): positions, dofs, qpos addresses,
         # ranges and bounds.
@@ -1414,6 +1448,7 @@ class SingleSupportController:
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = _posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
+        speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
         qacc, iters = _twist_bounded_qp(base, self._twist, Jc, bc, G, g, lo, hi, T, tt, wt,
                                         self.w_post, a_ref, ("single-support QP", t))  # fmt: skip
         cx, cy, cz = com.tolist()

@@ -8,7 +8,7 @@ from solver.character import default_character
 from solver.ipm import landing_ankle, simulate_ipm, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
-from solver.stepping import StepConfig, braking_bounds, simulate_stepping
+from solver.stepping import StepConfig, braking_bounds, simulate_stepping, speed_bounds
 from solver.swing import choose_swing_leg
 from solver.validate import check_motion, end_state
 
@@ -71,6 +71,40 @@ def test_braking_bounds_stop_before_the_limit():
     assert -80.0 <= lo[0] <= hi[0] < 0.0
     v1 = 3.5 + 0.01 * hi[0]
     assert v1**2 <= 2 * 80.0 * (0.4 - 0.3 - 0.01 * v1) + 1e-9
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_speed_bounds_cap_the_speed_inside_the_bounds(monkeypatch, compiled):
+    """After the step ``|v + dt a| <= vmax`` wherever the bounds allow it; a joint already
+    faster than ``vmax`` slows as fast as its bounds allow; the bounds only ever narrow."""
+    from solver import step_kernels
+
+    if not compiled:
+        monkeypatch.setattr(step_kernels, "AVAILABLE", False)
+    lo0 = np.array([-200.0, -200.0, -200.0, -200.0, -50.0])
+    hi0 = np.array([200.0, 200.0, 200.0, 200.0, 50.0])
+    v = np.array([14.0, -14.0, 16.0, -17.0, 20.0])  # the last: 50 rad/s^2 cannot stop it
+    lo, hi = lo0.copy(), hi0.copy()
+    pos = np.array([0, 1, 2, 3, 4])
+    speed_bounds(lo, hi, pos, v, 15.0, 0.01)
+    assert np.all(lo0 <= lo) and np.all(lo <= hi) and np.all(hi <= hi0)
+    for a in (lo[:4], hi[:4]):
+        assert np.all(np.abs(v[:4] + 0.01 * a) <= 15.0 + 1e-9)
+    assert hi[0] == pytest.approx(100.0) and lo[1] == pytest.approx(-100.0)  # room to 15 left
+    assert lo[4] == hi[4] == -50.0  # as fast as its bound lets it slow
+
+
+def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
+    """Fig. 7's arms (which swung at up to 24 rad/s before the cap) stay within
+    ``arm_max_speed`` through every single-support frame."""
+    res, _ = fig7
+    m = res.motion
+    arms = [i for i, n in enumerate(m.dof_names) if n.startswith(("shoulder", "elbow"))]
+    after_ss = m.phase[:-1] == "step"  # velocities reached by a single-support step
+    speeds = np.abs(m.qvel[1:][after_ss][:, arms])
+    cap = StepConfig().arm_max_speed
+    assert speeds.max() <= cap + 1e-9
+    assert speeds.max() >= 0.9 * cap  # the cap binds in Fig. 7 (a test that can fail)
 
 
 def test_swing_leg_follows_the_push():
