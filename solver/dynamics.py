@@ -170,7 +170,8 @@ class Dynamics:
     ) -> np.ndarray:
         """J_push^T f: the generalised force of ``force_world`` (N) at the push point
         (``point_world``, m, when the caller has it from :meth:`push_point_world`)."""
-        if not force_world.any():
+        fx, fy, fz = force_world.tolist()  # scalars: ndarray.any() is a ufunc reduction
+        if not (fx or fy or fz):
             return np.zeros(self.nv)
         if point_world is None:
             point_world = self.push_point_world(push)
