@@ -1,8 +1,8 @@
 """The extension validates, builds, installs from its zip headless, enables, and bakes.
 
 The installed add-on runs in a fresh interpreter whose ``sys.path`` holds only bpy and numpy
-(and bpy's own requirements), so scipy, mujoco and daqp can only come from the wheels bundled in
-the zip: this tests the zip, not the source tree.
+(and bpy's own requirements), so scipy, mujoco, daqp and threadpoolctl can only come from the
+wheels bundled in the zip: this tests the zip, not the source tree.
 """
 
 import json
@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SITE = Path(sysconfig.get_paths()["purelib"])
-# bpy and what the bpy wheel itself requires; never scipy/mujoco/daqp.
+# bpy and what the bpy wheel itself requires; never scipy/mujoco/daqp/threadpoolctl.
 BPY_CLOSURE = ("bpy", "numpy", "numpy.libs", "requests", "urllib3", "idna", "certifi",
                "charset_normalizer", "zstandard", "Cython", "cython.py")  # fmt: skip
 
@@ -34,11 +34,11 @@ bpy.ops.object.armature_human_metarig_add()
 sb = bpy.context.scene.stepbalance
 sb.force_n, sb.duration_s, sb.total_s, sb.delay_s = 150.0, 0.3, 0.5, 0.1
 ret = bpy.ops.stepbalance.bake()
-import mujoco, scipy, daqp
+import mujoco, scipy, daqp, threadpoolctl
 print("RESULT " + json.dumps({
     "ret": sorted(ret), "module": mod.__name__, "outcome": sb.result_outcome,
     "actions": [a.name for a in bpy.data.actions],
-    "files": {m.__name__: m.__file__ for m in (mujoco, scipy, daqp)},
+    "files": {m.__name__: m.__file__ for m in (mujoco, scipy, daqp, threadpoolctl)},
 }))
 """
 
@@ -76,7 +76,7 @@ def test_zips_built_per_platform_without_dev_files(built):
         assert not bad, bad
         wheels = [n for n in names if n.endswith(".whl")]
         assert not any(n.startswith("wheels/numpy") for n in wheels)
-        for dist in ("scipy", "mujoco-", "mujoco_core", "daqp"):
+        for dist in ("scipy", "mujoco-", "mujoco_core", "daqp", "threadpoolctl"):
             assert any(n.startswith(f"wheels/{dist}") for n in wheels), (tag, dist)
 
 
