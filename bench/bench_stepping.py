@@ -2,11 +2,13 @@
 
 Run: ``.venv/bin/python bench/bench_stepping.py``. Prints, per scenario, the outcome, the total
 controller time of the simulation, the median/p90 per frame over all frames and over the
-stepping (single-support) frames. Target (issue 3): <= 300 us median per stepping frame. A first
+stepping (single-support) frames, with the range of the runs' own medians (this machine's load
+moves them by +-10 %). Target (issue 3): <= 300 us median per stepping frame. A first
 run of each scenario is a warm-up (numba's cached compilation) and is not counted;
 ``STEPBALANCE_NUMBA=0`` measures the numpy path (what runs inside Blender).
 """
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -23,10 +25,12 @@ SCENARIOS = (("Fig. 7", 0.4, "auto"), ("Fig. 9", 0.1, "immediate"))
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per scenario")
+    runs = ap.parse_args().runs
     character = default_character()
     for name, dur, timing in SCENARIOS:
         push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=dur)
-        runs = 3
         all_t, step_t, total = [], [], 0.0
         for i in range(runs + 1):
             r = simulate_stepping(
@@ -40,9 +44,10 @@ def main() -> None:
             step_t.append(st[is_step])
             total += st.sum()
         st, sp = np.concatenate(all_t), np.concatenate(step_t)
+        per_run = [np.median(x) * 1e6 for x in step_t if len(x)]
         step_txt = (
             f"stepping median {np.median(sp) * 1e6:7.1f} us  p90 {np.percentile(sp, 90) * 1e6:7.1f} us"
-            f" ({len(sp) // runs} frames)"
+            f" ({len(sp) // runs} frames; run medians {min(per_run):.0f}-{max(per_run):.0f} us)"
             if len(sp)
             else "no stepping frames"
         )
