@@ -158,6 +158,18 @@ def simulate(
     return SimulationResult(motion, outcome, summary, st, arr["zmp_margin"])
 
 
+def end_warning(cp_margin_m: np.ndarray, phase: np.ndarray) -> str | None:
+    """Why the motion's end does not show how the push ended, or None: the run stopped during a
+    step, or with the capture point outside the support (the last frame's ``cp_margin_m`` < 0,
+    m) before balance was decided."""
+    if len(phase) and phase[-1] == "step":
+        return "the simulation ended during a step (a longer total time shows how it ends)"
+    if len(cp_margin_m) and cp_margin_m[-1] < 0.0:
+        return ("the simulation ended with the capture point outside the support (a longer "
+                "total time shows how it ends)")  # fmt: skip
+    return None
+
+
 def _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config):
     phases = list(dict.fromkeys(motion.phase.tolist()))
     peaks = peak_angles(character, motion.qpos)
@@ -182,6 +194,9 @@ def _summary(character, motion, push, outcome, failure, exit_frame, arr, st, con
         s["reason"] = failure
     else:
         com = motion.com
+        warning = end_warning(arr["cp_margin"], motion.phase)
+        if warning:
+            s["warning"] = warning
         s["final_com_offset_m"] = round(float(np.linalg.norm(com[-1, :2] - com[0, :2])), 4)
         s["final_com_speed_mps"] = round(
             float(np.linalg.norm(com[-1] - com[-2]) / motion.dt) if len(com) > 1 else 0.0, 4

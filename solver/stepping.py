@@ -82,7 +82,7 @@ from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_con
 from .motion_file import Motion
 from .push import Push
 from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
-from .simulate import SimulationConfig, SimulationResult, peak_angles, simulate
+from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
 from .support import sole_corners_world, support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
 from .threads import single_threaded_blas
@@ -2159,6 +2159,8 @@ def _result(character, push, config, rec, step_times, outcome, failure, fail_fra
     if failure is not None:
         s["reason"] = failure
         s["fell_frame"] = int(fail_frame) if fail_frame is not None else n - 1
+    elif (warning := end_warning(arr["cp_margin"], motion.phase)) is not None:
+        s["warning"] = warning
     if n > 1:
         s["final_com_speed_mps"] = round(float(np.linalg.norm(motion.com[-1] - motion.com[-2])
                                                / motion.dt), 4)  # fmt: skip

@@ -85,6 +85,9 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         "solver_s": round(res.timings["solver"], 4),
         "keys_s": round(res.timings["keys"], 4),
         "output": str(output) if output else None,
+        # Why it fell or needs a step; whether the simulated time was too short to tell.
+        "reason": res.summary.get("reason"),
+        "warning": res.summary.get("warning"),
     }
 
 
@@ -132,6 +135,8 @@ def run_batch(path: Path) -> int:
             print(f"[{i}/{len(entries)}] {name}: {row['outcome']}, min ZMP margin "
                   f"{'n/a' if m is None else f'{1000 * m:.1f} mm'}, frames {row['frames']}, "
                   f"{time.perf_counter() - t0:.2f} s -> {row['output']}", flush=True)  # fmt: skip
+            if row["warning"]:
+                print(f"[{i}/{len(entries)}] {name}: warning: {row['warning']}", flush=True)
         except (StepBalanceError, ValueError, OSError, RuntimeError) as err:
             failed += 1
             row = {"name": name, "error": str(err)}

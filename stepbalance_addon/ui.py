@@ -154,6 +154,10 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
                f"{1000 * t['keys']:.0f} ms)")  # fmt: skip
         print(msg)  # background runs have no status bar
         self.report({"INFO"}, msg)
+        warning = res.summary.get("warning")
+        if warning:  # e.g. the simulated time ended during a step
+            print(f"StepBalance warning: {warning}")
+            self.report({"WARNING"}, f"StepBalance: {warning}")
         return {"FINISHED"}
 
 

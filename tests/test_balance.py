@@ -44,6 +44,17 @@ def test_fig8_300n_01s_balanced_with_qp(run):
     assert np.abs(m.qvel[-1]).max() < 0.05
 
 
+def test_a_run_too_short_to_decide_says_so(character, run):
+    """Balanced over 3 s: no warning. Ended 0.15 s after a push that will need a step, with
+    the capture point still outside the feet: the outcome is ``balanced`` (nothing failed in
+    the time simulated) and the summary warns that the end does not show how it ends."""
+    assert "warning" not in run(300.0).summary
+    push = Push.from_heading(600.0, "forward", start_s=0.0, duration_s=0.15)
+    short = simulate(character, push, SimulationConfig(total_s=0.35))
+    assert short.outcome == "balanced"
+    assert "capture point outside" in short.summary["warning"]
+
+
 @pytest.mark.parametrize("direction", ["backward", "left", "right"])
 def test_other_directions_balanced(run, direction):
     # Limits (experiments/feet_planted_sweep.py): about 322 N forward, 300 N backward, 331 N

@@ -450,6 +450,15 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
     check_physical_validity(character, res.motion, push)
 
 
+def test_a_run_that_ends_during_a_step_says_so(character, fig9):
+    """Fig. 9 cut at 0.5 s ends in single support: the summary warns that the motion's end
+    does not show how the push ends; the whole 3 s run does not."""
+    assert "warning" not in fig9[0].summary
+    res, _ = _run(character, 0.1, "immediate", total_s=0.5)
+    assert res.motion.phase[-1] == "step"
+    assert "during a step" in res.summary["warning"]
+
+
 @pytest.mark.parametrize("timing", ["immediate", "auto"])
 def test_simulation_ending_before_the_reaction_takes_no_step(character, timing):
     """A simulation shorter than the reaction delay ends feet-planted, with no step and the

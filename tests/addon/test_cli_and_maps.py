@@ -28,10 +28,21 @@ def test_cli_bake_writes_output(scene_file, capsys):
     assert code == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["armature"] == "metarig" and row["output"] == str(out)
+    assert "reason" in row and "warning" in row  # None unless it fell / ended undecided
     bpy.ops.wm.open_mainfile(filepath=str(out))
     assert row["action"] in bpy.data.actions
     strips = [s for t in bpy.data.objects["metarig"].animation_data.nla_tracks for s in t.strips]
     assert any(s.action.name == row["action"] for s in strips)
+
+
+def test_cli_warns_when_the_bake_ends_during_a_step(scene_file, capsys):
+    """A total time too short for the step to land: the row's warning says so."""
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
+                            "--force", "300", "--duration", "0.1", "--step-timing",
+                            "immediate", "--delay", "0.2", "--total", "0.35"])  # fmt: skip
+    assert code == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "during a step" in (row["warning"] or ""), row
 
 
 def test_cli_refuses_bad_force(scene_file, capsys):
