@@ -122,3 +122,26 @@ def test_whole_body_strategy_beats_ankle_strategy(run):
     assert peaks["hip_flexion"] > peaks["spine_flexion"]
     assert peaks["spine_flexion"] < 20.0
     assert check_motion(full.motion).ok()
+
+
+def test_anchor_changes_are_seen_once_per_user(character):
+    """Every way of re-planting a sole (an item, an update, a pop, a new map) marks the anchors
+    changed, once for each user of the cached rows; asking again without a change does not."""
+    from solver.balance import AnchorMap, BalanceConfig, FeetPlantedController
+    from solver.posture import standing_pose
+
+    ctrl = FeetPlantedController(character, standing_pose(character), BalanceConfig())
+    pose = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    assert isinstance(ctrl.anchors, AnchorMap)
+    for change in (
+        lambda a: a.__setitem__("l", pose),
+        lambda a: a.update(r=pose),
+        lambda a: a.pop("l"),
+        lambda a: setattr(ctrl, "anchors", {"l": pose}),
+    ):
+        for user in ("rows", "kernel"):  # both have seen the anchors as they are
+            ctrl.anchors_changed(user)
+        change(ctrl.anchors)
+        assert ctrl.anchors_changed("rows") and ctrl.anchors_changed("kernel")
+        assert not ctrl.anchors_changed("rows") and not ctrl.anchors_changed("kernel")
+    assert isinstance(ctrl.anchors, AnchorMap)  # the plain dict was wrapped
