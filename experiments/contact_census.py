@@ -46,7 +46,6 @@ RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
 TWIST_TOL = 1e-3  # N m
-ARM_JOINTS = ("shoulder", "elbow")
 
 
 def _tag(c: dict, r: float) -> str:
@@ -93,7 +92,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["outside"] = int(not inside)
         counts["invalid"] = int(not valid)
         counts["twist"] = int(rep.max_twist_excess > TWIST_TOL)
-        arms = [i for i, n in enumerate(character.dof_names) if n.startswith(ARM_JOINTS)]
+        arms = character.dofs("shoulder", "elbow")
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"

@@ -115,8 +115,9 @@ class StepConfig:
             ``d = a T^2 / 2`` (three times the smoothstep's depth at the same peak). Before the
             twist was bounded Fig. 7's third contact (0.23 s swing, 5.6 cm) met the rule so,
             where the smoothstep's 1.7 cm left it 1.8 cm short (alpha/theta 1.03); now a
-            smoothstep reaches it there, and no step of the strategy map falls into its step. From a nearly straight one the dip
-            ramps: its acceleration rises from 0 to this at the contact, ``d = a T^2 / 6``
+            smoothstep reaches it there, and no step of the strategy map falls into its step.
+            From a nearly straight one the dip ramps: its acceleration rises from 0 to this at
+            the contact, ``d = a T^2 / 6``
             (:func:`_sinking_profile` with ``n = 3``; forward 350 N x 0.1 s: 4.4 cm in 0.3 s,
             alpha/theta 1.21, where the smoothstep's 3.7 cm left it 5 mm short, 1.16). 0 off.
         near_reach_m: When no contact time lets the rule's landing be reached, the landing is
@@ -564,6 +565,43 @@ class _LazyTwistRows:
         self._nv = nv
         self._buf = (np.empty((0, nv)), np.empty(0))
 
+    @classmethod
+    def of_soles(
+        cls,
+        character: Character,
+        data: mujoco.MjData,
+        sides: str,
+        balance: BalanceConfig,
+        bound: bool = True,
+    ) -> "_LazyTwistRows":
+        """The rows of the planted soles ``sides`` (``"l"``, ``"r"`` or ``"lr"``) as they lie in
+        ``data``: their support rectangles shrunk by the ZMP margin, with the QPs' friction
+        (none when not ``bound``, ``StepConfig.bound_twist`` off)."""
+        P = np.zeros((0, 6))
+        if bound:
+            corners = [shrink_rectangle(sole_corners_world(character, data, s,
+                                                           balance.support_front_fraction)[:, :2],
+                                        balance.zmp_margin_m) for s in sides]  # fmt: skip
+            P = twist_rows(np.vstack(corners), balance.friction)
+        return cls(P, character.nv)
+
+    def ground_rows(
+        self,
+        base: FeetPlantedController,
+        polygon,
+        wmap: GroundWrenchMap,
+        qfrc_push: np.ndarray,
+        extra: int = 0,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Take the frame's ground rows and write the support's rows ``G a <= g``
+        (``physics_rows``) at the head of the buffer, with ``extra`` rows after them for the
+        caller; returns the head with the extra rows (the twist rows follow, :meth:`with_rows`)."""
+        n = len(base._row_projection(polygon, base.config.zmp_margin_m)[0])
+        self.frame(base.dyn, wmap, qfrc_push)
+        G, g = self.head(n + extra)
+        base.physics_rows(wmap, polygon, base.config.zmp_margin_m, out=(G, g))
+        return G, g
+
     def frame(self, dyn: Dynamics, wmap: GroundWrenchMap, qfrc_push: np.ndarray) -> None:
         """Take this frame's six ground rows (nothing to take without rows)."""
         A6, b6 = self._A6, self._b6
@@ -980,12 +1018,6 @@ def speed_bounds(
     hi[pos] = h
 
 
-def _arm_positions(model: mujoco.MjModel, hinges: np.ndarray) -> np.ndarray:
-    """Positions in ``hinges`` (dof indices) of the shoulders' and elbows' dofs."""
-    names = [model.joint(int(model.dof_jntid[i])).name for i in hinges]
-    return np.array([k for k, n in enumerate(names) if n.startswith(("shoulder", "elbow"))], int)
-
-
 def _anchor_matrix(rot0) -> np.ndarray:
     """Rotation matrix of a planted-foot anchor (a scipy Rotation or a w x y z quaternion)."""
     if hasattr(rot0, "as_matrix"):
@@ -1119,12 +1151,7 @@ class SingleSupportController:
         self.dt = self.base.dt
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
-        twist_P = np.zeros((0, 6))  # no twist rows without bound_twist
-        if cfg.bound_twist:
-            sole = sole_corners_world(character, d, plan.stance, balance.support_front_fraction)
-            corners = shrink_rectangle(sole[:, :2], balance.zmp_margin_m)
-            twist_P = twist_rows(corners, balance.friction)
-        self._twist = _LazyTwistRows(twist_P, m.nv)
+        self._twist = _LazyTwistRows.of_soles(character, d, plan.stance, balance, cfg.bound_twist)
         feet = character.feet
         st, sw = feet[plan.stance], feet[plan.swing]
         self.stance_site_pos = np.array(self.base.anchors[plan.stance][0], float)
@@ -1140,8 +1167,8 @@ class SingleSupportController:
         self._brake_amax = np.full(len(self.base.hinges), balance.max_joint_acc)
         self._brake_amax[self._swing_pos] = cfg.swing_max_joint_acc
         # The arms' own bound (they carry much of the swing leg's yaw momentum, bound_twist).
-        self._arm_pos = _arm_positions(m, self.base.hinges)
-        self._arm_dofs = self.base.hinges[self._arm_pos]
+        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
+        self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
         self._brake_amax[self._arm_pos] = cfg.arm_max_joint_acc
         # The hinges with their own bound (swing leg, arms): positions, dofs, qpos addresses,
         # ranges and bounds.
@@ -1317,13 +1344,9 @@ class SingleSupportController:
         """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
         the swing sole's touchdown rows, at the head of the lazy twist rows' buffer (reused
         frame after frame), which also takes the frame's rows for the twist."""
-        base = self.base
-        P, _ = base._row_projection(self.polygon, base.config.zmp_margin_m)
-        n, k = len(P), len(self._sw_corners)
-        self._twist.frame(base.dyn, wmap, qfrc_push)
-        G, g = self._twist.head(n + k)
-        base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=(G, g))
-        self._touchdown_rows(G[n:], g[n:])
+        k = len(self._sw_corners)
+        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push, extra=k)
+        self._touchdown_rows(G[len(g) - k :], g[len(g) - k :])
         return G, g
 
     def _touchdown_rows(self, rows: np.ndarray, lims: np.ndarray) -> None:
@@ -1723,13 +1746,7 @@ class LandingController:
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
-        twist_P = np.zeros((0, 6))  # no twist rows without bound_twist
-        if cfg.bound_twist:
-            corners = [shrink_rectangle(sole_corners_world(character, d, s,
-                                                           balance.support_front_fraction)[:, :2],
-                                        balance.zmp_margin_m) for s in "lr"]  # fmt: skip
-            twist_P = twist_rows(np.vstack(corners), balance.friction)
-        self._twist = _LazyTwistRows(twist_P, m.nv)
+        self._twist = _LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
         feet = character.feet
         self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
         self.com_z = stand_com_z(m, self.qpos_ref)
@@ -1747,9 +1764,7 @@ class LandingController:
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = _frame_rows(base, q, v, t, push)
         twist = self._twist
-        twist.frame(dyn, wmap, qfrc_push)
-        n = len(base._row_projection(self.polygon, base.config.zmp_margin_m)[0])
-        G, g = base.physics_rows(wmap, self.polygon, base.config.zmp_margin_m, out=twist.head(n))
+        G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
         lo, hi = base.acc_bounds(q, v)
         com = dyn.com_world
         vcom = dyn.com_velocity()
@@ -1896,14 +1911,14 @@ def simulate_stepping(
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
     else:
         k_start = -1
-    if k_start < k_react and k_react >= n_total:
-        # The simulation ends before the body can react: no step within it, the feet-planted
-        # motion is the whole answer.
-        if step.timing != "auto":
-            pre = simulate(character, push, config, initial_qpos)
-        pre.summary.update(steps=0, step_lengths_m=[], contacts=[])
-        return pre
     if k_start < k_react:
+        if k_react >= n_total:
+            # The simulation ends before the body can react: no step within it, the
+            # feet-planted motion is the whole answer.
+            if step.timing != "auto":
+                pre = simulate(character, push, config, initial_qpos)
+            pre.summary.update(steps=0, step_lengths_m=[], contacts=[])
+            return pre
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)

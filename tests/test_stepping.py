@@ -99,7 +99,7 @@ def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
     ``arm_max_speed`` through every single-support frame."""
     res, _ = fig7
     m = res.motion
-    arms = [i for i, n in enumerate(m.dof_names) if n.startswith(("shoulder", "elbow"))]
+    arms = character.dofs("shoulder", "elbow")
     after_ss = m.phase[:-1] == "step"  # velocities reached by a single-support step
     speeds = np.abs(m.qvel[1:][after_ss][:, arms])
     cap = StepConfig().arm_max_speed
