@@ -1242,18 +1242,20 @@ class SingleSupportController:
         )
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
-    def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray) -> None:
+    def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
         """Move the landing point so ``alpha_c = r theta_c`` holds for the CoM the body will
         really have at contact: the plan's, offset by the current deviation from it (position
-        and velocity, extrapolated to the contact)."""
+        and velocity, extrapolated to the contact). ``now``: the plan's targets at ``t``."""
         plan = self.plan
         t_c = self._contact_time(t)
         rest = max(t_c - t, 0.0)
-        now, at_c = plan.targets(t), plan.targets(t_c)
-        c_t, v_t = now[0].tolist(), now[1].tolist()
-        c_c = at_c[0].tolist()
-        c, vc = com.tolist(), vcom.tolist()
-        cx, cy, cz = (c_c[i] + (c[i] - c_t[i]) + (vc[i] - v_t[i]) * rest for i in range(3))
+        at_c = plan.targets(t_c)
+        (ctx, cty, ctz), (vtx, vty, vtz) = now[0].tolist(), now[1].tolist()
+        ccx, ccy, ccz = at_c[0].tolist()
+        (x, y, z), (vx, vy, vz) = com.tolist(), vcom.tolist()
+        cx = ccx + (x - ctx) + (vx - vtx) * rest
+        cy = ccy + (y - cty) + (vy - vty) * rest
+        cz = ccz + (z - ctz) + (vz - vtz) * rest
         # landing_ankle() for that CoM (in floats: this runs every single-support frame).
         px, py, pz = self._pivot
         rx, ry = cx - px, cy - py
@@ -1262,8 +1264,8 @@ class SingleSupportController:
         if plan.aim_capture:  # aimed at the capture point at contact
             v_c = at_c[1].tolist()
             w = math.sqrt(9.81 / max(cz, 1e-3))
-            rx = rx + (v_c[0] + vc[0] - v_t[0]) / w
-            ry = ry + (v_c[1] + vc[1] - v_t[1]) / w
+            rx = rx + (v_c[0] + vx - vtx) / w
+            ry = ry + (v_c[1] + vy - vty) / w
             nrm = math.hypot(rx, ry)
         ux, uy = (rx / nrm, ry / nrm) if nrm > 1e-9 else (1.0, 0.0)
         reach = (cz - self._land_z) * math.tan(self.cfg.alpha_ratio * theta)
@@ -1401,8 +1403,9 @@ class SingleSupportController:
         sw = self.swing_site
         com = dyn.com_world
         vcom = dyn.com_velocity()
+        tg = self.plan.targets(t)  # (CoM, velocity, acceleration) of the plan now
         if self.plan.ratio_met:
-            self._retarget(t, com, vcom)
+            self._retarget(t, com, vcom, tg)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
         mujoco.mj_jacSite(m, pr, self._T_swing_pos, self._T_swing_rot, sw)
         p_next = self.path(t + self.dt)
@@ -1438,7 +1441,7 @@ class SingleSupportController:
         mass = base.mass
         amax, own = self._own_amax, self._own_pos
         if step_kernels.AVAILABLE:
-            a_ref, tg = self._a_ref, self.plan.targets(t)
+            a_ref = self._a_ref
             step_kernels.ss_tasks(q, v, self.dt, self._own_qadr, self._own_dofs, own, self._own_lo,
                                   self._own_hi, amax, lo, hi, p_next, self._pred_sole_pos,
                                   self.stance_site_rot, self._pred_sole_mat, tg, com, vcom,
@@ -1463,7 +1466,7 @@ class SingleSupportController:
             rot = rotation_error(self.stance_site_rot, pr.site_xmat[sw].reshape(3, 3))
             tt[3:6] = rot * inv_dt2
             # CoM on the IPM (from the ground reaction: m c'' = F + f_push + m g).
-            c_t, v_t, a_t = self.plan.targets(t)
+            c_t, v_t, a_t = tg
             np.multiply(wmap.A[:3], 1.0 / mass, out=T[6:9])
             c0 = (wmap.b[:3] + f_push) / mass
             c0[2] -= 9.81
