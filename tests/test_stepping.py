@@ -637,3 +637,25 @@ def test_landing_settles_over_the_middle_without_a_late_lurch(character):
     assert speed[k + round(2.0 / m.dt) :].max() < 0.05
     assert_upright_and_still(character, res)
     check_physical_validity(character, m, push)
+
+
+def test_a_mirrored_push_gives_the_mirrored_motion(character):
+    """The character is left-right symmetric, so a diagonal push and its mirror image (heading
+    -h for h) must give mirror-image motions: the same outcome and steps, each step with the
+    other leg, the CoM with y negated. Backward-left 350 N x 0.2 s takes two steps, so the
+    plans, both single supports and the landings all enter the comparison."""
+    runs = [_run(character, 0.2, "auto", 350.0, heading)[0] for heading in (135.0, -135.0)]
+    a, b = runs
+    assert a.outcome == b.outcome == "stepped"
+    assert a.summary["steps"] == b.summary["steps"] == 2
+    other = {"l": "r", "r": "l"}
+    assert [other[c["swing"]] for c in a.summary["contacts"]] == [
+        c["swing"] for c in b.summary["contacts"]
+    ]
+    for ca, cb in zip(a.summary["contacts"], b.summary["contacts"], strict=True):
+        assert ca["frame"] == cb["frame"]
+        assert ca["ratio"] == pytest.approx(cb["ratio"], abs=1e-6)
+    mirrored = b.motion.com * np.array([1.0, -1.0, 1.0])
+    assert a.motion.com.shape == mirrored.shape
+    assert np.abs(a.motion.com - mirrored).max() < 1e-9
+    assert np.array_equal(a.motion.support, b.motion.support[:, ::-1])
