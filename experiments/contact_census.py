@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from experiments.strategy_map import DIRECTIONS, DURATIONS, _value
+from experiments.strategy_map import DIRECTIONS, DURATIONS, _value, direction
 from solver.balance import BalanceConfig
 from solver.character import default_character
 from solver.push import Push
@@ -111,7 +111,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
-    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=DIRECTIONS)
+    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), type=direction,
+                    help="words or headings in degrees (0 forward, 90 left)")  # fmt: skip
     ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="StepConfig overrides (numbers or words)")  # fmt: skip

@@ -2,6 +2,8 @@
 
 Directions forward, backward, left, right; 50-600 N; 0.1, 0.2 and 0.4 s; ``auto`` timing. Prints
 one line per push (outcome, steps, step lengths) and writes a PNG grid when ``--png`` is given.
+``--directions`` also takes headings in degrees (0 forward, 90 left), e.g. ``45 135`` for the
+diagonals.
 
 Usage: ``PYTHONPATH=. python experiments/strategy_map.py [--png FILE] [--step N] [--total S]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]`` (``--set``: StepConfig overrides).
@@ -16,7 +18,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from solver.character import default_character
-from solver.push import Push
+from solver.errors import InvalidInputError
+from solver.push import Push, heading_to_unit
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
 
@@ -85,13 +88,23 @@ def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations
                     ax.text(j, i, str(n), ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(magnitudes)), [str(int(f)) for f in magnitudes], fontsize=6)
         ax.set_yticks(range(len(durations)), [f"{d} s" for d in durations])
-        ax.set_title(direction)
+        ax.set_title(direction if direction.isalpha() else f"{direction}°")
         ax.set_xlabel("force (N)")
     fig.suptitle(
         "green balanced, orange stepped, red fell (number = steps taken), grey error", y=1.06
     )
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
+
+
+def direction(text: str) -> str:
+    """A ``--directions`` entry: a word (forward, backward, left, right) or a heading in degrees
+    (0 forward, 90 left), as :meth:`.Push.from_heading` takes it."""
+    try:
+        heading_to_unit(text)
+    except InvalidInputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
 
 
 def _value(text: str) -> bool | float | str:
@@ -110,7 +123,8 @@ def main() -> None:
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
     ap.add_argument("--total", type=float, default=3.0, help="simulated time per push (s)")
-    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=DIRECTIONS)
+    ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), type=direction,
+                    help="words or headings in degrees (0 forward, 90 left)")  # fmt: skip
     ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))
     ap.add_argument(
         "--set",

@@ -257,6 +257,12 @@ class StepConfig:
             step, as people shuffle sideways). The CoM has by then moved across to the landed
             foot: with the far foot as the stance its leg is tilted to the roll limit at lift-off
             (left 500 N x 0.1 s: +0.400 rad of 0.4) and no single-support motion exists.
+        run_past_landed_foot: A further step whose heading picks the foot that has just
+            landed (a fall still mostly sideways) is taken by the other foot when the capture
+            point is farther past the landed foot's toe or heel than beyond its outer side: a
+            diagonal fall carried on past that foot, caught by a running step. Lifting the
+            landed foot again left the far foot as the stance, its leg tilted toward its roll
+            limit (forward-left 45 deg 200 N x 0.4 s fell in that second swing).
         bound_twist: The stance sole's twist (the ground's moment about the vertical) stays in
             its contact wrench cone (:func:`.wrench_cone.twist_rows`: the QP's octagonal
             friction polygon at the corners of the support rectangle shrunk by the ZMP margin).
@@ -322,6 +328,7 @@ class StepConfig:
     side_pivot_under_com: bool = True
     backward_toward_capture: bool = True
     closing_steps: bool = True
+    run_past_landed_foot: bool = True
     contact_by_ratio: bool = True
     fall_dip_acc: float = 4.5
     fall_min_knee_rad: float = 0.2
@@ -680,6 +687,15 @@ def plan_step(
     sideways = abs(float(h_unit[:2] @ left_axis)) > lateral
     if all(support):
         swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
+        if cfg.run_past_landed_foot and swing == last_swing:
+            # The foot that has just landed again: only when the capture point is beyond its
+            # outer side. Past its toe or heel (a diagonal fall), the other foot steps.
+            R_l = data.xmat[feet[swing].body].reshape(3, 3)
+            cp = com[:2] + com_vel[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+            d = cp - ankle[swing][:2]
+            outward = float(d @ R_l[:2, 1]) * (1.0 if swing == "l" else -1.0)
+            if abs(float(d @ R_l[:2, 0])) > outward:
+                swing = "r" if swing == "l" else "l"
     else:  # only the planted foot can be the stance
         swing = "r" if support[0] else "l"
     mass = character.total_mass

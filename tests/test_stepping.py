@@ -659,3 +659,27 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character):
     assert a.motion.com.shape == mirrored.shape
     assert np.abs(a.motion.com - mirrored).max() < 1e-9
     assert np.array_equal(a.motion.support, b.motion.support[:, ::-1])
+
+
+@pytest.mark.parametrize("run_past", [True, False])
+def test_a_diagonal_fall_past_the_landed_foot_is_caught_by_the_other(character, run_past):
+    """Forward-left 200 N x 0.4 s: the first step is by the left foot; the body then still
+    falls mostly sideways by its velocity, but the capture point goes past the landed foot's
+    toe, not its outer side. The right foot catches it with a running step and the body stands
+    (``run_past_landed_foot``); lifting the landed left foot again, with the far right foot as
+    the stance, fell in that second swing (the check that the test can fail)."""
+    push = Push.from_heading(200.0, 45.0, start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
+                            StepConfig(run_past_landed_foot=run_past))  # fmt: skip
+    if not run_past:
+        assert res.outcome == "fell"
+        return
+    assert res.outcome == "stepped"
+    assert [c["swing"] for c in res.summary["contacts"]] == ["l", "r"]
+    assert_upright_and_still(character, res)
+    # Every validity check but the twist: the feet-planted phase before the first step lets
+    # the soles twist beyond friction under diagonal pushes (3.1 N m here; README, status).
+    rep = check_motion(res.motion)
+    assert rep.min_normal_force > 0.0 and rep.max_cop_outside <= 1e-4, rep
+    assert rep.max_friction_ratio <= FRICTION + 1e-9 and rep.max_foot_drift <= 1e-3, rep
+    assert rep.max_qvel_error < 1e-6 and rep.max_qacc_error < 1e-6, rep
