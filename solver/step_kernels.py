@@ -454,7 +454,7 @@ def twist_check(
 ) -> int:
     """How many rows ``P y <= 0`` outside ``active`` the solution ``qacc`` breaks by more than
     ``tol``; those become active. With none broken, ``active`` becomes the rows within ``keep``
-    of binding (as ``stepping._LazyTwistRows.accept``)."""
+    of binding (as ``lazy_twist.LazyTwistRows.accept``)."""
     y = np.empty(6)
     affine(A6, b6, qacc, y)
     R = P.shape[0]

@@ -75,18 +75,17 @@ import numpy as np
 from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
-from .dynamics import Dynamics, GroundWrenchMap
 from .errors import InvalidInputError, QPInfeasibleError
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_contact, tilt
+from .lazy_twist import LazyTwistRows
 from .motion_file import Motion
 from .push import Push
 from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
 from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
-from .support import sole_corners_world, support_polygon
+from .support import support_polygon
 from .swing import SwingPath, choose_swing_leg, keep_on_side, within_reach
 from .threads import single_threaded_blas
-from .wrench_cone import shrink_rectangle, twist_rows
 
 LEGS = ("hip", "knee", "ankle")
 
@@ -550,111 +549,6 @@ def _frame_rows(base: "PositionContactController", q: np.ndarray, v: np.ndarray,
     qfrc_push = dyn.push_generalized_force(push, f_push, p_push)
     Jc, bc = base.contact_rows()
     return f_push, p_push, Jc, bc, dyn.ground_wrench_map(qfrc_push), qfrc_push
-
-
-class _LazyTwistRows:
-    """A support's twist rows ``P y <= 0`` (:func:`.wrench_cone.twist_rows`) handed to a QP
-    lazily: only the rows active or nearly so at the last solution go in, and a solution that
-    breaks one left out is solved again with it (a convex QP's optimum with a row left out
-    that the optimum satisfies anyway is the optimum with it). The full set has 68 rows for
-    one sole and about 400 for two; a frame needs a few.
-
-    ``P`` rows are on the six ground rows ``y = [F, P_x, P_y, T_z]``: the wrench map's five
-    and :meth:`.Dynamics.ground_twist_row`."""
-
-    KEEP_N = 2.0  # a row within this (N, the rows are unit vectors) of binding stays in
-    TOL_N = 1e-6  # a row broken by more than this brings a second solve
-
-    def __init__(self, P: np.ndarray, nv: int):
-        self.P = np.ascontiguousarray(P)
-        self.active = np.zeros(len(P), dtype=bool)
-        self._A6, self._b6 = np.zeros((6, nv)), np.zeros(6)
-        self._nv = nv
-        self._buf = (np.empty((0, nv)), np.empty(0))
-
-    @classmethod
-    def of_soles(
-        cls,
-        character: Character,
-        data: mujoco.MjData,
-        sides: str,
-        balance: BalanceConfig,
-        bound: bool = True,
-    ) -> "_LazyTwistRows":
-        """The rows of the planted soles ``sides`` (``"l"``, ``"r"`` or ``"lr"``) as they lie in
-        ``data``: their support rectangles shrunk by the ZMP margin, with the QPs' friction
-        (none when not ``bound``, ``StepConfig.bound_twist`` off)."""
-        P = np.zeros((0, 6))
-        if bound:
-            corners = [shrink_rectangle(sole_corners_world(character, data, s,
-                                                           balance.support_front_fraction)[:, :2],
-                                        balance.zmp_margin_m) for s in sides]  # fmt: skip
-            P = twist_rows(np.vstack(corners), balance.friction)
-        return cls(P, character.nv)
-
-    def ground_rows(
-        self,
-        base: FeetPlantedController,
-        polygon,
-        wmap: GroundWrenchMap,
-        qfrc_push: np.ndarray,
-        extra: int = 0,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Take the frame's ground rows and write the support's rows ``G a <= g``
-        (``physics_rows``) at the head of the buffer, with ``extra`` rows after them for the
-        caller; returns the head with the extra rows (the twist rows follow, :meth:`with_rows`)."""
-        n = len(base._row_projection(polygon, base.config.zmp_margin_m)[0])
-        self.frame(base.dyn, wmap, qfrc_push)
-        G, g = self.head(n + extra)
-        base.physics_rows(wmap, polygon, base.config.zmp_margin_m, out=(G, g))
-        return G, g
-
-    def frame(self, dyn: Dynamics, wmap: GroundWrenchMap, qfrc_push: np.ndarray) -> None:
-        """Take this frame's six ground rows (nothing to take without rows)."""
-        A6, b6 = self._A6, self._b6
-        if not len(self.P):
-            return
-        if step_kernels.AVAILABLE:
-            step_kernels.twist_frame(dyn.M, dyn.bias, qfrc_push, dyn.root_pos_world,
-                                     dyn.root_mat_world, A6, b6)  # fmt: skip
-            return
-        A6[:5], b6[:5] = wmap.A, wmap.b
-        A6[5], b6[5] = dyn.ground_twist_row(qfrc_push)
-
-    def head(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """The first ``n`` rows of the row buffer, for the caller's own rows (``G a <= g``):
-        :meth:`with_rows` puts the active twist rows after them."""
-        if self._buf[1].shape[0] != n + len(self.P):
-            self._buf = (np.empty((n + len(self.P), self._nv)), np.empty(n + len(self.P)))
-        return self._buf[0][:n], self._buf[1][:n]
-
-    def with_rows(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """The caller's ``n`` rows (:meth:`head`) followed by the active twist rows (views)."""
-        G, g = self._buf
-        if step_kernels.AVAILABLE:
-            k = step_kernels.twist_rows_into(self.P, self.active, self._A6, self._b6, G, g, n)
-        else:
-            P = self.P[self.active]
-            k = len(P)
-            np.matmul(P, self._A6, out=G[n : n + k])
-            g[n : n + k] = -(P @ self._b6)
-        return G[: n + k], g[: n + k]
-
-    def accept(self, qacc: np.ndarray) -> bool:
-        """Whether ``qacc`` keeps every row; if not, the rows it breaks become active. The rows
-        within ``KEEP_N`` of binding at ``qacc`` are the next frame's active set."""
-        if step_kernels.AVAILABLE:
-            broken = step_kernels.twist_check(self.P, self._A6, self._b6, qacc, self.active,
-                                              self.TOL_N, self.KEEP_N)  # fmt: skip
-        else:
-            value = self.P @ (self._A6 @ qacc + self._b6)
-            new = (value > self.TOL_N) & ~self.active
-            broken = int(new.sum())
-            if broken:
-                self.active |= value > self.TOL_N
-            else:
-                self.active = value > -self.KEEP_N
-        return not broken
 
 
 def _leg_dofs(character: Character, side: str) -> list[int]:
@@ -1167,7 +1061,7 @@ class SingleSupportController:
         self.dt = self.base.dt
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
-        self._twist = _LazyTwistRows.of_soles(character, d, plan.stance, balance, cfg.bound_twist)
+        self._twist = LazyTwistRows.of_soles(character, d, plan.stance, balance, cfg.bound_twist)
         feet = character.feet
         st, sw = feet[plan.stance], feet[plan.swing]
         self.stance_site_pos = np.array(self.base.anchors[plan.stance][0], float)
@@ -1644,7 +1538,7 @@ def _ss_workspace(base: FeetPlantedController, nh: int, n_eq: int, ng: int) -> t
     return ws
 
 
-def _twist_bounded_qp(base, twist: _LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, wt, w_post,
+def _twist_bounded_qp(base, twist: LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, wt, w_post,
                       a_ref, what) -> tuple[np.ndarray, int]:  # fmt: skip
     """:func:`_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
     twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
@@ -1765,7 +1659,7 @@ class LandingController:
         self.qpos_ref = np.asarray(qpos_ref, float)
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
-        self._twist = _LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
+        self._twist = LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
         feet = character.feet
         self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
         self.com_z = stand_com_z(m, self.qpos_ref)

@@ -147,7 +147,7 @@ def test_twist_row_kernels_match_their_numpy_forms(character):
     """The lazy twist rows' kernels (``twist_frame``, ``twist_rows_into``, ``twist_check``)
     against their numpy forms, on a real state and the octagonal cone of a sole."""
     from solver import step_kernels
-    from solver.stepping import _LazyTwistRows
+    from solver.lazy_twist import LazyTwistRows
     from solver.support import sole_corners_world
     from solver.wrench_cone import twist_rows
 
@@ -162,7 +162,7 @@ def test_twist_row_kernels_match_their_numpy_forms(character):
     qfrc = rng.normal(size=character.nv)
     wmap = dyn.ground_wrench_map(qfrc)
     P = twist_rows(sole_corners_world(character, dyn.data, "l")[:, :2], 0.8)
-    lazy = _LazyTwistRows(P, character.nv)
+    lazy = LazyTwistRows(P, character.nv)
     lazy.frame(dyn, wmap, qfrc)
     row, const = dyn.ground_twist_row(qfrc)
     np.testing.assert_allclose(lazy._A6, np.vstack([wmap.A, row]), atol=1e-12)
