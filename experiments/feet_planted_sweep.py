@@ -6,7 +6,7 @@ Prints, for 0.1 s pushes at the pelvis:
 2. per direction and strategy (whole_body, ankle), the largest push recovered without a step
    (bisection to 4 N) and the peak joint angles at that push.
 
-Run: ``.venv/bin/python experiments/feet_planted_sweep.py`` (about two minutes on 2 cores).
+Run: ``.venv/bin/python experiments/feet_planted_sweep.py`` (a few seconds on 2 cores).
 """
 
 import sys

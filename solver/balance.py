@@ -52,6 +52,7 @@ from . import kernels
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
 from .errors import QPInfeasibleError
+from .lazy_twist import LazyTwistRows
 from .posture import hinge_qpos_index, holding_torque, pd_gains
 from .push import Push
 from .qp import QPProblem, solve_qp
@@ -163,6 +164,11 @@ class BalanceConfig:
         qp_solver: QP backend (``"daqp"``; ``"slsqp"`` only for benchmarks).
         compiled: Run the PD frame's algebra compiled (:mod:`.kernels`) when numba is
             installed; the numpy path gives the same result.
+        bound_twist: The planted soles' twist (the ground's moment about the vertical) stays
+            in their contact wrench cone (:class:`.lazy_twist.LazyTwistRows`): the PD motion
+            counts as physically valid only within it, and the QP takes the rows that bind.
+            Without it diagonal pushes twisted the soles beyond friction (forward-left 45 deg
+            250 N x 0.2 s by 24.9 N m, left 150 N x 0.4 s by 10.8 N m).
     """
 
     delay_s: float = 0.2
@@ -184,6 +190,7 @@ class BalanceConfig:
     delay_cop_weight: float = 1e4
     qp_solver: str = "daqp"
     compiled: bool = True
+    bound_twist: bool = True
 
 
 @dataclass
@@ -276,6 +283,7 @@ class FeetPlantedController:
                  self._Jdc[w], d.site_xpos[site], d.site_xmat[site], self._err[r], self._err[w])
             )  # fmt: skip
         self.anchors = AnchorMap()  # sole position, quat
+        self._twist: LazyTwistRows | None = None  # the planted soles' twist rows (plant())
         self.mode = "pd"
         self._valid_streak = 0
         self.mass = character.total_mass
@@ -339,6 +347,9 @@ class FeetPlantedController:
         # Planted feet do not move (to within the drift feedback), so neither does the polygon.
         self.polygon = support_polygon(
             self.character, d, self.planted, self.config.support_front_fraction
+        )
+        self._twist = LazyTwistRows.of_soles(
+            self.character, d, "".join(self._planted_sides), cfg, cfg.bound_twist
         )
 
     # -- pieces of one step -------------------------------------------------------------------
@@ -605,6 +616,18 @@ class FeetPlantedController:
         qfrc_push = dyn.push_generalized_force(push, f_push, p_push) if push.acts_at(t) else None
         poly = self.polygon
         Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, cp_margin = self._pd_frame(q, v, qfrc_push)
+        qfrc = self._zero_force if qfrc_push is None else qfrc_push
+        twist = self._twist if self._twist is not None and len(self._twist.P) else None
+        if twist is not None:
+            # The PD motion is valid only if the soles' friction holds its twist too (the rows
+            # it breaks, or nearly binds, go to the QP of this frame).
+            if self._pd_zmp is not None:  # the PD frame ran compiled
+                twist.frame(dyn, None, qfrc)
+                twist_ok = twist.accept(a_pd)
+            else:  # its five ground numbers and the twist, without the frame's rows
+                w_root = dyn.M[:6] @ a_pd + dyn.bias[:6] - qfrc[:6]
+                twist_ok = twist.accept_wrench(np.append(y_pd, dyn.root_force_to_twist(w_root)))
+            physics_ok = twist_ok and physics_ok
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -625,11 +648,9 @@ class FeetPlantedController:
                 phase = "pd"  # only the joint bounds bind
             else:
                 phase = "delay"
-            qfrc = self._zero_force if qfrc_push is None else qfrc_push
             cop = self._delay_cop(y_pd, poly) if phase == "delay" else None
-            if self._pd_zmp is not None:  # the PD frame ran compiled: so does the QP's assembly
-                qacc, iterations, y = self._solve_compiled(phase, a_pd, q, v, f_push, qfrc, cop)
-            else:
+            compiled = self._pd_zmp is not None  # the PD frame ran compiled: so does the QP
+            if not compiled:
                 wmap = dyn.ground_wrench_map(qfrc)
                 # The capture-point task only acts while the capture point is near or beyond
                 # the support's edge; once it is inside, posture (a_pd) takes over again, so
@@ -640,8 +661,24 @@ class FeetPlantedController:
                     task = None if cop is None else self._cop_task(wmap, cop)
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
-                qacc, iterations = self._solve(phase, a_pd, Jc, bc, G, g, lower, upper, task)
-                y = wmap.A @ qacc + wmap.b
+                if twist is not None:
+                    twist.frame(dyn, wmap, qfrc)
+            while True:  # again with the twist rows a solution breaks (each pass adds one)
+                extra = None
+                if twist is not None:
+                    twist.head(0)
+                    extra = twist.with_rows(0)
+                if compiled:
+                    qacc, iterations, y = self._solve_compiled(
+                        phase, a_pd, q, v, f_push, qfrc, cop, extra
+                    )
+                else:
+                    Gq, gq = (G, g) if extra is None or not len(extra[1]) else (
+                        np.vstack([G, extra[0]]), np.concatenate([g, extra[1]]))  # fmt: skip
+                    qacc, iterations = self._solve(phase, a_pd, Jc, bc, Gq, gq, lower, upper, task)
+                    y = wmap.A @ qacc + wmap.b
+                if twist is None or twist.accept(qacc):
+                    break
         if phase == "pd" and qacc is a_pd and self._pd_zmp is not None:
             grf, (zmp, zmp_margin) = y[:3].copy(), self._pd_zmp
         else:
@@ -747,9 +784,11 @@ class FeetPlantedController:
         f_push: np.ndarray,
         qfrc_push: np.ndarray,
         cop: tuple[float, float] | None = None,
+        extra: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, int, np.ndarray]:
         """:meth:`_solve` with the arrays assembled by :func:`.kernels.qp_arrays`; also returns
-        the ground rows ``y`` of the solution."""
+        the ground rows ``y`` of the solution. ``extra``: more ground rows ``G_e a <= g_e``
+        (the twist rows)."""
         cfg, dyn, nv = self.config, self.dyn, self.dyn.nv
         P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
         k, R = self._k, len(P)
@@ -777,6 +816,12 @@ class FeetPlantedController:
         if not self._own_bounds:  # a subclass's bounds replace eq. 14's; followers stay pinned
             lower[6:nv], upper[6:nv] = self.acc_bounds(q, v)
             lower[follow] = upper[follow] = a_pd[follow]
+        if extra is not None and len(extra[1]):
+            n = len(extra[1])
+            A = np.vstack([A, extra[0]])
+            lower = np.concatenate([lower, np.full(n, -1e30)])
+            upper = np.concatenate([upper, extra[1]])
+            sense = np.concatenate([sense, np.zeros(n, dtype=np.int32)])
         # The fallback reads the hinge bounds of the free (not pinned) dofs only.
         G, g, lo, up = A[k:], upper[nv + k :], lower[6:nv], upper[6:nv]
         problem = QPProblem(H, f, A, lower, upper, sense)

@@ -203,6 +203,15 @@ class Dynamics:
         wy = r[3] * tx + r[4] * ty + r[5] * tz
         return np.array([fx, fy, fz, ox * fz - wy - oz * fx, oy * fz + wx - oz * fy])
 
+    def root_force_to_twist(self, w_root: np.ndarray) -> float:
+        """``T_z`` (N m), the ground's moment about the vertical through the world origin, for
+        the root generalised force ``w_root`` (6,) the ground supplies (the sixth ground number
+        beside :meth:`root_force_to_wrench_rows`' five; :meth:`ground_twist_row` as a map)."""
+        fx, fy, _fz, tx, ty, tz = w_root.tolist()
+        r = self.root_mat_world.tolist()
+        ox, oy, _oz = self.root_pos_world.tolist()
+        return r[6] * tx + r[7] * ty + r[8] * tz + ox * fy - oy * fx
+
     def ground_twist_row(self, qfrc_push: np.ndarray) -> tuple[np.ndarray, float]:
         """The ground's moment about the vertical through the world origin, ``T_z`` (N m), as
         ``(row (nv,), const)`` with ``T_z = row @ qacc + const``: the sixth ground row beside

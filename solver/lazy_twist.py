@@ -82,8 +82,9 @@ class LazyTwistRows:
         base.physics_rows(wmap, polygon, base.config.zmp_margin_m, out=(G, g))
         return G, g
 
-    def frame(self, dyn: Dynamics, wmap: GroundWrenchMap, qfrc_push: np.ndarray) -> None:
-        """Take this frame's six ground rows (nothing to take without rows)."""
+    def frame(self, dyn: Dynamics, wmap: GroundWrenchMap | None, qfrc_push: np.ndarray) -> None:
+        """Take this frame's six ground rows (nothing to take without rows); ``wmap`` (the
+        frame's :meth:`.Dynamics.ground_wrench_map`) is made here when None and needed."""
         A6, b6 = self._A6, self._b6
         if not len(self.P):
             return
@@ -91,6 +92,8 @@ class LazyTwistRows:
             step_kernels.twist_frame(dyn.M, dyn.bias, qfrc_push, dyn.root_pos_world,
                                      dyn.root_mat_world, A6, b6)  # fmt: skip
             return
+        if wmap is None:
+            wmap = dyn.ground_wrench_map(qfrc_push)
         A6[:5], b6[:5] = wmap.A, wmap.b
         A6[5], b6[5] = dyn.ground_twist_row(qfrc_push)
 
@@ -120,11 +123,17 @@ class LazyTwistRows:
             broken = step_kernels.twist_check(self.P, self._A6, self._b6, qacc, self.active,
                                               self.TOL_N, self.KEEP_N)  # fmt: skip
         else:
-            value = self.P @ (self._A6 @ qacc + self._b6)
-            new = (value > self.TOL_N) & ~self.active
-            broken = int(new.sum())
-            if broken:
-                self.active |= value > self.TOL_N
-            else:
-                self.active = value > -self.KEEP_N
+            return self.accept_wrench(self._A6 @ qacc + self._b6)
+        return not broken
+
+    def accept_wrench(self, y: np.ndarray) -> bool:
+        """:meth:`accept` for the six ground numbers ``y`` of a motion (without the frame's
+        rows: the feet-planted PD check has them already)."""
+        value = self.P @ y
+        new = (value > self.TOL_N) & ~self.active
+        broken = bool(new.any())
+        if broken:
+            self.active |= value > self.TOL_N
+        else:
+            self.active = value > -self.KEEP_N
         return not broken

@@ -145,3 +145,23 @@ def test_anchor_changes_are_seen_once_per_user(character):
         assert ctrl.anchors_changed("rows") and ctrl.anchors_changed("kernel")
         assert not ctrl.anchors_changed("rows") and not ctrl.anchors_changed("kernel")
     assert isinstance(ctrl.anchors, AnchorMap)  # the plain dict was wrapped
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("bound", [True, False])
+def test_diagonal_push_keeps_the_soles_twist_within_friction(character, compiled, bound):
+    """Forward-left 250 N x 0.2 s and backward-left 150 N x 0.4 s are absorbed with the feet
+    planted; their arms and trunk swing about the vertical, which the soles' friction must
+    hold. With ``bound_twist`` the motion stays in the soles' contact wrench cone (to the LP's
+    tolerance); without it, it leaves it by 15-25 N m (the check that the test can fail)."""
+    for heading, force, duration in ((45.0, 250.0, 0.2), (135.0, 150.0, 0.4)):
+        cfg = SimulationConfig(total_s=3.0)
+        cfg.balance = replace(cfg.balance, bound_twist=bound, compiled=compiled)
+        push = Push.from_heading(force, heading, start_s=0.2, duration_s=duration)
+        res = simulate(character, push, cfg)
+        assert res.outcome == "balanced"
+        rep = check_motion(res.motion)
+        if bound:
+            assert rep.ok(), rep
+        else:
+            assert rep.max_twist_excess > 10.0, rep

@@ -663,23 +663,21 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character):
 
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_is_caught_by_the_other(character, run_past):
-    """Forward-left 200 N x 0.4 s: the first step is by the left foot; the body then still
-    falls mostly sideways by its velocity, but the capture point goes past the landed foot's
-    toe, not its outer side. The right foot catches it with a running step and the body stands
-    (``run_past_landed_foot``); lifting the landed left foot again, with the far right foot as
-    the stance, fell in that second swing (the check that the test can fail)."""
-    push = Push.from_heading(200.0, 45.0, start_s=0.2, duration_s=0.4)
+    """Backward-left 400 N x 0.2 s takes four steps. Before the last the body still falls
+    mostly sideways by its velocity, which gives the step to the left foot that has just
+    landed again, but the capture point is past that foot's heel, not its outer side: the
+    right foot catches it with a running step and the body stands (``run_past_landed_foot``).
+    Lifting the landed left foot again, with the far right foot as the stance, left the body
+    still falling after four steps (the check that the test can fail)."""
+    push = Push.from_heading(400.0, 135.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
+    legs = [c["swing"] for c in res.summary["contacts"]]
     if not run_past:
         assert res.outcome == "fell"
+        assert legs[-2:] == ["l", "l"]
         return
     assert res.outcome == "stepped"
-    assert [c["swing"] for c in res.summary["contacts"]] == ["l", "r"]
+    assert legs == ["l", "r", "l", "r"]
     assert_upright_and_still(character, res)
-    # Every validity check but the twist: the feet-planted phase before the first step lets
-    # the soles twist beyond friction under diagonal pushes (3.1 N m here; README, status).
-    rep = check_motion(res.motion)
-    assert rep.min_normal_force > 0.0 and rep.max_cop_outside <= 1e-4, rep
-    assert rep.max_friction_ratio <= FRICTION + 1e-9 and rep.max_foot_drift <= 1e-3, rep
-    assert rep.max_qvel_error < 1e-6 and rep.max_qacc_error < 1e-6, rep
+    check_physical_validity(character, res.motion, push)
