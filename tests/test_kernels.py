@@ -74,6 +74,7 @@ def test_pose_error_matches_mujoco_quaternion_difference():
         (Push.from_heading(300.0, "forward", duration_s=0.1), "whole_body"),  # Fig. 8: QP frames
         (Push.from_heading(290.0, "left", duration_s=0.1), "whole_body"),
         (Push.from_heading(250.0, "backward", duration_s=0.1), "ankle"),
+        (Push.from_heading(250.0, 45.0, duration_s=0.2), "whole_body"),  # the twist rows bind
     ],
 )
 def test_compiled_and_numpy_paths_make_the_same_motion(character, push, strategy):
