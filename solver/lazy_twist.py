@@ -56,7 +56,8 @@ class LazyTwistRows:
     ) -> LazyTwistRows:
         """The rows of the planted soles ``sides`` (``"l"``, ``"r"`` or ``"lr"``) as they lie in
         ``data``: their support rectangles shrunk by the ZMP margin, with the QPs' friction
-        (none when not ``bound``, ``StepConfig.bound_twist`` off)."""
+        (none when not ``bound``: ``StepConfig.bound_twist`` or ``BalanceConfig.bound_twist``
+        off)."""
         P = np.zeros((0, 6))
         if bound:
             corners = [shrink_rectangle(sole_corners_world(character, data, s,
