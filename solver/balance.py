@@ -625,8 +625,7 @@ class FeetPlantedController:
                 twist.frame(dyn, None, qfrc)
                 twist_ok = twist.accept(a_pd)
             else:  # its five ground numbers and the twist, without the frame's rows
-                w_root = dyn.M[:6] @ a_pd + dyn.bias[:6] - qfrc[:6]
-                twist_ok = twist.accept_wrench(np.append(y_pd, dyn.root_force_to_twist(w_root)))
+                twist_ok = twist.accept_wrench(np.append(y_pd, self._twist_of(a_pd, qfrc)))
             physics_ok = twist_ok and physics_ok
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
@@ -661,11 +660,13 @@ class FeetPlantedController:
                     task = None if cop is None else self._cop_task(wmap, cop)
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
-                if twist is not None:
-                    twist.frame(dyn, wmap, qfrc)
+            framed = compiled  # the compiled PD check took the frame's twist rows
             while True:  # again with the twist rows a solution breaks (each pass adds one)
                 extra = None
-                if twist is not None:
+                if twist is not None and twist.active.any():
+                    if not framed:
+                        twist.frame(dyn, wmap, qfrc)
+                        framed = True
                     twist.head(0)
                     extra = twist.with_rows(0)
                 if compiled:
@@ -677,7 +678,12 @@ class FeetPlantedController:
                         np.vstack([G, extra[0]]), np.concatenate([g, extra[1]]))  # fmt: skip
                     qacc, iterations = self._solve(phase, a_pd, Jc, bc, Gq, gq, lower, upper, task)
                     y = wmap.A @ qacc + wmap.b
-                if twist is None or twist.accept(qacc):
+                if twist is None:
+                    break
+                if compiled:
+                    if twist.accept(qacc):
+                        break
+                elif twist.accept_wrench(np.append(y, self._twist_of(qacc, qfrc))):
                     break
         if phase == "pd" and qacc is a_pd and self._pd_zmp is not None:
             grf, (zmp, zmp_margin) = y[:3].copy(), self._pd_zmp
@@ -695,6 +701,13 @@ class FeetPlantedController:
             push_point=p_push,
             qp_iterations=iterations,
         )
+
+    def _twist_of(self, qacc: np.ndarray, qfrc_push: np.ndarray) -> float:
+        """The ground's moment about the vertical through the world origin (N m) that
+        ``qacc`` needs: from the root's generalised force the ground supplies,
+        ``M[:6] qacc + c[:6] - f_push[:6]``."""
+        dyn = self.dyn
+        return dyn.root_force_to_twist(dyn.M[:6] @ qacc + dyn.bias[:6] - qfrc_push[:6])
 
     def _capture_margin(self, poly: SupportPolygon) -> float:
         dyn = self.dyn

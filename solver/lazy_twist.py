@@ -131,6 +131,9 @@ class LazyTwistRows:
         """:meth:`accept` for the six ground numbers ``y`` of a motion (without the frame's
         rows: the feet-planted PD check has them already)."""
         value = self.P @ y
+        if not len(value) or float(value.max()) <= self.TOL_N:  # the usual case: all kept
+            self.active = value > -self.KEEP_N
+            return True
         new = (value > self.TOL_N) & ~self.active
         broken = bool(new.any())
         if broken:
