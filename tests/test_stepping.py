@@ -681,3 +681,31 @@ def test_a_diagonal_fall_past_the_landed_foot_is_caught_by_the_other(character, 
     assert legs == ["l", "r", "l", "r"]
     assert_upright_and_still(character, res)
     check_physical_validity(character, res.motion, push)
+
+
+@pytest.mark.parametrize(
+    "heading, force, duration, body, start, timing",
+    [
+        (20.0, 192.0, 0.3, "head", 0.0, "auto"),
+        (142.0, 102.0, 0.3, "thorax", 0.0, "auto"),
+        (133.0, 202.0, 0.2, "head", 0.35, "auto"),
+        (305.0, 125.0, 0.4, "abdomen", 0.1, "immediate"),
+        (110.0, 246.0, 0.2, "abdomen", 0.1, "auto"),
+        (174.0, 264.0, 0.3, "pelvis", 0.2, "immediate"),
+    ],
+)
+def test_pushes_in_any_direction_at_any_body_stay_physically_valid(
+    character, heading, force, duration, body, start, timing
+):
+    """Pushes off the four cardinal directions, at other bodies and times (drawn at random once,
+    then fixed): an outcome of the vocabulary (a fall with its reason) and every frame
+    physically valid, the soles' twist included. Without the feet-planted twist bound the
+    thorax and head pushes at 142 and 133 deg twist their soles beyond friction (3.3 and
+    0.2 N m)."""
+    push = Push.from_heading(force, heading, body=body, start_s=start, duration_s=duration)
+    res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
+                            StepConfig(timing=timing))  # fmt: skip
+    assert res.outcome in ("balanced", "stepped", "fell")
+    if res.outcome == "fell":
+        assert res.summary["reason"]
+    check_physical_validity(character, res.motion, push)
