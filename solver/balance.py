@@ -621,12 +621,10 @@ class FeetPlantedController:
         if twist is not None:
             # The PD motion is valid only if the soles' friction holds its twist too (the rows
             # it breaks, or nearly binds, go to the QP of this frame).
-            if self._pd_zmp is not None:  # the PD frame ran compiled
+            compiled_pd = self._pd_zmp is not None
+            if compiled_pd:  # the compiled check reads the frame's rows
                 twist.frame(dyn, None, qfrc)
-                twist_ok = twist.accept(a_pd)
-            else:  # its five ground numbers and the twist, without the frame's rows
-                twist_ok = twist.accept_wrench(np.append(y_pd, self._twist_of(a_pd, qfrc)))
-            physics_ok = twist_ok and physics_ok
+            physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled_pd) and physics_ok
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -674,16 +672,11 @@ class FeetPlantedController:
                         phase, a_pd, q, v, f_push, qfrc, cop, extra
                     )
                 else:
-                    Gq, gq = (G, g) if extra is None or not len(extra[1]) else (
-                        np.vstack([G, extra[0]]), np.concatenate([g, extra[1]]))  # fmt: skip
+                    Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
+                                                          np.concatenate([g, extra[1]]))  # fmt: skip
                     qacc, iterations = self._solve(phase, a_pd, Jc, bc, Gq, gq, lower, upper, task)
                     y = wmap.A @ qacc + wmap.b
-                if twist is None:
-                    break
-                if compiled:
-                    if twist.accept(qacc):
-                        break
-                elif twist.accept_wrench(np.append(y, self._twist_of(qacc, qfrc))):
+                if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break
         if phase == "pd" and qacc is a_pd and self._pd_zmp is not None:
             grf, (zmp, zmp_margin) = y[:3].copy(), self._pd_zmp
@@ -702,12 +695,24 @@ class FeetPlantedController:
             qp_iterations=iterations,
         )
 
-    def _twist_of(self, qacc: np.ndarray, qfrc_push: np.ndarray) -> float:
-        """The ground's moment about the vertical through the world origin (N m) that
-        ``qacc`` needs: from the root's generalised force the ground supplies,
-        ``M[:6] qacc + c[:6] - f_push[:6]``."""
+    def _keeps_twist(
+        self,
+        twist: LazyTwistRows,
+        qacc: np.ndarray,
+        y: np.ndarray,
+        qfrc_push: np.ndarray,
+        compiled: bool,
+    ) -> bool:
+        """Whether ``qacc`` (ground numbers ``y``, the five of the wrench map) keeps the soles'
+        twist rows (:meth:`.LazyTwistRows.accept`; the rows it breaks become active). Compiled:
+        from the frame's rows (``twist.frame`` taken); numpy: from ``y`` and the twist of the
+        root's generalised force the ground supplies, ``M[:6] qacc + c[:6] - f_push[:6]``,
+        without forming the frame's rows."""
+        if compiled:
+            return twist.accept(qacc)
         dyn = self.dyn
-        return dyn.root_force_to_twist(dyn.M[:6] @ qacc + dyn.bias[:6] - qfrc_push[:6])
+        tz = dyn.root_force_to_twist(dyn.M[:6] @ qacc + dyn.bias[:6] - qfrc_push[:6])
+        return twist.accept_wrench(np.append(y, tz))
 
     def _capture_margin(self, poly: SupportPolygon) -> float:
         dyn = self.dyn
@@ -829,7 +834,7 @@ class FeetPlantedController:
         if not self._own_bounds:  # a subclass's bounds replace eq. 14's; followers stay pinned
             lower[6:nv], upper[6:nv] = self.acc_bounds(q, v)
             lower[follow] = upper[follow] = a_pd[follow]
-        if extra is not None and len(extra[1]):
+        if extra is not None:
             n = len(extra[1])
             A = np.vstack([A, extra[0]])
             lower = np.concatenate([lower, np.full(n, -1e30)])

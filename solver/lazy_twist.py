@@ -121,11 +121,9 @@ class LazyTwistRows:
         """Whether ``qacc`` keeps every row; if not, the rows it breaks become active. The rows
         within ``KEEP_N`` of binding at ``qacc`` are the next frame's active set."""
         if step_kernels.AVAILABLE:
-            broken = step_kernels.twist_check(self.P, self._A6, self._b6, qacc, self.active,
-                                              self.TOL_N, self.KEEP_N)  # fmt: skip
-        else:
-            return self.accept_wrench(self._A6 @ qacc + self._b6)
-        return not broken
+            return not step_kernels.twist_check(self.P, self._A6, self._b6, qacc, self.active,
+                                                self.TOL_N, self.KEEP_N)  # fmt: skip
+        return self.accept_wrench(self._A6 @ qacc + self._b6)
 
     def accept_wrench(self, y: np.ndarray) -> bool:
         """:meth:`accept` for the six ground numbers ``y`` of a motion (without the frame's
