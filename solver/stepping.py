@@ -282,13 +282,14 @@ class StepConfig:
             comes in the frame chosen for the ratio; at ``touchdown_ratio`` the hover had to sit
             within 0.25 mm of the contact tolerance, and the QP's height tracking, looser with
             the twist bounded, put the sole down a frame early or late.
-        arm_max_speed: In single support the shoulders and elbows move no faster than this
-            (rad/s; ``inf`` off), a physiological cap: swung at ``arm_max_joint_acc`` against
-            the swing leg's yaw momentum they reached 24 rad/s in Fig. 7's first step. Capped
-            at 15, Fig. 7 takes a fourth step, with lean gaps of at most 3.5 % (6.3 % before),
-            and the running step of forward 400 N x 0.2 s leaves the pendulum by 14.5 % (25 %).
-            At 10 two pushes of the census missed the ratio rule. The landing QP is not capped:
-            there the arms help brake the CoM (capped too, left 350 N x 0.2 s fell).
+        arm_max_speed: In single support and in the landing QP the shoulders and elbows move
+            no faster than this (rad/s; ``inf`` off), a physiological cap: swung at
+            ``arm_max_joint_acc`` against the swing leg's yaw momentum they reached 24 rad/s in
+            Fig. 7's first step. Capped at 15, Fig. 7 takes a fourth step, with lean gaps of at
+            most 3.5 % (6.3 % before), and the running step of forward 400 N x 0.2 s leaves the
+            pendulum by 14.5 % (25 %). At 10 two pushes of the census missed the ratio rule.
+            Uncapped in the landing QP, the arms braked sideways 350 N x 0.2 s at 23 rad/s;
+            capped, it takes a second step.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -1670,6 +1671,9 @@ class LandingController:
         self._jr = np.zeros((3, m.nv))
         self._jdp = np.zeros((3, m.nv))
         self._jdr = np.zeros((3, m.nv))
+        # The arms' speed cap, as in single support (``arm_max_speed``).
+        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
+        self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
 
     def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
         base, m = self.base, self.model
@@ -1679,6 +1683,7 @@ class LandingController:
         twist = self._twist
         G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
         lo, hi = base.acc_bounds(q, v)
+        speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
         com = dyn.com_world
         vcom = dyn.com_velocity()
         omega = np.sqrt(9.81 / max(com[2], 1e-3))

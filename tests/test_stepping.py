@@ -107,6 +107,24 @@ def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
     assert speeds.max() >= 0.9 * cap  # the cap binds in Fig. 7 (a test that can fail)
 
 
+def test_arms_keep_their_speed_cap_after_landing(character):
+    """Sideways 350 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
+    there too, every frame after the first contact stays within ``arm_max_speed`` (the cap
+    binds), and the body, taking a second step instead, is stepped, still and valid."""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
+    assert res.outcome == "stepped", res.summary.get("reason")
+    m = res.motion
+    arms = character.dofs("shoulder", "elbow")
+    k1 = res.summary["contacts"][0]["frame"]
+    speeds = np.abs(m.qvel[k1:, arms])
+    cap = StepConfig().arm_max_speed
+    assert speeds.max() <= cap + 1e-9
+    assert speeds.max() >= 0.9 * cap
+    speed, height, inside = end_state(m, res.summary["contacts"][-1]["frame"])
+    assert speed < 0.05 and height >= 0.9 and inside
+    check_physical_validity(character, m, push)
+
+
 def test_swing_leg_follows_the_push():
     l, r = np.array([0.0, 0.085, 0.07]), np.array([0.0, -0.085, 0.07])
     axis = np.array([0.0, 1.0])
