@@ -18,8 +18,9 @@ measures the motions without that bound.
 
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
 >= 90 % of standing, CoM over the final support, the motion's physical validity
-(:func:`solver.validate.check_motion`) and the fastest shoulder or elbow (rad/s; the QPs cap
-them in single support, ``StepConfig.arm_max_speed``). A table of counts closes the print-out.
+(:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
+them while stepping, ``StepConfig.arm_max_speed``) and the largest trunk side bend (degrees,
+lumbar plus thoracic, whose ranges allow 52). A table of counts closes the print-out.
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
@@ -59,6 +60,14 @@ def _tag(c: dict, r: float) -> str:
     return "MISS"
 
 
+def _trunk_side_bend_deg(character, qpos: np.ndarray) -> float:
+    """Largest side bend of the trunk (degrees): the lumbar and thoracic joints' lateral
+    flexion summed (``lumbar_x + thorax_x``, each +-26 deg), over the motion ``qpos``."""
+    m = character.model
+    adr = [m.jnt_qposadr[m.joint(n).id] for n in ("lumbar_x", "thorax_x")]
+    return float(np.degrees(np.abs(qpos[:, adr].sum(axis=1)).max()))
+
+
 def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
     direction, dur, f, step_kw = args
     character = default_character()
@@ -94,13 +103,15 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["twist"] = int(rep.max_twist_excess > TWIST_TOL)
         arms = character.dofs("shoulder", "elbow")
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
+        counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
             f"{'' if valid else ' INVALID ' + str(rep)}"
             f" twist arm {rep.max_torsion_arm:.3f} m, beyond friction"
             f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''},"
-            f" arms at most {counts['arm speed']:.1f} rad/s"
+            f" arms at most {counts['arm speed']:.1f} rad/s,"
+            f" trunk side bend at most {counts['side bend']:.0f} deg"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -126,7 +137,7 @@ def main() -> None:
     ]
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
-    arm_speed = 0.0
+    arm_speed = side_bend = 0.0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
             if not lines:
@@ -136,6 +147,7 @@ def main() -> None:
                 print(line)
             into = total if counts.get("stepped") else fell_contacts
             arm_speed = max(arm_speed, counts.pop("arm speed", 0.0))
+            side_bend = max(side_bend, counts.pop("side bend", 0.0))
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
@@ -145,6 +157,7 @@ def main() -> None:
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
+    print(f"  largest trunk side bend of a stepped push: {side_bend:.0f} deg")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(
         f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip

@@ -167,12 +167,17 @@ class SpringContact:
         com: (N, 3) CoM (m, world).
         leg_force: (N,) spring force along the landing leg (N, >= 0: the spring only pushes).
         compression: (N,) ``x_c - x`` (m).
+        com_vel: (N, 3) CoM velocity (m/s, world).
+        com_acc: (N, 3) CoM acceleration (m/s^2, world): gravity, the spring and the stance
+            rod's force.
     """
 
     time: np.ndarray
     com: np.ndarray
     leg_force: np.ndarray
     compression: np.ndarray
+    com_vel: np.ndarray
+    com_acc: np.ndarray
 
     @property
     def max_force_n(self) -> float:
@@ -209,14 +214,19 @@ def simulate_spring_contact(
     v = np.asarray(com_vel, float).copy()
     length = float(np.linalg.norm(c - pivot))
     x_c = float(np.linalg.norm(c - landing))
-    ts, cs, fs, xs = [0.0], [c.copy()], [0.0], [0.0]
-    for k in range(1, int(max_s / dt) + 1):
+
+    def acceleration(c: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float, float]:
         d = c - landing
         x = float(np.linalg.norm(d))
         f = max(k_b * (x_c - x), 0.0)
         acc = _G + f * d / x / mass
         u = (c - pivot) / length
-        acc = acc - (acc @ u) * u - (v @ v) / length * u
+        return acc - (acc @ u) * u - (v @ v) / length * u, f, x
+
+    a0, _, _ = acceleration(c, v)
+    ts, cs, fs, xs, vs, accs = [0.0], [c.copy()], [0.0], [0.0], [v.copy()], [a0]
+    for k in range(1, int(max_s / dt) + 1):
+        acc, f, x = acceleration(c, v)
         v = v + dt * acc
         c = c + dt * v
         c = pivot + (c - pivot) * length / np.linalg.norm(c - pivot)
@@ -226,6 +236,9 @@ def simulate_spring_contact(
         cs.append(c.copy())
         fs.append(f)
         xs.append(x_c - x)
+        vs.append(v.copy())
+        accs.append(acceleration(c, v)[0])
         if v @ (c - landing) >= 0.0 and k > 1:  # no longer closing: absorbed
             break
-    return SpringContact(np.array(ts), np.array(cs), np.array(fs), np.array(xs))
+    return SpringContact(np.array(ts), np.array(cs), np.array(fs), np.array(xs), np.array(vs),
+                         np.array(accs))  # fmt: skip

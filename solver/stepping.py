@@ -45,7 +45,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    drops the radial part of the lift-off velocity; the CoM target keeps that difference, decaying
    (``offset_tau_s``).
 4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
-   gives the impact the landing leg absorbs (its peak force and compression are reported); the
+   gives the impact the landing leg absorbs (its peak force and compression are reported, and
+   the landing QP's CoM height follows the model's until the impact is absorbed); the
    whole-body motion then continues in double support, re-planted where the feet are, with a
    reference pose that is upright over the new support (IK within the joint ranges: both soles
    fixed, CoM over their midpoint, pelvis upright, standing upper body). First
@@ -77,7 +78,14 @@ from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integr
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
 from .ik import IKTask, LegIK, rotation_error
-from .ipm import IPMTrajectory, landing_ankle, simulate_ipm, simulate_spring_contact, tilt
+from .ipm import (
+    IPMTrajectory,
+    SpringContact,
+    landing_ankle,
+    simulate_ipm,
+    simulate_spring_contact,
+    tilt,
+)
 from .lazy_twist import LazyTwistRows
 from .motion_file import Motion
 from .push import Push
@@ -98,7 +106,8 @@ class StepConfig:
         timing: ``"auto"`` (step when feet-planted balance is predicted lost) or ``"immediate"``
             (step right after the reaction delay).
         alpha_ratio: r = alpha_c / theta_c at foot contact (paper Table 1).
-        leg_stiffness: k_b of the landing leg's spring (N/m, paper Fig. 4).
+        leg_stiffness: k_b of the landing leg's spring (N/m, paper Fig. 4): the CoM height
+            after a contact follows the after-contact model with it (:class:`LandingController`).
         swing_s: Swing time from lift-off to contact (s).
         min_swing_s: Shortest swing when landing earlier for reach (s).
         reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg.
@@ -1633,11 +1642,27 @@ class LandingController:
     ~0.1 m/s, 2 s after the contact 2 cm out at 0.03 m/s. Raising ``k`` toward ``omega`` once
     the ZMP allows it settled no faster over the strategy map and recoiled faster (up to
     0.19 m/s against 0.13).
+
+    The impact (paper Fig. 2 right, eq. 1): until the after-contact model ``spring`` (the stance
+    leg a rod, the landing leg a spring of stiffness ``k_b``) stops closing on the landing ankle,
+    the CoM height task takes that model's height, so the landing leg gives as ``k_b`` says
+    (Fig. 9 at 12, 18.5 and 30 kN/m: the CoM sinks 3.9, 2.4 and 1.5 cm, 65-78 % of the
+    model's 5.0, 3.4 and 2.3, the task being light; held at its height it sank 0.5 cm whatever
+    ``k_b``). Only the height: with the model's horizontal motion as well the braking came
+    later and the strategy map's census recovered 47 pushes instead of 52.
     """
 
     COM_W, COM_Z_W, COM_KZ, CP_GAIN = 30.0, 30.0, 50.0, 1.5
     PELVIS_KP, PELVIS_W = 200.0, 10.0
     POSTURE_W0 = 6.0
+    #: Height task while the landing leg absorbs the impact: PD gain (1/s^2) on the spring
+    #: model's height, and its weight. Light, so the braking comes first where the two compete
+    #: (sinking lowers the ground force the braking needs). Over the census, contacts missing
+    #: the ratio rule and lean gaps over 10 %: 1 and 5 with the height held; 5 and 10 at the
+    #: CoM's weight (30); 1 and 5 at weight 2 (gain 100). The census's edge cases move with
+    #: these two numbers (at weight 1: 1 and 7 at gain 100, 0 and 5 at gain 25 but with
+    #: backward 0.4 s x 200 N's second step 11.7 % off its pendulum, 6.8 % at weight 2).
+    SPRING_KP, SPRING_Z_W = 100.0, 2.0
 
     def __init__(
         self,
@@ -1647,9 +1672,15 @@ class LandingController:
         balance: BalanceConfig,
         cfg: StepConfig,
         anchors: dict,
+        spring: SpringContact | None = None,
+        t_contact: float = 0.0,
     ):
+        """``spring``: the after-contact model from the contact at ``t_contact`` (s), whose
+        height the CoM follows until it has absorbed the impact (None: the height is held)."""
         self.character = character
         self.cfg = cfg
+        self.spring = spring
+        self.t_contact = t_contact
         m = character.model
         self.model = m
         self.base = _settling_controller(character, qpos, qpos_ref, balance, cfg,
@@ -1675,6 +1706,23 @@ class LandingController:
         self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
         self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
 
+    def _spring_height(self, t: float, z: float, vz: float) -> tuple[float, float] | None:
+        """``(acceleration, weight)`` of the CoM height task while the landing leg absorbs the
+        impact: the after-contact model's height (its position, velocity and acceleration at
+        ``t``, PD feedback on the CoM height ``z`` (m) and its rate ``vz`` (m/s)); None once the
+        model has stopped closing on the landing ankle, or without a model."""
+        sp = self.spring
+        if sp is None or t - self.t_contact > sp.stop_time_s + 1e-9:
+            return None
+        i = min(round((t - self.t_contact) / (sp.time[1] - sp.time[0])), len(sp.time) - 1)
+        kp = self.SPRING_KP
+        a_z = (
+            sp.com_acc[i, 2]
+            + kp * (sp.com[i, 2] - z)
+            + 2.0 * math.sqrt(kp) * (sp.com_vel[i, 2] - vz)
+        )
+        return float(a_z), self.SPRING_Z_W
+
     def step(self, q: np.ndarray, v: np.ndarray, t: float, push: Push) -> ControlOutput:
         base, m = self.base, self.model
         dyn = base.dyn
@@ -1690,13 +1738,17 @@ class LandingController:
         xi = com[:2] + vcom[:2] / omega
         p_v = xi + self.CP_GAIN / omega * (xi - self.centre)  # virtual ZMP
         a_xy = omega**2 * (com[:2] - p_v)
-        kz = self.COM_KZ
-        a_z = kz * (self.com_z - com[2]) - 2.0 * np.sqrt(kz) * vcom[2]
+        z_task = self._spring_height(t, float(com[2]), float(vcom[2]))
+        if z_task is None:  # after the impact: hold (then raise) the recovery reference's height
+            kz = self.COM_KZ
+            a_z, w_z = kz * (self.com_z - com[2]) - 2.0 * np.sqrt(kz) * vcom[2], self.COM_Z_W
+        else:
+            a_z, w_z = z_task
         mass = base.mass
         c0 = (wmap.b[:3] + f_push) / mass - np.array([0.0, 0.0, 9.81])
         rows = [wmap.A[:3] / mass]
         rhs = [np.array([*a_xy, a_z]) - c0]
-        wts = [np.array([self.COM_W, self.COM_W, self.COM_Z_W])]
+        wts = [np.array([self.COM_W, self.COM_W, w_z])]
         mujoco.mj_jacBody(m, d, None, self._jr, self.pelvis)
         mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
         kq = self.PELVIS_KP
@@ -1962,7 +2014,8 @@ def simulate_stepping(
             ref = recovery_reference(character, q, stand, step.stand_up_weight)
             held = {plan.stance: anchors[plan.stance]}
             if step.brake_after_landing:
-                braking, ds = LandingController(character, q, ref, bal_land, step, held), None
+                braking, ds = LandingController(character, q, ref, bal_land, step, held,
+                                                spring, k * dt), None  # fmt: skip
                 anchors = dict(braking.base.anchors)
             else:
                 braking, ds = None, _settling_controller(character, q, ref, bal_land, step, held)

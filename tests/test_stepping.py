@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from solver.character import default_character
-from solver.ipm import landing_ankle, simulate_ipm, tilt
+from solver.ipm import landing_ankle, simulate_ipm, simulate_spring_contact, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, braking_bounds, simulate_stepping, speed_bounds
@@ -154,6 +154,44 @@ def test_fig9_immediate_step(character, fig9):
         assert c["lean_gap"] <= 0.10
 
 
+def _landing_sink(character, res, k_b):
+    """``(sink, model sink, largest gap)`` (m) after the first contact: how far the CoM goes
+    down while the after-contact model (stance rod, landing spring ``k_b``) absorbs the impact,
+    the model's own sink from the motion's contact state, and the largest height difference
+    between the two over that time."""
+    m, c = res.motion, res.summary["contacts"][0]
+    k, names = c["frame"], list(m.body_names)
+    stance = "r" if c["swing"] == "l" else "l"
+    model = simulate_spring_contact(m.body_pos[k][names.index(f"foot_{stance}")],
+                                    m.body_pos[k][names.index(f"foot_{c['swing']}")], m.com[k],
+                                    (m.com[k] - m.com[k - 1]) / m.dt, character.total_mass, k_b)  # fmt: skip
+    n = int(model.stop_time_s / m.dt)
+    z = m.com[k : k + n + 1, 2]
+    z_model = np.interp(np.arange(n + 1) * m.dt, model.time, model.com[:, 2])
+    return z[0] - z.min(), model.com[0, 2] - model.com[:, 2].min(), np.abs(z - z_model).max()
+
+
+def test_leg_stiffness_shapes_the_landing(character, fig9):
+    """Fig. 9's landing with the paper's k_b range (12-30 kN/m, Fig. 4): the softer the
+    landing leg, the deeper the CoM sinks while it absorbs the impact, toward the after-contact
+    model's height (most of the way: the task is light, so the braking comes first), and the
+    motion stays physically valid. With the height held it sank 0.5 cm whatever k_b."""
+    push = fig9[1]
+    sinks = {}
+    for k_b in (12e3, 30e3):
+        res = simulate_stepping(character, push, SimulationConfig(total_s=2.0),
+                                StepConfig(timing="immediate", leg_stiffness=k_b))  # fmt: skip
+        assert res.outcome == "stepped", res.summary.get("reason")
+        check_physical_validity(character, res.motion, push)
+        sinks[k_b] = _landing_sink(character, res, k_b)
+    sinks[18.5e3] = _landing_sink(character, fig9[0], StepConfig().leg_stiffness)
+    s12, s18, s30 = (sinks[k][0] for k in (12e3, 18.5e3, 30e3))
+    assert s12 > s18 + 0.005 and s18 > s30 + 0.005  # 3.9, 2.4, 1.5 cm
+    for s, model, gap in sinks.values():
+        assert s >= 0.5 * model  # the models sink 5.0, 3.4, 2.3 cm
+        assert gap <= 0.025  # 1.5, 1.2, 0.9 cm
+
+
 def assert_upright_and_still(character, res):
     """CoM speed < 0.05 m/s 2 s after the last contact, CoM height >= 90 % of standing, CoM
     projection inside the final support polygon."""
@@ -290,14 +328,15 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 360 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
+    """Left 350 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
     limits, and the capture point later leaves the two feet to the left. Lifting the left foot
     again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
     0.1 s fell there with no valid single-support motion before the sideways pivot under the
     CoM; that push now needs one step); the right foot closes toward the landed left foot
-    instead, never crossing it, and the body ends upright and still. (At 350 N, with the
-    stance sole's twist bounded, the one side step now captures.)"""
-    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left")
+    instead, never crossing it, and the body ends upright and still. (The push was 360 N
+    while the landing's arms were uncapped and one side step captured 350 N; at 360 N the
+    landing leg's spring now leads to a third step.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
     assert swings[:2] == ["l", "r"]
@@ -680,24 +719,21 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character):
 
 
 @pytest.mark.parametrize("run_past", [True, False])
-def test_a_diagonal_fall_past_the_landed_foot_is_caught_by_the_other(character, run_past):
-    """Backward-left 400 N x 0.2 s takes four steps. Before the last the body still falls
-    mostly sideways by its velocity, which gives the step to the left foot that has just
-    landed again, but the capture point is past that foot's heel, not its outer side: the
-    right foot catches it with a running step and the body stands (``run_past_landed_foot``).
-    Lifting the landed left foot again, with the far right foot as the stance, left the body
-    still falling after four steps (the check that the test can fail)."""
-    push = Push.from_heading(400.0, 135.0, start_s=0.2, duration_s=0.2)
+def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
+    """Forward-left 450 N x 0.2 s, beyond what stepping recovers. Before the fourth step the
+    body still falls mostly sideways by its velocity, which gives the step to the left foot
+    that has just landed again, but the capture point is past that foot's toe, not its outer
+    side: the right foot steps instead, a running step (``run_past_landed_foot``); without the
+    rule the landed left foot lifts again, with the far right foot as the stance. Either way
+    the motion is physically valid. (Backward-left 400 N x 0.2 s showed it first: the running
+    step made that body stand. With the landing leg following its spring, that push now stands
+    after three steps either way, and no push of the strategy map's grid ends differently
+    with or without the rule.)"""
+    push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
-    if not run_past:
-        assert res.outcome == "fell"
-        assert legs[-2:] == ["l", "l"]
-        return
-    assert res.outcome == "stepped"
-    assert legs == ["l", "r", "l", "r"]
-    assert_upright_and_still(character, res)
+    assert legs == (["l", "r", "l", "r"] if run_past else ["l", "r", "l", "l"])
     check_physical_validity(character, res.motion, push)
 
 
