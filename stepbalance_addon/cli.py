@@ -46,6 +46,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=float, default=d.duration_s, help="push duration (s)")
     b.add_argument("--delay", type=float, default=d.delay_s, help="reaction delay (s)")
     b.add_argument("--step-timing", choices=STEP_TIMINGS, default=d.step_timing)
+    b.add_argument("--alpha-ratio", type=float, default=d.alpha_ratio,
+                   help="alpha_c / theta_c at foot contact (paper: 1.20)")  # fmt: skip
+    b.add_argument("--leg-stiffness", type=float, default=d.leg_stiffness,
+                   help="landing leg's spring constant k_b (N/m, paper: 18500)")  # fmt: skip
     b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
@@ -160,7 +164,8 @@ def main(argv: list[str]) -> int:
             start_frame=(bpy.context.scene.frame_start if args.start_frame is None
                          else args.start_frame),
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
-            total_s=args.total, trails=not args.no_trails, arrow=not args.no_arrow,
+            alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness, total_s=args.total,
+            trails=not args.no_trails, arrow=not args.no_arrow,
         )  # fmt: skip
         row = run_one(s, args.output)
     except (StepBalanceError, ValueError, OSError) as err:

@@ -32,6 +32,10 @@ class BakeSettings:
         step_timing: ``auto`` (step when feet-planted balance is predicted to fail),
             ``immediate`` (step right after the reaction delay) or ``off`` (feet stay planted; the
             motion ends where a step would be needed).
+        alpha_ratio: Stepping angle over lean angle at foot contact, ``alpha_c / theta_c``
+            (paper Table 1: 1.20 on average, 1.07-1.30 per subject): larger steps farther.
+        leg_stiffness: The landing leg's spring constant ``k_b`` (N/m, paper Fig. 4: 18 500 on
+            average, 12 700-25 100 per subject): a softer leg sinks deeper as it lands.
         total_s: Simulated time after the push start (s).
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.
@@ -49,6 +53,8 @@ class BakeSettings:
     duration_s: float = 0.4
     delay_s: float = 0.2
     step_timing: str = "auto"
+    alpha_ratio: float = 1.20
+    leg_stiffness: float = 18.5e3
     total_s: float = 3.0
     trails: bool = True
     arrow: bool = True
@@ -70,6 +76,8 @@ class BakeSettings:
         finite("delay_s", 0.0, 5.0)
         finite("total_s", 0.0, 60.0, lo_open=True)
         finite("direction_deg", -1e4, 1e4)
+        finite("alpha_ratio", 0.5, 3.0)
+        finite("leg_stiffness", 1e3, 1e6)
         if len(self.offset_m) != 3 or not all(math.isfinite(float(x)) for x in self.offset_m):
             raise InvalidInputError(f"offset_m must be 3 finite numbers (m), got {self.offset_m!r}")
         if self.step_timing not in STEP_TIMINGS:

@@ -78,6 +78,13 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
         ("immediate", "Immediate", "Step right after the reaction delay"),
         ("off", "Off", "Keep the feet planted; the bake ends where a step would be needed"),
     ], name="Step timing")  # type: ignore[valid-type]  # fmt: skip
+    alpha_ratio: FloatProperty(name="Step ratio", default=1.20, min=0.5, max=3.0, soft_min=1.0,
+                               soft_max=1.4, description="Stepping angle over lean angle at "
+                               "foot contact (paper: 1.20; larger steps farther)")  # type: ignore[valid-type]  # fmt: skip
+    leg_stiffness: FloatProperty(name="Landing stiffness (N/m)", default=18.5e3, min=1e3,
+                                 max=1e6, soft_min=1e4, soft_max=3e4, step=100,
+                                 description="Spring constant of the landing leg (paper: "
+                                 "18 500 N/m); softer sinks deeper on landing")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]
@@ -106,6 +113,8 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         duration_s=sb.duration_s,
         delay_s=sb.delay_s,
         step_timing=sb.step_timing,
+        alpha_ratio=sb.alpha_ratio,
+        leg_stiffness=sb.leg_stiffness,
         total_s=sb.total_s,
         trails=sb.trails,
         arrow=sb.arrow,
@@ -235,6 +244,9 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
         col = lay.column(heading="Reaction")
         col.prop(sb, "delay_s")
         col.prop(sb, "step_timing")
+        if sb.step_timing != "off":
+            col.prop(sb, "alpha_ratio")
+            col.prop(sb, "leg_stiffness")
         col.prop(sb, "total_s")
         col.prop(sb, "arrow")
         col.prop(sb, "trails")

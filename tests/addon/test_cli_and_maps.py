@@ -51,6 +51,12 @@ def test_cli_refuses_bad_force(scene_file, capsys):
     assert "force_n must be a finite number" in capsys.readouterr().err
 
 
+def test_cli_refuses_bad_leg_stiffness(scene_file, capsys):
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--leg-stiffness", "0"])
+    assert code == 2
+    assert "leg_stiffness must be a finite number >= 1000" in capsys.readouterr().err
+
+
 def test_batch_toml_reports_progress(scene_file, capsys):
     batch = scene_file.parent / "batch.toml"
     batch.write_text(f"""

@@ -194,3 +194,21 @@ def test_stepping_bake_roundtrip():
     err, _travel = check_roundtrip(obj, res, 30.0)
     print(f"metarig stepping bake: max joint error {1000 * err:.3f} mm")
     assert err <= 0.01
+
+
+def test_landing_stiffness_reaches_the_solver():
+    """The panel's landing stiffness (``leg_stiffness``, k_b) reaches the stepping solver: the
+    same immediate step baked with a soft and a stiff landing leg, the soft one's CoM sinks
+    deeper in the 0.3 s after the contact."""
+    sinks = {}
+    for k_b in (12e3, 30e3):
+        fresh_scene(fps=30)
+        obj = add_metarig()
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=1.5,
+                         step_timing="immediate", leg_stiffness=k_b)  # fmt: skip
+        res = bake_armature(bpy.context.scene, obj, s)
+        assert res.outcome == "stepped", res.summary.get("reason")
+        k = res.summary["contacts"][0]["frame"]
+        z = res.motion.com[k : k + 31, 2]
+        sinks[k_b] = float(z[0] - z.min())
+    assert sinks[12e3] > sinks[30e3] + 0.005, sinks
