@@ -1649,7 +1649,7 @@ class LandingController:
     (Fig. 9 at 12, 18.5 and 30 kN/m: the CoM sinks 3.9, 2.4 and 1.5 cm, 65-78 % of the
     model's 5.0, 3.4 and 2.3, the task being light; held at its height it sank 0.5 cm whatever
     ``k_b``). Only the height: with the model's horizontal motion as well the braking came
-    later and the strategy map's census recovered 47 pushes instead of 52.
+    later and the strategy map's census recovered 47 pushes (52 with the height held, 51 now).
     """
 
     COM_W, COM_Z_W, COM_KZ, CP_GAIN = 30.0, 30.0, 50.0, 1.5
