@@ -1458,7 +1458,7 @@ def _task_qp(
     w_post: np.ndarray,
     a_ref: np.ndarray,
     what: str | tuple[str, float],
-    again: bool = False,
+    memo: dict | None = None,
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc``, the ground rows ``G a <= g`` and the hinge bounds
@@ -1469,9 +1469,9 @@ def _task_qp(
     always invertible): ``a = [r0 - K x; x]`` over the hinge accelerations ``x``, whose bounds
     are then simple bounds; a second sole's rows become 6 equality rows on ``x``. Where DAQP
     finds no solution with those rows (straight knees make them rank deficient), the
-    equalities are eliminated through an SVD null space instead. ``again``: a second solve of
-    the same frame with more ground rows (the lazy twist rows), whose objective the numpy path
-    takes from the first."""
+    equalities are eliminated through an SVD null space instead. ``memo``: one frame's store
+    for the numpy path's objective terms, so a second solve of that frame with more ground
+    rows (the lazy twist rows) reuses them (the compiled path recomputes them, cheaply)."""
     hinges = base.hinges
     nh = len(hinges)
     n_eq = Jc.shape[0] - 6
@@ -1488,10 +1488,11 @@ def _task_qp(
             J1, b1, T, tt, wt, w_post, a_ref, Gx, gx, K, r0, Hn, fn, GN, up[nh:]
         )
         if not ok:
-            terms = base.__dict__.get("_ss_numpy_terms") if again else None
-            if terms is None:  # a second solve of the frame (``again``) only has more rows
+            terms = memo.get("terms") if memo is not None else None
+            if terms is None:  # a second solve of the frame only has more rows
                 K, r0, Hn, fn, GN, gn = _ss_qp_terms(J1, b1, T, tt, wt, w_post, a_ref, Gx, gx)
-                base.__dict__["_ss_numpy_terms"] = (K, r0, Hn, fn)
+                if memo is not None:
+                    memo["terms"] = (K, r0, Hn, fn)
             else:
                 K, r0, Hn, fn = terms
                 GN, gn = Gx[:, 6:] - Gx[:, :6] @ K, gx - Gx[:, :6] @ r0
@@ -1553,14 +1554,13 @@ def _twist_bounded_qp(base, twist: LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, w
     """:func:`_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
     twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
     pass adds a row, so at most ``len(twist)`` passes)."""
-    again = False
+    memo: dict = {}
     while True:
         Gq, gq = twist.with_rows(len(g))
         qacc, iters = _task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, w_post, a_ref, what,
-                               again)  # fmt: skip
+                               memo)  # fmt: skip
         if twist.accept(qacc):
             return qacc, iters
-        again = True
 
 
 def _label(what: str | tuple[str, float]) -> str:
