@@ -616,15 +616,15 @@ class FeetPlantedController:
         qfrc_push = dyn.push_generalized_force(push, f_push, p_push) if push.acts_at(t) else None
         poly = self.polygon
         Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, cp_margin = self._pd_frame(q, v, qfrc_push)
+        compiled = self._pd_zmp is not None  # the PD frame ran compiled: so do twist check, QP
         qfrc = self._zero_force if qfrc_push is None else qfrc_push
         twist = self._twist if self._twist is not None and len(self._twist.P) else None
         if twist is not None:
             # The PD motion is valid only if the soles' friction holds its twist too (the rows
             # it breaks, or nearly binds, go to the QP of this frame).
-            compiled_pd = self._pd_zmp is not None
-            if compiled_pd:  # the compiled check reads the frame's rows
+            if compiled:  # the compiled check reads the frame's rows
                 twist.frame(dyn, None, qfrc)
-            physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled_pd) and physics_ok
+            physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled) and physics_ok
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -646,7 +646,6 @@ class FeetPlantedController:
             else:
                 phase = "delay"
             cop = self._delay_cop(y_pd, poly) if phase == "delay" else None
-            compiled = self._pd_zmp is not None  # the PD frame ran compiled: so does the QP
             if not compiled:
                 wmap = dyn.ground_wrench_map(qfrc)
                 # The capture-point task only acts while the capture point is near or beyond
@@ -678,7 +677,7 @@ class FeetPlantedController:
                     y = wmap.A @ qacc + wmap.b
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break
-        if phase == "pd" and qacc is a_pd and self._pd_zmp is not None:
+        if phase == "pd" and qacc is a_pd and compiled:
             grf, (zmp, zmp_margin) = y[:3].copy(), self._pd_zmp
         else:
             grf, zmp = wrench_force_zmp(y)
