@@ -19,8 +19,9 @@ measures the motions without that bound.
 Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), final height
 >= 90 % of standing, CoM over the final support, the motion's physical validity
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
-them while stepping, ``StepConfig.arm_max_speed``) and the largest trunk side bend (degrees,
-lumbar plus thoracic, whose ranges allow 52). A table of counts closes the print-out.
+them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
+lumbar plus thoracic, whose ranges allow 52) and the largest head tilt (degrees from the
+vertical). A table of counts closes the print-out.
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
@@ -68,6 +69,14 @@ def _trunk_side_bend_deg(character, qpos: np.ndarray) -> float:
     return float(np.degrees(np.abs(qpos[:, adr].sum(axis=1)).max()))
 
 
+def _head_tilt_deg(motion) -> float:
+    """Largest tilt of the head from the vertical (degrees) over the motion: the angle of its
+    body z axis from world Z (``R[2, 2] = 1 - 2 (x^2 + y^2)`` of its quaternion w x y z)."""
+    q = motion.body_quat[:, list(motion.body_names).index("head")]
+    cos = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
+
+
 def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
     direction, dur, f, step_kw = args
     character = default_character()
@@ -104,6 +113,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         arms = character.dofs("shoulder", "elbow")
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
+        counts["head tilt"] = _head_tilt_deg(res.motion)
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
@@ -111,7 +121,8 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
             f" twist arm {rep.max_torsion_arm:.3f} m, beyond friction"
             f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''},"
             f" arms at most {counts['arm speed']:.1f} rad/s,"
-            f" trunk side bend at most {counts['side bend']:.0f} deg"
+            f" trunk side bend at most {counts['side bend']:.0f} deg,"
+            f" head tilt at most {counts['head tilt']:.0f} deg"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -137,7 +148,7 @@ def main() -> None:
     ]
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
-    arm_speed = side_bend = 0.0
+    arm_speed = side_bend = head_tilt = 0.0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
             if not lines:
@@ -148,6 +159,7 @@ def main() -> None:
             into = total if counts.get("stepped") else fell_contacts
             arm_speed = max(arm_speed, counts.pop("arm speed", 0.0))
             side_bend = max(side_bend, counts.pop("side bend", 0.0))
+            head_tilt = max(head_tilt, counts.pop("head tilt", 0.0))
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
@@ -158,6 +170,7 @@ def main() -> None:
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
     print(f"  largest trunk side bend of a stepped push: {side_bend:.0f} deg")
+    print(f"  largest head tilt (from the vertical) of a stepped push: {head_tilt:.0f} deg")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(
         f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip
