@@ -26,8 +26,10 @@ Measured (whole body / ankle, N; peak hip, spine, shoulder, neck in deg at the w
 
     previous  forward 319/309  hip  7 spine 52 shld 23 neck 32 | backward 300/294  5 34 20 25
               sideways 341/103 (lateral spine bend 44) | Fig. 8 balanced, 124 QP frames, 7 mm
-    current   forward 322/306  hip 23 spine 12 shld 47 neck 16 | backward 300/291 20 11 57 13
-              sideways 334/112 (lateral spine bend 18) | Fig. 8 balanced,  87 QP frames, 1 mm
+    current   forward 322/306  hip 25 spine 13 shld 55 neck 31 | backward 297/291 18 11 58 25
+              sideways 331/112 (lateral spine bend 18) | Fig. 8 balanced, 124 QP frames, 2 mm
+              (the neck levels the head, ``BalanceConfig.head_righting``; held straight on the
+              thorax: forward hip 23 spine 12 shld 47 neck 16, backward 300 N, 87 QP frames)
 
 All motions valid.
 """

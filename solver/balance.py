@@ -51,7 +51,8 @@ import numpy as np
 from . import kernels
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
-from .errors import QPInfeasibleError
+from .errors import InvalidInputError, QPInfeasibleError
+from .head_righting import HeadRighting
 from .lazy_twist import LazyTwistRows
 from .posture import hinge_qpos_index, holding_torque, pd_gains
 from .push import Push
@@ -169,6 +170,12 @@ class BalanceConfig:
             counts as physically valid only within it, and the QP takes the rows that bind.
             Without it diagonal pushes twisted the soles beyond friction (forward-left 45 deg
             250 N x 0.2 s by 24.9 N m, left 150 N x 0.4 s by 10.8 N m).
+        head_righting: Fraction (0 to 1) of the head-levelling neck angle
+            (:mod:`.head_righting`) that the neck's PD reference takes once the reaction delay
+            is over, as people keep the head level while the trunk bends. 0 holds the neck
+            straight on the thorax, where the soft neck let the head whip past the trunk
+            (forward 300 N x 0.1 s: the head 34 deg from the vertical with the thorax at 23;
+            levelled, 15 deg). The stepping controllers hold the neck straight (README).
     """
 
     delay_s: float = 0.2
@@ -191,6 +198,11 @@ class BalanceConfig:
     qp_solver: str = "daqp"
     compiled: bool = True
     bound_twist: bool = True
+    head_righting: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.head_righting <= 1.0:
+            raise InvalidInputError(f"head_righting must be in [0, 1], got {self.head_righting}")
 
 
 @dataclass
@@ -258,6 +270,8 @@ class FeetPlantedController:
         amax_dt2 = np.full(nh, self.config.max_joint_acc * self.dt**2)
         self._bound_radius = np.concatenate([0.5 * (self.q_hi - self.q_lo), amax_dt2])
         self.weights = self._weight_vector(self.config.weights)
+        gain = self.config.head_righting
+        self._head = HeadRighting(character, gain) if gain > 0.0 else None
         self.planted = planted
         self._planted_sides = [s for s, on in zip("lr", planted, strict=True) if on]
         k = 6 * len(self._planted_sides)
@@ -460,6 +474,17 @@ class FeetPlantedController:
         self._edges = np.column_stack([poly.normals, poly.offsets])
         return P, c
 
+    def _level_head(self) -> None:
+        """Point the neck's PD reference at the head-levelling angle for the thorax's
+        orientation now (the PD torque's constant part, ``Kp q_ref + tau_hold``, of the two
+        neck hinges). Needs :meth:`Dynamics.update`."""
+        head = self._head
+        qx, qy = head.angles(self.dyn.data.xmat)
+        for dof, ref in ((head.dof_x, qx), (head.dof_y, qy)):
+            i = dof - 6
+            self._rhs_const[i] = self._kp[i] * ref + self.tau_hold[dof]
+            self._pd_const[2, i] = self._rhs_const[i]
+
     # -- the step -----------------------------------------------------------------------------
 
     def pd_motion(
@@ -615,6 +640,8 @@ class FeetPlantedController:
         p_push = dyn.push_point_world(push)
         qfrc_push = dyn.push_generalized_force(push, f_push, p_push) if push.acts_at(t) else None
         poly = self.polygon
+        if self._head is not None and t >= push.start_s + cfg.delay_s:
+            self._level_head()
         Jc, bc, a_pd, y_pd, physics_ok, bounds_ok, cp_margin = self._pd_frame(q, v, qfrc_push)
         compiled = self._pd_zmp is not None  # the PD frame ran compiled: so do twist check, QP
         qfrc = self._zero_force if qfrc_push is None else qfrc_push

@@ -1910,7 +1910,9 @@ def simulate_stepping(
     step_times = list(pre.step_times_s[:k_start])
     q, v = mot.qpos[k_start].copy(), mot.qvel[k_start].copy()
     k = k_start
-    bal = replace(config.balance, delay_s=config.delay_s)
+    # The stepping controllers hold the neck straight on the thorax: a head-levelling neck
+    # moves the CoM enough to shift alpha/theta at contact by a frame's worth (~0.05).
+    bal = replace(config.balance, delay_s=config.delay_s, head_righting=0.0)
     # After foot contact the legs absorb the landing: joint accelerations of a few hundred rad/s^2
     # (the knee flexing under the impact), more than the feet-planted bound for quiet standing.
     bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc))

@@ -57,7 +57,7 @@ def test_a_run_too_short_to_decide_says_so(character, run):
 
 @pytest.mark.parametrize("direction", ["backward", "left", "right"])
 def test_other_directions_balanced(run, direction):
-    # Limits (experiments/feet_planted_sweep.py): about 322 N forward, 300 N backward, 331 N
+    # Limits (experiments/feet_planted_sweep.py): about 322 N forward, 297 N backward, 331 N
     # sideways; 290 N is within all of them.
     r = run(290.0, 0.1, direction)
     assert r.outcome == "balanced"
@@ -165,3 +165,38 @@ def test_diagonal_push_keeps_the_soles_twist_within_friction(character, compiled
             assert rep.ok(), rep
         else:
             assert rep.max_twist_excess > 10.0, rep
+
+
+def _tilt_deg(motion, body: str) -> np.ndarray:
+    """Angle (degrees) of a body's z axis from the vertical, per frame."""
+    q = motion.body_quat[:, list(motion.body_names).index(body)]
+    return np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("direction", ["forward", "backward", "left"])
+def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction):
+    """After the reaction delay the neck levels the head (``head_righting``). Held straight
+    on the thorax instead, the soft neck lets the head whip past the trunk (forward 300 N x
+    0.1 s: 34 deg from the vertical against the thorax's 23; levelled, 15). Sideways the
+    whip comes within the delay, before the reflex acts: 19 deg straight, 12 levelled, with
+    the thorax at 9."""
+    force = 300.0 if direction == "forward" else 290.0
+    level = run(force, 0.1, direction).motion
+    cfg = SimulationConfig(total_s=3.0)
+    cfg.balance = replace(cfg.balance, head_righting=0.0)
+    push = Push.from_heading(force, direction, start_s=0.2, duration_s=0.1)
+    straight = simulate(character, push, cfg).motion
+    head, head_straight = _tilt_deg(level, "head").max(), _tilt_deg(straight, "head").max()
+    assert head < 0.7 * head_straight
+    assert head_straight > _tilt_deg(straight, "thorax").max() + 5.0
+    if direction != "left":
+        assert head < 0.7 * _tilt_deg(level, "thorax").max()
+    assert check_motion(level).ok()
+
+
+def test_head_righting_out_of_range_is_refused_by_name():
+    from solver.balance import BalanceConfig
+    from solver.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="head_righting"):
+        BalanceConfig(head_righting=1.5)
