@@ -68,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stepping angle / lean angle at foot contact")  # fmt: skip
     s.add_argument("--leg-stiffness", type=_finite("leg-stiffness"), default=18.5e3,
                    help="landing-leg spring constant k_b (N/m)")  # fmt: skip
+    s.add_argument("--head-righting", type=_finite("head-righting"), default=1.0,
+                   help="fraction of the head-levelling neck angle after the reaction delay "
+                   "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p
@@ -103,8 +106,11 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         raise StepBalanceError(f"--alpha-ratio must be > 0, got {args.alpha_ratio}")
     if args.leg_stiffness <= 0:
         raise StepBalanceError(f"--leg-stiffness must be > 0 N/m, got {args.leg_stiffness}")
+    if not 0.0 <= args.head_righting <= 1.0:
+        raise StepBalanceError(f"--head-righting must be in [0, 1], got {args.head_righting}")
     config = SimulationConfig(total_s=args.total, delay_s=args.delay)
     config.balance.strategy = args.strategy
+    config.balance.head_righting = args.head_righting
     if args.step_timing == "off":
         result = simulate(character, push, config)
     else:

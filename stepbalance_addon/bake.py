@@ -138,6 +138,7 @@ def run_solver(character: Any, push: Push, s: BakeSettings, q0: np.ndarray) -> A
     """Run the solver: feet-planted balance, or balance with stepping per ``s.step_timing``."""
     sim = simulate_module()
     config = sim.SimulationConfig(total_s=s.total_s, delay_s=s.delay_s)
+    config.balance.head_righting = s.head_righting
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)
     stepping = stepping_module()

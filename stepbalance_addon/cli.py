@@ -50,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="alpha_c / theta_c at foot contact (paper: 1.20)")  # fmt: skip
     b.add_argument("--leg-stiffness", type=float, default=d.leg_stiffness,
                    help="landing leg's spring constant k_b (N/m, paper: 18500)")  # fmt: skip
+    b.add_argument("--head-righting", type=float, default=d.head_righting,
+                   help="how much the neck levels the head, 0 to 1 (1: level)")  # fmt: skip
     b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
@@ -164,7 +166,8 @@ def main(argv: list[str]) -> int:
             start_frame=(bpy.context.scene.frame_start if args.start_frame is None
                          else args.start_frame),
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
-            alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness, total_s=args.total,
+            alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness,
+            head_righting=args.head_righting, total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow,
         )  # fmt: skip
         row = run_one(s, args.output)

@@ -36,6 +36,9 @@ class BakeSettings:
             (paper Table 1: 1.20 on average, 1.07-1.30 per subject): larger steps farther.
         leg_stiffness: The landing leg's spring constant ``k_b`` (N/m, paper Fig. 4: 18 500 on
             average, 12 700-25 100 per subject): a softer leg sinks deeper as it lands.
+        head_righting: Fraction (0 to 1) of the head-levelling neck angle the feet-planted
+            reaction takes after the delay (``solver.balance.BalanceConfig.head_righting``):
+            1 keeps the head nearly level while the trunk bends, 0 holds the neck straight.
         total_s: Simulated time after the push start (s).
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.
@@ -55,6 +58,7 @@ class BakeSettings:
     step_timing: str = "auto"
     alpha_ratio: float = 1.20
     leg_stiffness: float = 18.5e3
+    head_righting: float = 1.0
     total_s: float = 3.0
     trails: bool = True
     arrow: bool = True
@@ -78,6 +82,7 @@ class BakeSettings:
         finite("direction_deg", -1e4, 1e4)
         finite("alpha_ratio", 0.5, 3.0)
         finite("leg_stiffness", 1e3, 1e6)
+        finite("head_righting", 0.0, 1.0)
         if len(self.offset_m) != 3 or not all(math.isfinite(float(x)) for x in self.offset_m):
             raise InvalidInputError(f"offset_m must be 3 finite numbers (m), got {self.offset_m!r}")
         if self.step_timing not in STEP_TIMINGS:

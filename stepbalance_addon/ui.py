@@ -85,6 +85,10 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                                  max=1e6, soft_min=1e4, soft_max=3e4, step=100,
                                  description="Spring constant of the landing leg (paper: "
                                  "18 500 N/m); softer sinks deeper on landing")  # type: ignore[valid-type]  # fmt: skip
+    head_righting: FloatProperty(name="Head levelling", default=1.0, min=0.0, max=1.0,
+                                 subtype="FACTOR", description="How much the neck levels the "
+                                 "head while the trunk bends, feet planted (1: level; 0: the "
+                                 "neck held straight, the head goes with the trunk)")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]
@@ -115,6 +119,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         step_timing=sb.step_timing,
         alpha_ratio=sb.alpha_ratio,
         leg_stiffness=sb.leg_stiffness,
+        head_righting=sb.head_righting,
         total_s=sb.total_s,
         trails=sb.trails,
         arrow=sb.arrow,
@@ -247,6 +252,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
         if sb.step_timing != "off":
             col.prop(sb, "alpha_ratio")
             col.prop(sb, "leg_stiffness")
+        col.prop(sb, "head_righting")
         col.prop(sb, "total_s")
         col.prop(sb, "arrow")
         col.prop(sb, "trails")

@@ -26,6 +26,7 @@ def _cli(*args):
         (["--direction", "sideways"], "--direction"),
         (["--step-timing", "auto", "--alpha-ratio", "-1"], "--alpha-ratio"),
         (["--step-timing", "later"], "--step-timing"),
+        (["--head-righting", "1.5"], "--head-righting"),
     ],
 )
 def test_bad_input_names_the_parameter(tmp_path, args, word):

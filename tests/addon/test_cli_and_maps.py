@@ -57,6 +57,12 @@ def test_cli_refuses_bad_leg_stiffness(scene_file, capsys):
     assert "leg_stiffness must be a finite number >= 1000" in capsys.readouterr().err
 
 
+def test_cli_refuses_bad_head_righting(scene_file, capsys):
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--head-righting", "2"])
+    assert code == 2
+    assert "head_righting must be a finite number >= 0 and <= 1" in capsys.readouterr().err
+
+
 def test_batch_toml_reports_progress(scene_file, capsys):
     batch = scene_file.parent / "batch.toml"
     batch.write_text(f"""

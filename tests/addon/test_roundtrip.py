@@ -196,6 +196,24 @@ def test_stepping_bake_roundtrip():
     assert err <= 0.01
 
 
+def test_head_levelling_reaches_the_solver():
+    """The panel's head levelling (``head_righting``) reaches the feet-planted solver: the
+    same balanced push baked with the neck levelling the head and held straight, the head tilts
+    far less from the vertical with it."""
+    tilt = {}
+    for g in (0.0, 1.0):
+        fresh_scene(fps=30)
+        obj = add_metarig()
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=2.0,
+                         step_timing="off", head_righting=g)  # fmt: skip
+        res = bake_armature(bpy.context.scene, obj, s)
+        assert res.outcome == "balanced", res.summary.get("reason")
+        q = res.motion.body_quat[:, list(res.motion.body_names).index("head")]
+        cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
+        tilt[g] = float(np.degrees(np.arccos(cos)).max())
+    assert tilt[1.0] < 0.7 * tilt[0.0], tilt
+
+
 def test_landing_stiffness_reaches_the_solver():
     """The panel's landing stiffness (``leg_stiffness``, k_b) reaches the stepping solver: the
     same immediate step baked with a soft and a stiff landing leg, the soft one's CoM sinks
