@@ -272,6 +272,9 @@ class FeetPlantedController:
         self.weights = self._weight_vector(self.config.weights)
         gain = self.config.head_righting
         self._head = HeadRighting(character, gain) if gain > 0.0 else None
+        if self._head is not None:  # a view: MjData arrays never move
+            self._thorax_up = self._head.up_in_thorax(self.dyn.data.xmat)
+            self._neck_hinges = (self._head.dof_x - 6, self._head.dof_y - 6)
         self.planted = planted
         self._planted_sides = [s for s, on in zip("lr", planted, strict=True) if on]
         k = 6 * len(self._planted_sides)
@@ -348,8 +351,12 @@ class FeetPlantedController:
                 self.anchors[s] = (d.site_xpos[site].copy(), quat)
         Jc = np.vstack([self.dyn.site_jacobian(self.character.feet[s].site) for s in self.anchors])
         self.tau_hold = holding_torque(self.character, self.qpos_ref, Jc)
-        self._rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
-        self._pd_const = np.vstack([self._kp, self._kv, self._rhs_const])
+        rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
+        self._pd_const = np.vstack([self._kp, self._kv, rhs_const])
+        self._rhs_const = self._pd_const[2]  # a view: the head's levelling writes both at once
+        if self._head is not None:
+            self._neck_pd = [(i, float(self._kp[i]), float(self.tau_hold[6 + i]))
+                             for i in self._neck_hinges]  # fmt: skip
         # Rank cut of the Schur complement J M_e^-1 J^T: relative to its size at the planted pose.
         Mi_J = np.empty_like(Jc)
         self.dyn.solve_mass(Mi_J, Jc)
@@ -478,12 +485,11 @@ class FeetPlantedController:
         """Point the neck's PD reference at the head-levelling angle for the thorax's
         orientation now (the PD torque's constant part, ``Kp q_ref + tau_hold``, of the two
         neck hinges). Needs :meth:`Dynamics.update`."""
-        head = self._head
-        qx, qy = head.angles(self.dyn.data.xmat)
-        for dof, ref in ((head.dof_x, qx), (head.dof_y, qy)):
-            i = dof - 6
-            self._rhs_const[i] = self._kp[i] * ref + self.tau_hold[dof]
-            self._pd_const[2, i] = self._rhs_const[i]
+        (ix, kx, hx), (iy, ky, hy) = self._neck_pd
+        qx, qy = self._head.angles(*self._thorax_up.tolist())
+        rhs = self._rhs_const
+        rhs[ix] = kx * qx + hx
+        rhs[iy] = ky * qy + hy
 
     # -- the step -----------------------------------------------------------------------------
 

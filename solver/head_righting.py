@@ -39,13 +39,17 @@ class HeadRighting:
         self.range_x = (float(rx[0]) + margin_rad, float(rx[1]) - margin_rad)
         self.range_y = (float(ry[0]) + margin_rad, float(ry[1]) - margin_rad)
 
-    def angles(self, xmat: np.ndarray) -> tuple[float, float]:
-        """``(q_x, q_y)`` (rad) of the reference for the bodies' world rotations ``xmat``
-        (MuJoCo's ``data.xmat``, (nbody, 9))."""
-        R = xmat[self.thorax]  # row-major 3x3: u = R^T e_z is its last row
-        ux, uy, uz = float(R[6]), float(R[7]), float(R[8])
-        qy = math.asin(max(-1.0, min(1.0, ux)))
-        qx = math.atan2(-uy, uz)
+    def up_in_thorax(self, xmat: np.ndarray) -> np.ndarray:
+        """View of ``u`` (3,) in the bodies' world rotations ``xmat`` (MuJoCo's
+        ``data.xmat``, (nbody, 9), row-major): ``R^T e_z`` is the last row of the thorax's."""
+        return xmat[self.thorax, 6:9]
+
+    def angles(self, ux: float, uy: float, uz: float) -> tuple[float, float]:
+        """``(q_x, q_y)`` (rad) of the reference for the world's up axis ``u`` in the thorax
+        frame (:meth:`up_in_thorax`)."""
         g = self.gain
-        return (min(max(g * qx, self.range_x[0]), self.range_x[1]),
-                min(max(g * qy, self.range_y[0]), self.range_y[1]))  # fmt: skip
+        qx = g * math.atan2(-uy, uz)
+        qy = g * math.asin(-1.0 if ux < -1.0 else 1.0 if ux > 1.0 else ux)
+        (x_lo, x_hi), (y_lo, y_hi) = self.range_x, self.range_y
+        return (x_lo if qx < x_lo else x_hi if qx > x_hi else qx,
+                y_lo if qy < y_lo else y_hi if qy > y_hi else qy)  # fmt: skip
