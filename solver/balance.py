@@ -175,7 +175,8 @@ class BalanceConfig:
             is over, as people keep the head level while the trunk bends. 0 holds the neck
             straight on the thorax, where the soft neck let the head whip past the trunk
             (forward 300 N x 0.1 s: the head 34 deg from the vertical with the thorax at 23;
-            levelled, 15 deg). The stepping controllers hold the neck straight (README).
+            levelled, 15 deg). In a step, single support holds the neck straight and the
+            landing levels the head again (README).
     """
 
     delay_s: float = 0.2

@@ -34,6 +34,8 @@ class HeadRighting:
         self.thorax = character.body_id("thorax")
         names = character.dof_names
         self.dof_x, self.dof_y = names.index("neck_x"), names.index("neck_y")
+        self.qadr_x = int(m.jnt_qposadr[m.dof_jntid[self.dof_x]])
+        self.qadr_y = int(m.jnt_qposadr[m.dof_jntid[self.dof_y]])
         rx = m.jnt_range[m.dof_jntid[self.dof_x]]
         ry = m.jnt_range[m.dof_jntid[self.dof_y]]
         self.range_x = (float(rx[0]) + margin_rad, float(rx[1]) - margin_rad)
@@ -53,3 +55,10 @@ class HeadRighting:
         (x_lo, x_hi), (y_lo, y_hi) = self.range_x, self.range_y
         return (x_lo if qx < x_lo else x_hi if qx > x_hi else qx,
                 y_lo if qy < y_lo else y_hi if qy > y_hi else qy)  # fmt: skip
+
+    def write(self, xmat: np.ndarray, qpos_ref: np.ndarray) -> None:
+        """Set the neck's ``x``/``y`` entries of the posture reference ``qpos_ref`` (qpos-sized)
+        in place, for the bodies' world rotations ``xmat``."""
+        qpos_ref[self.qadr_x], qpos_ref[self.qadr_y] = self.angles(
+            *self.up_in_thorax(xmat).tolist()
+        )

@@ -77,6 +77,7 @@ from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
+from .head_righting import HeadRighting
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import (
     IPMTrajectory,
@@ -1688,7 +1689,9 @@ class LandingController:
         self.base.dyn.update(qpos, np.zeros(character.nv))
         d = self.base.dyn.data
         self.dt = self.base.dt
-        self.qpos_ref = np.asarray(qpos_ref, float)
+        self.qpos_ref = np.array(qpos_ref, float)  # its neck entries level the head
+        gain = balance.head_righting
+        self._head = HeadRighting(character, gain) if gain > 0.0 else None
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
         self._twist = LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
@@ -1728,6 +1731,8 @@ class LandingController:
         dyn = base.dyn
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = _frame_rows(base, q, v, t, push)
+        if self._head is not None:
+            self._head.write(d.xmat, self.qpos_ref)
         twist = self._twist
         G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
         lo, hi = base.acc_bounds(q, v)
@@ -1910,12 +1915,14 @@ def simulate_stepping(
     step_times = list(pre.step_times_s[:k_start])
     q, v = mot.qpos[k_start].copy(), mot.qvel[k_start].copy()
     k = k_start
-    # The stepping controllers hold the neck straight on the thorax: a head-levelling neck
-    # moves the CoM enough to shift alpha/theta at contact by a frame's worth (~0.05).
+    # Single support holds the neck straight on the thorax: a head-levelling neck moves the CoM
+    # by a few mm, a frame's worth (~0.05) of alpha/theta at contact. From the landing on the
+    # neck levels the head again (the landing and settling controllers).
     bal = replace(config.balance, delay_s=config.delay_s, head_righting=0.0)
     # After foot contact the legs absorb the landing: joint accelerations of a few hundred rad/s^2
     # (the knee flexing under the impact), more than the feet-planted bound for quiet standing.
-    bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc))
+    bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc),
+                       head_righting=config.balance.head_righting)  # fmt: skip
     contacts: list[dict[str, Any]] = []
     failure: str | None = None
     fail_frame: int | None = None

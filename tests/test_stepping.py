@@ -125,6 +125,32 @@ def test_arms_keep_their_speed_cap_after_landing(character):
     check_physical_validity(character, m, push)
 
 
+def test_the_landing_levels_the_head(character):
+    """Sideways 600 N x 0.1 s, one side step: from the landing on the neck levels the head
+    (``BalanceConfig.head_righting``), and the head's largest tilt from the vertical after the
+    contact is well below the straight neck's (47 against 66 deg, the trunk bent to its
+    range), with the body still and every frame valid."""
+    from dataclasses import replace
+
+    push = Push.from_heading(600.0, "left", start_s=0.2, duration_s=0.1)
+    tilts = {}
+    for gain in (1.0, 0.0):
+        cfg = SimulationConfig(total_s=3.0)
+        cfg.balance = replace(cfg.balance, head_righting=gain)
+        res = simulate_stepping(character, push, cfg, StepConfig())
+        assert res.outcome == "stepped" and res.summary["steps"] == 1, res.summary.get("reason")
+        m = res.motion
+        k1 = res.summary["contacts"][0]["frame"]
+        q = m.body_quat[k1:, list(m.body_names).index("head")]
+        cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
+        tilts[gain] = float(np.degrees(np.arccos(cos)).max())
+        if gain == 1.0:
+            speed, height, inside = end_state(m, k1)
+            assert speed < 0.05 and height >= 0.9 and inside
+            check_physical_validity(character, m, push)
+    assert tilts[1.0] < tilts[0.0] - 10.0, tilts
+
+
 def test_swing_leg_follows_the_push():
     l, r = np.array([0.0, 0.085, 0.07]), np.array([0.0, -0.085, 0.07])
     axis = np.array([0.0, 1.0])
