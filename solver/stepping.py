@@ -58,7 +58,10 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    left; a fall still mostly along the previous step is caught by the other foot (running
    steps), and a further sideways step whose stance ankle has no roll left is made by the far
    foot, closing toward the landed one (``closing_steps``). The recovery reference also raises
-   the CoM toward the standing height as far as the stance allows.
+   the CoM toward the standing height as far as the stance allows. From the landing on the neck
+   levels the head (``BalanceConfig.head_righting``, :mod:`.head_righting`); single support holds
+   it straight on the thorax, as the head's motion would move the CoM by a few mm, about a
+   frame's worth of alpha/theta at contact.
 
 Building blocks used from :mod:`.balance`: ``FeetPlantedController.contact_rows``,
 ``physics_rows``, ``acc_bounds``, ``weights``, ``hinges``, ``qidx``, and ``null_space``.
