@@ -196,19 +196,26 @@ def test_stepping_bake_roundtrip():
     assert err <= 0.01
 
 
+def _bake_push_on_metarig(outcome: str, **settings):
+    """Bake 300 N x 0.1 s onto a fresh 60 kg metarig with ``settings``; its result, whose
+    outcome must be ``outcome``."""
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, **settings)
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == outcome, res.summary.get("reason")
+    return res
+
+
 def test_head_levelling_reaches_the_solver():
     """The panel's head levelling (``head_righting``) reaches the feet-planted solver: the
     same balanced push baked with the neck levelling the head and held straight, the head tilts
     far less from the vertical with it."""
     tilt = {}
     for g in (0.0, 1.0):
-        fresh_scene(fps=30)
-        obj = add_metarig()
-        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=2.0,
-                         step_timing="off", head_righting=g)  # fmt: skip
-        res = bake_armature(bpy.context.scene, obj, s)
-        assert res.outcome == "balanced", res.summary.get("reason")
-        q = res.motion.body_quat[:, list(res.motion.body_names).index("head")]
+        m = _bake_push_on_metarig("balanced", total_s=2.0, step_timing="off",
+                                  head_righting=g).motion  # fmt: skip
+        q = m.body_quat[:, list(m.body_names).index("head")]
         cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
         tilt[g] = float(np.degrees(np.arccos(cos)).max())
     assert tilt[1.0] < 0.7 * tilt[0.0], tilt
@@ -220,12 +227,8 @@ def test_landing_stiffness_reaches_the_solver():
     deeper in the 0.3 s after the contact."""
     sinks = {}
     for k_b in (12e3, 30e3):
-        fresh_scene(fps=30)
-        obj = add_metarig()
-        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=1.5,
-                         step_timing="immediate", leg_stiffness=k_b)  # fmt: skip
-        res = bake_armature(bpy.context.scene, obj, s)
-        assert res.outcome == "stepped", res.summary.get("reason")
+        res = _bake_push_on_metarig("stepped", total_s=1.5, step_timing="immediate",
+                                    leg_stiffness=k_b)  # fmt: skip
         k = res.summary["contacts"][0]["frame"]
         z = res.motion.com[k : k + 31, 2]
         sinks[k_b] = float(z[0] - z.min())
