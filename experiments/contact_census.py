@@ -42,7 +42,7 @@ from solver.character import default_character
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
-from solver.validate import check_motion, end_state
+from solver.validate import check_motion, end_state, tilt_from_vertical_deg
 
 RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
@@ -67,14 +67,6 @@ def _trunk_side_bend_deg(character, qpos: np.ndarray) -> float:
     m = character.model
     adr = [m.jnt_qposadr[m.joint(n).id] for n in ("lumbar_x", "thorax_x")]
     return float(np.degrees(np.abs(qpos[:, adr].sum(axis=1)).max()))
-
-
-def _head_tilt_deg(motion) -> float:
-    """Largest tilt of the head from the vertical (degrees) over the motion: the angle of its
-    body z axis from world Z (``R[2, 2] = 1 - 2 (x^2 + y^2)`` of its quaternion w x y z)."""
-    q = motion.body_quat[:, list(motion.body_names).index("head")]
-    cos = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
 
 
 def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
@@ -113,7 +105,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         arms = character.dofs("shoulder", "elbow")
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
-        counts["head tilt"] = _head_tilt_deg(res.motion)
+        counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"

@@ -117,6 +117,14 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist)
 
 
+def tilt_from_vertical_deg(motion: Motion, body: str) -> np.ndarray:
+    """(T,) angle (degrees) of ``body``'s z axis from the world's vertical, per frame:
+    ``R[2, 2] = 1 - 2 (x^2 + y^2)`` of its quaternion w x y z."""
+    q = motion.body_quat[:, list(motion.body_names).index(body)]
+    cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
 def end_state(motion: Motion, last_contact_frame: int, settle_s: float = 2.0) -> tuple:
     """How a stepping motion ends: ``(speed, height, inside)``: the CoM speed (m/s) ``settle_s``
     after the frame of the last foot contact (or at the end), the final CoM height as a

@@ -7,7 +7,7 @@ import pytest
 
 from solver.push import Push
 from solver.simulate import SimulationConfig, simulate
-from solver.validate import check_motion
+from solver.validate import check_motion, tilt_from_vertical_deg
 
 SCENARIOS = [
     (0.0, 0.1, "forward"),
@@ -167,12 +167,6 @@ def test_diagonal_push_keeps_the_soles_twist_within_friction(character, compiled
             assert rep.max_twist_excess > 10.0, rep
 
 
-def _tilt_deg(motion, body: str) -> np.ndarray:
-    """Angle (degrees) of a body's z axis from the vertical, per frame."""
-    q = motion.body_quat[:, list(motion.body_names).index(body)]
-    return np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)))
-
-
 @pytest.mark.parametrize("direction", ["forward", "backward", "left"])
 def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction):
     """After the reaction delay the neck levels the head (``head_righting``). Held straight
@@ -186,11 +180,12 @@ def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction)
     cfg.balance = replace(cfg.balance, head_righting=0.0)
     push = Push.from_heading(force, direction, start_s=0.2, duration_s=0.1)
     straight = simulate(character, push, cfg).motion
-    head, head_straight = _tilt_deg(level, "head").max(), _tilt_deg(straight, "head").max()
+    head = tilt_from_vertical_deg(level, "head").max()
+    head_straight = tilt_from_vertical_deg(straight, "head").max()
     assert head < 0.7 * head_straight
-    assert head_straight > _tilt_deg(straight, "thorax").max() + 5.0
+    assert head_straight > tilt_from_vertical_deg(straight, "thorax").max() + 5.0
     if direction != "left":
-        assert head < 0.7 * _tilt_deg(level, "thorax").max()
+        assert head < 0.7 * tilt_from_vertical_deg(level, "thorax").max()
     assert check_motion(level).ok()
 
 

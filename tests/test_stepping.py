@@ -10,7 +10,7 @@ from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, braking_bounds, simulate_stepping, speed_bounds
 from solver.swing import choose_swing_leg
-from solver.validate import check_motion, end_state
+from solver.validate import check_motion, end_state, tilt_from_vertical_deg
 
 FRICTION = 0.8
 
@@ -141,9 +141,7 @@ def test_the_landing_levels_the_head(character):
         assert res.outcome == "stepped" and res.summary["steps"] == 1, res.summary.get("reason")
         m = res.motion
         k1 = res.summary["contacts"][0]["frame"]
-        q = m.body_quat[k1:, list(m.body_names).index("head")]
-        cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
-        tilts[gain] = float(np.degrees(np.arccos(cos)).max())
+        tilts[gain] = float(tilt_from_vertical_deg(m, "head")[k1:].max())
         if gain == 1.0:
             speed, height, inside = end_state(m, k1)
             assert speed < 0.05 and height >= 0.9 and inside

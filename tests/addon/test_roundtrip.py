@@ -211,13 +211,13 @@ def test_head_levelling_reaches_the_solver():
     """The panel's head levelling (``head_righting``) reaches the feet-planted solver: the
     same balanced push baked with the neck levelling the head and held straight, the head tilts
     far less from the vertical with it."""
+    from solver.validate import tilt_from_vertical_deg
+
     tilt = {}
     for g in (0.0, 1.0):
         m = _bake_push_on_metarig("balanced", total_s=2.0, step_timing="off",
                                   head_righting=g).motion  # fmt: skip
-        q = m.body_quat[:, list(m.body_names).index("head")]
-        cos = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
-        tilt[g] = float(np.degrees(np.arccos(cos)).max())
+        tilt[g] = float(tilt_from_vertical_deg(m, "head").max())
     assert tilt[1.0] < 0.7 * tilt[0.0], tilt
 
 
