@@ -275,7 +275,6 @@ class FeetPlantedController:
         self._head = HeadRighting(character, gain) if gain > 0.0 else None
         if self._head is not None:  # a view: MjData arrays never move
             self._thorax_up = self._head.up_in_thorax(self.dyn.data.xmat)
-            self._neck_hinges = (self._head.dof_x - 6, self._head.dof_y - 6)
         self.planted = planted
         self._planted_sides = [s for s, on in zip("lr", planted, strict=True) if on]
         k = 6 * len(self._planted_sides)
@@ -355,9 +354,9 @@ class FeetPlantedController:
         rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
         self._pd_const = np.vstack([self._kp, self._kv, rhs_const])
         self._rhs_const = self._pd_const[2]  # a view: the head's levelling writes both at once
-        if self._head is not None:
-            self._neck_pd = [(i, float(self._kp[i]), float(self.tau_hold[6 + i]))
-                             for i in self._neck_hinges]  # fmt: skip
+        if self._head is not None:  # (hinge index, Kp, holding torque) of neck_x and neck_y
+            hinges = (self._head.dof_x - 6, self._head.dof_y - 6)
+            self._neck_pd = [(i, float(self._kp[i]), float(self.tau_hold[6 + i])) for i in hinges]
         # Rank cut of the Schur complement J M_e^-1 J^T: relative to its size at the planted pose.
         Mi_J = np.empty_like(Jc)
         self.dyn.solve_mass(Mi_J, Jc)

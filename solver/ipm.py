@@ -223,10 +223,10 @@ def simulate_spring_contact(
         u = (c - pivot) / length
         return acc - (acc @ u) * u - (v @ v) / length * u, f, x
 
-    a0, _, _ = acceleration(c, v)
-    ts, cs, fs, xs, vs, accs = [0.0], [c.copy()], [0.0], [0.0], [v.copy()], [a0]
+    now = acceleration(c, v)  # at the state just reached: integrates the next step
+    ts, cs, fs, xs, vs, accs = [0.0], [c.copy()], [0.0], [0.0], [v.copy()], [now[0]]
     for k in range(1, int(max_s / dt) + 1):
-        acc, f, x = acceleration(c, v)
+        acc, f, x = now
         v = v + dt * acc
         c = c + dt * v
         c = pivot + (c - pivot) * length / np.linalg.norm(c - pivot)
@@ -236,8 +236,9 @@ def simulate_spring_contact(
         cs.append(c.copy())
         fs.append(f)
         xs.append(x_c - x)
+        now = acceleration(c, v)
         vs.append(v.copy())
-        accs.append(acceleration(c, v)[0])
+        accs.append(now[0])
         if v @ (c - landing) >= 0.0 and k > 1:  # no longer closing: absorbed
             break
     return SpringContact(np.array(ts), np.array(cs), np.array(fs), np.array(xs), np.array(vs),

@@ -80,7 +80,6 @@ from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate, null_space
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
-from .head_righting import HeadRighting
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import (
     IPMTrajectory,
@@ -1693,8 +1692,7 @@ class LandingController:
         d = self.base.dyn.data
         self.dt = self.base.dt
         self.qpos_ref = np.array(qpos_ref, float)  # its neck entries level the head
-        gain = balance.head_righting
-        self._head = HeadRighting(character, gain) if gain > 0.0 else None
+        self._head = self.base._head  # the settling base's (same balance config)
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
         self._twist = LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
