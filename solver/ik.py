@@ -1,11 +1,15 @@
 """Whole-leg inverse kinematics on MuJoCo Jacobians (paper Section 4, Fig. 6).
 
 The paper's pseudo-inverse iteration ``dq = J^T (J J^T)^-1 (r_dest - r)``, made weighted and
-damped (Levenberg–Marquardt): ``dq = (J^T W J + lambda I)^-1 J^T W e``. Why this and not mink
-(a QP-based IK on MuJoCo): mink is not installed here, and the tasks are few (stance sole, CoM,
-swing sole, pelvis attitude) with no inequality we need, so the damped pseudo-inverse is a
-handful of 18x18 solves per frame; the damping keeps it bounded near the straight-knee
-singularity, where the plain pseudo-inverse of Fig. 6 blows up.
+damped (Levenberg–Marquardt): ``dq = (J^T W J + lambda I)^-1 J^T W e``; the damping keeps it
+bounded near the straight-knee singularity, where the plain pseudo-inverse of Fig. 6 blows up.
+It makes the stepping's upright recovery reference (once per landing). Single support uses no
+per-frame IK pose: its lower-body tasks are acceleration-level rows of the one QP, because the
+paper's scheme (the lower body on an IK pose each frame, the upper body by the QP) leaves
+frames with no valid ground reaction. ``experiments/ik_choice.py`` shows that, and compares this
+IK with mink (QP-based, on MuJoCo) on the stepping's frames. mink converges where the clipped
+pseudo-inverse stalls at a joint limit, with the stance sole off its anchor by up to 7 mm.
+The pseudo-inverse takes half the time of mink: about 0.56 ms against 1.2 ms a frame.
 
 Kinematic quantities (sites, CoM, Jacobians) all come from MuJoCo (``mj_kinematics``,
 ``mj_comPos``, ``mj_jacSite``, ``mj_jacSubtreeCom``). Orientation errors are world-frame rotation
@@ -73,6 +77,7 @@ class LegIK:
         nv = model.nv
         self._jp = np.zeros((3, nv))
         self._jr = np.zeros((3, nv))
+        self.last_iterations = 0
 
     def _rows(self, task: IKTask) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.model, self.data
@@ -98,12 +103,14 @@ class LegIK:
     def solve(
         self, qpos: np.ndarray, tasks: list[IKTask], iterations: int = 3, tol: float = 1e-5
     ) -> tuple[np.ndarray, float]:
-        """(qpos after the iterations, final weighted error norm)."""
+        """(qpos after the iterations, final weighted error norm); ``last_iterations`` is the
+        number of steps taken (0 when ``qpos`` already meets ``tol``)."""
         m, d = self.model, self.data
         q = np.array(qpos, float)
         dq = np.zeros(m.nv)
         err = np.inf
         for _ in range(iterations + 1):
+            self.last_iterations = _
             d.qpos[:] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)

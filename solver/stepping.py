@@ -1025,10 +1025,16 @@ class SingleSupportController:
     pelvis stays upright; the upper body returns to the reference posture at low weight, so it
     is what the QP bends first to keep the ZMP in the foot (paper Section 5).
 
-    Why tasks and not a joint-space IK target held exactly: the IK pose of each frame, reached
-    in one step, demanded accelerations the ground could not supply in about half of the frames,
-    and the fallback then let the swing foot lag its path and land in the air. As weighted rows
-    with PD feedback each task degrades gracefully and recovers its error in later frames.
+    Why tasks and not a joint-space IK target held exactly (the paper's scheme: the lower body
+    on an IK pose each frame, the upper body by the QP): ``experiments/ik_choice.py`` runs that
+    scheme over five pushes' swings. With the pseudo-inverse IK, 39 of its 230 frames have no
+    upper-body acceleration that keeps the ground reaction valid: 21 of Fig. 7's 102 and 13
+    of forward 400 N x 0.2 s's 50. With mink's IK it is 45. Its legs peak at 280-5500 rad/s^2 (per push), against the 250
+    bound here. An earlier version held the IK pose and fell back when the QP had no
+    solution; the fallback let the swing foot lag its path and land in the air. As weighted
+    rows with PD feedback each task degrades gracefully and recovers its error in later
+    frames. Every frame stays valid, at task errors of up to 3 cm at the swing sole and 9 cm
+    at the CoM (forward 400 N x 0.2 s).
     """
 
     #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2). With the
