@@ -1,6 +1,8 @@
 """Reproduce the paper's three experiments (Kudoh et al., Section 6, Figs. 7-9) and print a table.
 
-Fig. 7: 300 N for 0.4 s, ``auto`` timing (feet planted first, then a step).
+Fig. 7: 300 N for 0.4 s, ``auto`` timing. In the paper the character first keeps its feet,
+rotating its arms, then steps. Here the capture-point prediction fails within the reaction
+delay (at 0.31 s), so the steps start right after it (0.40 s), as in Fig. 9.
 Fig. 8: 300 N for 0.1 s, ``auto`` (no step expected).
 Fig. 9: 300 N for 0.1 s, ``immediate`` (a step right after the reaction delay, shorter than Fig. 7's).
 
