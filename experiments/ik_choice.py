@@ -13,7 +13,7 @@ puts the lower body on the targets, starting from the pose the IK motion's own v
 weights (the single-support QP's; the stance sole, a hard row there, stiff):
 
 * ``pinv``: :class:`solver.ik.LegIK`, the paper's pseudo-inverse iteration, damped
-  (Levenberg-Marquardt) and clipped to the joint ranges;
+  (Levenberg-Marquardt), with an active set on the joint limits;
 * ``mink``: mink 1.3 (differential IK as a QP, DAQP), the joint ranges as its constraints.
 
 Each is iterated to 1e-5 (m or rad), at most 20 iterations a frame. Printed: time per frame
@@ -131,7 +131,8 @@ def lower_dofs(character) -> np.ndarray:
 
 
 class PinvIK:
-    """:class:`solver.ik.LegIK`: the paper's pseudo-inverse iteration, damped, range-clipped."""
+    """:class:`solver.ik.LegIK`: the paper's pseudo-inverse iteration, damped, within the
+    joint ranges (an active set on the limits)."""
 
     name = "pinv"
 

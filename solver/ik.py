@@ -3,17 +3,15 @@
 The paper's pseudo-inverse iteration ``dq = J^T (J J^T)^-1 (r_dest - r)``, made weighted and
 damped (Levenberg–Marquardt): ``dq = (J^T W J + lambda I)^-1 J^T W e``; the damping keeps it
 bounded near the straight-knee singularity, where the plain pseudo-inverse of Fig. 6 blows up.
-It makes the stepping's upright recovery reference (once per landing). Single support uses no
-per-frame IK pose: its lower-body tasks are acceleration-level rows of the one QP, because the
-paper's scheme (the lower body on an IK pose each frame, the upper body by the QP) leaves
-frames with no valid ground reaction. ``experiments/ik_choice.py`` shows that, and compares this
-IK with mink (QP-based, on MuJoCo) on the stepping's frames. mink converges where the clipped
-pseudo-inverse stalls at a joint limit, with the stance sole off its anchor by up to 7 mm.
-The pseudo-inverse takes half the time of mink: about 0.56 ms against 1.2 ms a frame.
-
-Kinematic quantities (sites, CoM, Jacobians) all come from MuJoCo (``mj_kinematics``,
-``mj_comPos``, ``mj_jacSite``, ``mj_jacSubtreeCom``). Orientation errors are world-frame rotation
-vectors, matching MuJoCo's world-frame angular Jacobians.
+It makes the stepping's upright recovery reference (once per landing). With ``limits`` it
+keeps the limited hinges in their ranges by an active set on the limits; clipping alone
+stalled with a leg at a limit (after Fig. 7's first step the reference's rear sole was 2.7 cm
+off its anchor). Single support uses no per-frame IK pose: its lower-body tasks are
+acceleration-level rows of the one QP, because the paper's scheme (the lower body on an IK pose
+each frame, the upper body by the QP) leaves frames with no valid ground reaction.
+``experiments/ik_choice.py`` shows that and compares this IK with mink (QP-based, on MuJoCo) on
+the stepping's frames: both reach every frame's targets within the ranges, this one in about
+0.65 ms a frame against mink's 1.2 ms, without a compiled dependency to bundle.
 """
 
 import math
@@ -67,10 +65,15 @@ class LegIK:
         self.data = mujoco.MjData(model)
         self.dofs = np.asarray(dofs)
         self.damping = damping
-        # With ``limits``, each iteration clips the limited hinges among ``dofs`` to their range
-        # (a projected step): a reference pose outside a range would widen it in the controller.
-        hinge = [i for i in self.dofs if model.jnt_type[model.dof_jntid[i]] == mujoco.mjtJoint.mjJNT_HINGE
-                 and model.jnt_limited[model.dof_jntid[i]]] if limits else []  # fmt: skip
+        # With ``limits``, the limited hinges among ``dofs`` stay in their range (a reference pose
+        # outside a range would widen it in the controller): each step leaves out those at a
+        # limit that it would push beyond it (so the other dofs make up for them, where clipping
+        # alone stalls), and clips the rest.
+        cols = [k for k, i in enumerate(self.dofs)
+                if model.jnt_type[model.dof_jntid[i]] == mujoco.mjtJoint.mjJNT_HINGE
+                and model.jnt_limited[model.dof_jntid[i]]] if limits else []  # fmt: skip
+        hinge = [self.dofs[k] for k in cols]
+        self._clip_col = np.array(cols, int)
         self._clip_adr = np.array([model.jnt_qposadr[model.dof_jntid[i]] for i in hinge], int)
         self._clip_lo = np.array([model.jnt_range[model.dof_jntid[i], 0] for i in hinge])
         self._clip_hi = np.array([model.jnt_range[model.dof_jntid[i], 1] for i in hinge])
@@ -129,8 +132,33 @@ class LegIK:
             JW = J.T * w**2
             H = JW @ J + self.damping * np.eye(len(self.dofs))
             dq[:] = 0.0
-            dq[self.dofs] = np.linalg.solve(H, JW @ e)
+            dq[self.dofs] = self._step(q, H, JW @ e)
             mujoco.mj_integratePos(m, q, dq, 1.0)
             if len(self._clip_adr):
                 q[self._clip_adr] = np.clip(q[self._clip_adr], self._clip_lo, self._clip_hi)
         return q, err
+
+    def _step(self, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The damped Gauss-Newton step: ``min 1/2 x^T H x - g^T x`` over ``dofs`` with each
+        limited hinge that sits at a limit kept from moving beyond it (``x_i >= 0`` at its
+        lower limit, ``<= 0`` at its upper), by an active set on those bounds: a hinge whose
+        step points out is held, a held one whose gradient points in is let go (KKT)."""
+        x = np.linalg.solve(H, g)
+        if not len(self._clip_col):
+            return x
+        cols = self._clip_col
+        qc = q[self._clip_adr]
+        at_lo, at_hi = qc <= self._clip_lo + 1e-12, qc >= self._clip_hi - 1e-12
+        held = np.zeros(len(cols), dtype=bool)
+        for _ in range(2 * len(cols)):
+            xc, grad = x[cols], (H @ x - g)[cols]
+            out = ~held & ((at_lo & (xc < 0.0)) | (at_hi & (xc > 0.0)))
+            back = held & ((at_lo & (grad < 0.0)) | (at_hi & (grad > 0.0)))
+            if not (out.any() or back.any()):
+                break
+            held = (held | out) & ~back
+            free = np.ones(len(g), dtype=bool)
+            free[cols[held]] = False
+            x = np.zeros(len(g))
+            x[free] = np.linalg.solve(H[np.ix_(free, free)], g[free])
+        return x

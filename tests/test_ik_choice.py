@@ -1,6 +1,6 @@
 """The lower-body IK choice (``experiments/ik_choice.py``): the paper's scheme, an IK pose for the
 lower body each frame, leaves frames with no valid ground reaction, whichever IK makes the
-pose; mink converges where the clipped pseudo-inverse stalls."""
+pose; both IKs reach every frame's targets."""
 
 import pytest
 
@@ -33,11 +33,11 @@ def test_per_frame_ik_pose_breaks_the_ground_reaction(fig7_scheme):
         assert st.peak_acc > 250.0  # beyond the legs' bound in the stepping QP
 
 
-def test_mink_converges_where_the_pseudo_inverse_stalls(fig7_scheme):
+def test_both_iks_reach_every_frame_within_the_ranges(fig7_scheme):
+    """The damped pseudo-inverse with its active set on the joint limits converges where
+    mink does (with clipping alone it stalled at a limit, its stance sole 7 mm off)."""
     _, stats = fig7_scheme
-    pinv, mink = stats["pinv"], stats["mink"]
-    assert max(pinv.iterations) == ik_choice.MAX_ITERATIONS
-    assert max(pinv.e_swing, pinv.e_stance) > 1.0  # mm
-    assert max(mink.iterations) < ik_choice.MAX_ITERATIONS
-    assert max(mink.e_swing, mink.e_com, mink.e_stance) < 0.01  # mm
-    assert mink.range_excess <= 1e-5  # rad: its QP's tolerance
+    for st in stats.values():
+        assert max(st.iterations) < ik_choice.MAX_ITERATIONS
+        assert max(st.e_swing, st.e_com, st.e_stance) < 0.01  # mm
+        assert st.range_excess <= 1e-5  # rad: mink's QP tolerance

@@ -8,7 +8,13 @@ from solver.character import default_character
 from solver.ipm import landing_ankle, simulate_ipm, simulate_spring_contact, tilt
 from solver.push import Push
 from solver.simulate import SimulationConfig
-from solver.stepping import StepConfig, braking_bounds, simulate_stepping, speed_bounds
+from solver.stepping import (
+    StepConfig,
+    braking_bounds,
+    recovery_reference,
+    simulate_stepping,
+    speed_bounds,
+)
 from solver.swing import choose_swing_leg
 from solver.validate import check_motion, end_state, tilt_from_vertical_deg
 
@@ -787,3 +793,24 @@ def test_pushes_in_any_direction_at_any_body_stay_physically_valid(
     if res.outcome == "fell":
         assert res.summary["reason"]
     check_physical_validity(character, res.motion, push)
+
+
+def test_recovery_reference_keeps_the_soles_on_their_anchors(character, fig7):
+    """After Fig. 7's first, long step the trailing leg is straight at its hip's range limit:
+    the upright reference must still leave both soles where they are (the IK's active set
+    lets the other joints make up for the held ones), within the joint ranges."""
+    res, _ = fig7
+    q = res.motion.qpos[res.summary["contacts"][0]["frame"]]
+    ref = recovery_reference(character, q, res.motion.qpos[0], StepConfig().stand_up_weight)
+    m = character.model
+    d = mujoco.MjData(m)
+    sole = {}
+    for name, pose in (("now", q), ("ref", ref)):
+        d.qpos[:] = pose
+        mujoco.mj_kinematics(m, d)
+        sole[name] = {s: d.site_xpos[character.feet[s].site].copy() for s in "lr"}
+    for s in "lr":
+        assert np.linalg.norm(sole["ref"][s] - sole["now"][s]) < 1e-3, s
+    lim = (m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE) & (m.jnt_limited == 1)
+    x, (lo, hi) = ref[m.jnt_qposadr[lim]], m.jnt_range[lim].T
+    assert np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9)
