@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--step-timing",
         choices=("off", "auto", "immediate"),
         default="off",
-        help="stepping (experimental, see README): off = feet planted only (ends at needs_step); "
+        help="stepping: off (the default) = feet planted only (ends at needs_step); "
         "auto = step when feet-planted balance is predicted to fail; immediate = after the delay",
     )
     s.add_argument("--alpha-ratio", type=_finite("alpha-ratio"), default=1.20,
