@@ -86,6 +86,7 @@ class Dynamics:
         nv = self.model.nv
         self.nv = nv
         self.M = np.zeros((nv, nv))
+        self._M_lin = self.M[:3]  # the root's translational rows (a view)
         self._jacp = np.zeros((3, nv))
         self._jacr = np.zeros((3, nv))
         self.total_mass = float(self.model.body_subtreemass[1])
@@ -95,11 +96,11 @@ class Dynamics:
         self._wrench_rows[:3, :3] = np.eye(3)
         # Views into data, valid for its lifetime and current after each update() (reading the
         # attributes of MjData makes a new array object every time): the root's origin (m) and
-        # flat rotation matrix, qvel, the bias forces c(q, qvel) (M qacc + c = tau, N / N m), and
-        # the whole-body CoM (m); all world frame.
+        # flat rotation matrix, qpos, qvel, the bias forces c(q, qvel) (M qacc + c = tau,
+        # N / N m), and the whole-body CoM (m); all world frame.
         self.root_pos_world = self.data.xpos[1]
         self.root_mat_world = self.data.xmat[1]
-        self._qpos, self.qvel = self.data.qpos, self.data.qvel
+        self.qpos, self.qvel = self.data.qpos, self.data.qvel
         self.bias = self.data.qfrc_bias
         self.com_world_view = self.data.subtree_com[0]
 
@@ -107,7 +108,7 @@ class Dynamics:
         """Set the state and compute positions, mass matrix (and its factor), bias forces and
         velocities."""
         d = self.data
-        self._qpos[:] = qpos
+        self.qpos[:] = qpos
         self.qvel[:] = qvel
         mujoco.mj_fwdPosition(self.model, d)
         mujoco.mj_fwdVelocity(self.model, d)
@@ -125,7 +126,9 @@ class Dynamics:
     def com_velocity(self) -> np.ndarray:
         """Whole-body CoM velocity (m/s, world): the root's translational rows of ``M qvel``
         are the total linear momentum (the free joint's linear velocity is in world axes)."""
-        return self.M[:3] @ self.qvel / self.total_mass
+        p = self._M_lin.dot(self.qvel)  # dot: matmul's BLAS call without its ufunc overhead
+        p /= self.total_mass
+        return p
 
     def com_jacobian(self) -> np.ndarray:
         """d com_world / d qvel (3, nv)."""

@@ -965,6 +965,7 @@ class PositionContactController(FeetPlantedController):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._pred = mujoco.MjData(self.character.model)
+        self._pred_qpos = self._pred.qpos  # a view (reading the attribute makes a new array)
         self._anchor_list: list = []
         self._rows_buf: tuple = (np.empty((0, self.character.nv)), np.empty(0))
         self._inv_dt2 = 1.0 / self.dt**2
@@ -983,9 +984,10 @@ class PositionContactController(FeetPlantedController):
 
     def contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Position-level rows at the predicted pose (buffers, valid until the next call)."""
-        m, d, p = self.character.model, self.dyn.data, self._pred
-        p.qpos[:] = d.qpos
-        mujoco.mj_integratePos(m, p.qpos, d.qvel, self.dt)
+        m, p = self.character.model, self._pred
+        q_pred = self._pred_qpos
+        q_pred[:] = self.dyn.qpos
+        mujoco.mj_integratePos(m, q_pred, self.dyn.qvel, self.dt)
         mujoco.mj_kinematics(m, p)
         mujoco.mj_comPos(m, p)
         # Per planted sole: site, anchor position and rotation matrix, views of the predicted
@@ -1126,7 +1128,6 @@ class SingleSupportController:
         nv = m.nv
         self._jr = np.zeros((3, nv))
         self._jp = np.zeros((3, nv))
-        self._jdp = np.zeros((3, nv))
         self._jdr = np.zeros((3, nv))
         self._T = np.zeros((12, nv))
         self._sw_body = sw.body
@@ -1139,6 +1140,9 @@ class SingleSupportController:
         self._sole_now = d.site_xpos[sw.site]
         self._pred_sole_pos, self._pred_sole_mat = pr.site_xpos[sw.site], pr.site_xmat[sw.site]
         self._pelvis_pos, self._pelvis_mat = d.xpos[pelvis], d.xmat[pelvis]
+        #: The swing foot's body pose, predicted and now: the touchdown rows' inputs.
+        self._sw_pose_views = (pr.xpos[sw.body], pr.xmat[sw.body], d.xpos[sw.body],
+                               d.xmat[sw.body])  # fmt: skip
         self._pivot = tuple(float(x) for x in plan.ipm.pivot)
         off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
         self._foot_off = (float(off[0]), float(off[1]))
@@ -1152,6 +1156,7 @@ class SingleSupportController:
         self._tt = np.zeros(12)
         self._wt = np.array([self.SWING_W] * 3 + [self.SWING_ROT_W] * 3
                             + [self.COM_W, self.COM_W, self.COM_Z_W] + [self.PELVIS_W] * 3)  # fmt: skip
+        self._wt_touchdown = False  # _wt holds the weights off touchdown
         self._t_mid = 0.5 * (plan.t_lift + plan.t_contact)
         # Hover just above the ground until the planned contact, then one frame down to within
         # touch_tol_m: the contact comes at a known frame (the landing point is chosen for the
@@ -1212,7 +1217,7 @@ class SingleSupportController:
         hover height, held there until the frame before the planned contact, and dropped
         within ``touch_tol_m`` (at the latest the time limit)."""
         plan, cfg, dt = self.plan, self.cfg, self.dt
-        h = float(self.base.dyn.data.site_xpos[self.swing_site][2])
+        h = float(self._sole_now[2])
         tol = cfg.touch_tol_m
         t_end = plan.t_contact + cfg.max_late_s
         if step_kernels.AVAILABLE:
@@ -1288,13 +1293,13 @@ class SingleSupportController:
 
         One body Jacobian serves the four corners: a point ``x + r`` of the foot moves with
         ``v_z = v_x,z + w_x r_y - w_y r_x``."""
-        m, pr, d = self.model, self.base._pred, self.base.dyn.data
+        m, pr = self.model, self.base._pred
         b, corners = self._sw_body, self._sw_corners
         jp, jr = self._jp, self._jr
         mujoco.mj_jacBody(m, pr, jp, jr, b)
         if step_kernels.AVAILABLE:
-            step_kernels.touchdown_rows(jp, jr, pr.xpos[b], pr.xmat[b], d.xpos[b], d.xmat[b],
-                                        corners, self.cfg.touchdown_ratio, self.dt, rows, lims)  # fmt: skip
+            step_kernels.touchdown_rows(jp, jr, *self._sw_pose_views, corners,
+                                        self.cfg.touchdown_ratio, self.dt, rows, lims)  # fmt: skip
         else:
             z_now = self._corner_heights()
             r = corners @ pr.xmat[b].reshape(3, 3).T  # corners relative to the origin
@@ -1330,7 +1335,7 @@ class SingleSupportController:
         # predicted pose q (+) dt qvel, like the stance contact rows: no overshoot, no lag when
         # feasible).
         sw = self.swing_site
-        com = dyn.com_world
+        com = dyn.com_world_view  # read only this frame (no copy)
         vcom = dyn.com_velocity()
         tg = self.plan.targets(t)  # (CoM, velocity, acceleration) of the plan now
         if self.plan.ratio_met:
@@ -1361,11 +1366,13 @@ class SingleSupportController:
                     )
             else:
                 p_next[2] = self._next_height(t, h_sole, float(p_next[2]))
-        wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
-        wt[2] = self.TOUCHDOWN_Z_W if touchdown else self.SWING_W
+        if touchdown != self._wt_touchdown:  # the swing rows' weights switch at touchdown
+            self._wt_touchdown = touchdown
+            wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
+            wt[2] = self.TOUCHDOWN_Z_W if touchdown else self.SWING_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)
-        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, self._pelvis_pos, self.pelvis)
+        mujoco.mj_jacDot(m, d, None, self._jdr, self._pelvis_pos, self.pelvis)
         kc, kq, w0 = self.COM_KP, self.PELVIS_KP, self.POSTURE_W0
         mass = base.mass
         amax, own = self._own_amax, self._own_pos
@@ -1508,7 +1515,8 @@ def _task_qp(
             up[nh:] = gn
         low[:nh] = lo
         up[:nh] = hi
-        low[nh : nh + n_eq] = up[nh : nh + n_eq]
+        if n_eq:  # the second sole's rows are equalities
+            low[nh : nh + n_eq] = up[nh : nh + n_eq]
         sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver, sense)
         if sol.found:
             qacc = np.empty(Jc.shape[1])
@@ -1710,7 +1718,6 @@ class LandingController:
         self.pelvis = pelvis
         self.upper, self.w_post = _task_posture_weights(character, self.base)
         self._jr = np.zeros((3, m.nv))
-        self._jdp = np.zeros((3, m.nv))
         self._jdr = np.zeros((3, m.nv))
         # The arms' speed cap, as in single support (``arm_max_speed``).
         self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
@@ -1762,7 +1769,7 @@ class LandingController:
         rhs = [np.array([*a_xy, a_z]) - c0]
         wts = [np.array([self.COM_W, self.COM_W, w_z])]
         mujoco.mj_jacBody(m, d, None, self._jr, self.pelvis)
-        mujoco.mj_jacDot(m, d, self._jdp, self._jdr, d.xpos[self.pelvis], self.pelvis)
+        mujoco.mj_jacDot(m, d, None, self._jdr, d.xpos[self.pelvis], self.pelvis)
         kq = self.PELVIS_KP
         err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
         rows.append(self._jr.copy())

@@ -127,7 +127,9 @@ class SwingPath:
     def __call__(self, t: float) -> np.ndarray:
         """Sole-centre position (m, world) at time ``t`` (s), held at the ends; ``shift`` (the
         landing correction) is added in proportion to the progress."""
-        return self._at(t) + self.progress(t) * self.shift
+        k = self.progress(t)
+        (x, y, z), (sx, sy, sz) = self._at(t).tolist(), self.shift.tolist()
+        return np.array([x + k * sx, y + k * sy, z + k * sz])  # floats: one array, not two ufuncs
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position m, velocity m/s, acceleration m/s^2) at ``t``; at rest outside the swing."""
