@@ -112,8 +112,8 @@ class LegIK:
         q = np.array(qpos, float)
         dq = np.zeros(m.nv)
         err = np.inf
-        for _ in range(iterations + 1):
-            self.last_iterations = _
+        for k in range(iterations + 1):
+            self.last_iterations = k
             d.qpos[:] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
@@ -127,7 +127,7 @@ class LegIK:
             e = np.concatenate(es)
             w = np.concatenate(ws)
             err = float(np.linalg.norm(w * e))
-            if err < tol or _ == iterations:
+            if err < tol or k == iterations:
                 break
             JW = J.T * w**2
             H = JW @ J + self.damping * np.eye(len(self.dofs))

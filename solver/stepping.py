@@ -1032,11 +1032,11 @@ class SingleSupportController:
     scheme over five pushes' swings. With the pseudo-inverse IK, 44 of its 230 frames have no
     upper-body acceleration that keeps the ground reaction valid: 17 of Fig. 7's 102 and 22
     of forward 400 N x 0.2 s's 50. With mink's IK it is 45. Its legs peak at 280-5900
-    rad/s^2 (per push), against the 250 bound here. An earlier version held the IK pose and fell back when the QP had no
-    solution; the fallback let the swing foot lag its path and land in the air. As weighted
-    rows with PD feedback each task degrades gracefully and recovers its error in later
-    frames. Every frame stays valid, at task errors of up to 3 cm at the swing sole and 9 cm
-    at the CoM (forward 400 N x 0.2 s).
+    rad/s^2 (per push), against the 250 bound here. An earlier version held the IK pose and
+    fell back when the QP had no solution; the fallback let the swing foot lag its path and
+    land in the air. As weighted rows with PD feedback each task degrades gracefully and
+    recovers its error in later frames. Every frame stays valid, at task errors of up to 3 cm
+    at the swing sole and 9 cm at the CoM (forward 400 N x 0.2 s).
     """
 
     #: Task gains (1/s^2) and weights (dimensionless, per row of m/s^2 or rad/s^2). With the
