@@ -51,6 +51,7 @@ from solver.ik import IKTask, LegIK
 from solver.push import Push
 from solver.qp import QPProblem, solve_qp
 from solver.simulate import SimulationConfig
+from solver.validate import joint_range_excess
 
 PUSHES = (  # (name, heading, force N, duration s, timing)
     ("Fig. 7", "forward", 300.0, 0.4, "auto"),
@@ -124,10 +125,10 @@ def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], obje
     return list(swings.values()), res
 
 
-def lower_dofs(character) -> np.ndarray:
-    """The IK's dofs: the free root and both legs' hinges."""
-    legs = stepping._leg_dofs(character, "l") + stepping._leg_dofs(character, "r")
-    return np.concatenate([np.arange(6), np.array(sorted(legs))])
+def upper_dofs(character) -> np.ndarray:
+    """The dofs the IK holds: the hinges of neither leg."""
+    low = set(stepping.lower_body_dofs(character).tolist())
+    return np.array([i for i in range(6, character.nv) if i not in low])
 
 
 class PinvIK:
@@ -137,7 +138,8 @@ class PinvIK:
     name = "pinv"
 
     def __init__(self, character, sw: Swing):
-        self.ik = LegIK(character.model, lower_dofs(character), damping=1e-3, limits=True)
+        self.ik = LegIK(character.model, stepping.lower_body_dofs(character), damping=1e-3,
+                        limits=True)  # fmt: skip
         self.sw = sw
 
     def solve(self, q: np.ndarray, f: Frame) -> tuple[np.ndarray, int]:
@@ -169,8 +171,7 @@ class MinkIK:
         self.swing = mink.FrameTask(site(sw.swing_site), "site", W_SWING_POS, W_SWING_ROT)
         self.com = mink.ComTask(W_COM)
         self.tasks = [stance, self.swing, self.com]
-        upper = sorted(set(range(6, m.nv)) - set(lower_dofs(character).tolist()))
-        self.frozen = [mink.DofFreezingTask(m, upper)]
+        self.frozen = [mink.DofFreezingTask(m, upper_dofs(character).tolist())]
         self.limits = [mink.ConfigurationLimit(m)]
 
     def _se3(self, R: np.ndarray, p: np.ndarray):
@@ -231,14 +232,6 @@ def residuals(model, data, sw: Swing, f: Frame, q: np.ndarray) -> tuple[float, f
     return 1e3 * e_sw, 1e3 * e_com, 1e3 * e_st
 
 
-def range_excess(model, q: np.ndarray) -> float:
-    """Largest excess (rad) of a limited hinge beyond its range in pose ``q``."""
-    lim = (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE) & (model.jnt_limited == 1)
-    x = q[model.jnt_qposadr[lim]]
-    lo, hi = model.jnt_range[lim].T
-    return float(max(0.0, np.max(lo - x), np.max(x - hi)))
-
-
 def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
     """The paper's scheme over one swing: the IK puts the lower body on each frame's targets
     (the pendulum's CoM, the swing sole's path), starting from the pose the IK motion's own
@@ -249,13 +242,10 @@ def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
     m, ctrl = character.model, sw.ctrl
     base, poly, dt = ctrl.base, ctrl.polygon, ctrl.dt
     data = mujoco.MjData(m)
-    low = lower_dofs(character)
-    up = np.array(sorted(set(range(6, m.nv)) - set(low.tolist())))
+    low, up = stepping.lower_body_dofs(character), upper_dofs(character)
     legs = low[6:]
-    up_q = np.array([m.jnt_qposadr[m.dof_jntid[i]] for i in up])
     dyn = Dynamics(character)
     margin = base.config.zmp_margin_m
-    w0 = stepping.SingleSupportController.POSTURE_W0
     nu = len(up)
     # The IK's motion: poses at the frame times, the lift-off state first.
     f0 = sw.frames[0]
@@ -276,7 +266,7 @@ def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
         a_sw, a_com, a_st = residuals(m, data, sw, f, q_ik)
         st.e_swing, st.e_com = max(st.e_swing, a_sw), max(st.e_com, a_com)
         st.e_stance = max(st.e_stance, a_st)
-        st.range_excess = max(st.range_excess, range_excess(m, q_ik))
+        st.range_excess = max(st.range_excess, joint_range_excess(m, q_ik))
         mujoco.mj_differentiatePos(m, v, dt, poses[-1], q_ik)
         poses.append(q_ik)
     vels = [f0.v.copy()]
@@ -296,16 +286,17 @@ def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
         wmap = dyn.ground_wrench_map(dyn.push_generalized_force(sw.push, f_push))
         G, g = base.physics_rows(wmap, poly, margin)
         g_u = g - G[:, low] @ a[low]
-        # Upper-body accelerations near a posture PD; each ground row has a slack.
-        a_ref = w0**2 * (f0.q[up_q] - q[up_q]) - 2.0 * w0 * v[up]
+        # The smallest upper-body accelerations (the upper body is held in the IK's motion,
+        # at rest on its lift-off pose, so its posture PD asks for none); each ground row has
+        # a slack.
         nr = len(g_u)
         H = np.diag(np.concatenate([np.full(nu, 1e-4), np.full(nr, 1.0)]))
-        fq = np.concatenate([-1e-4 * a_ref, np.zeros(nr)])
+        fq = np.zeros(nu + nr)
         A = np.hstack([G[:, up], -np.eye(nr)])
         lo = np.concatenate([np.full(nu, -SCHEME_MAX_ACC), np.zeros(nr), np.full(nr, -1e30)])
         hi = np.concatenate([np.full(nu, SCHEME_MAX_ACC), np.full(nr, 1e30), g_u])
         sol = solve_qp(QPProblem(H, fq, A, lo, hi))
-        a[up] = sol.x[:nu] if sol.found else np.clip(a_ref, -SCHEME_MAX_ACC, SCHEME_MAX_ACC)
+        a[up] = sol.x[:nu] if sol.found else 0.0
         st.frames += 1
         # A row whose slack is left above 1e-3 (N, or N m for the ZMP rows) has no valid
         # upper-body motion; which rows (physics_rows' order): ZMP edges, friction, unilateral.
@@ -324,7 +315,7 @@ def ours(character, swings: list[Swing], motion) -> tuple[float, float, float, i
     error against the targets (mm), peak lower-body hinge acceleration (rad/s^2), frames)."""
     m = character.model
     data = mujoco.MjData(m)
-    legs = lower_dofs(character)[6:]
+    legs = stepping.lower_body_dofs(character)[6:]
     e_sw, e_com, peak, n = 0.0, 0.0, 0.0, 0
     for sw in swings:
         for f in sw.frames:

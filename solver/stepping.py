@@ -541,9 +541,8 @@ def _task_posture_weights(
     """``(upper-body hinges, w_post)`` of a task-QP controller: the posture term's
     weights are the feet-planted ``weights`` on the upper body, 0.01 on the legs (their
     motion comes from the tasks) and 1e-4 on the root."""
-    legs = _leg_dofs(character, "l") + _leg_dofs(character, "r")
-    lower = np.array(sorted(legs))
-    upper = np.array([i for i in base.hinges if i not in set(legs)])
+    lower = lower_body_dofs(character)[6:]
+    upper = np.array([i for i in base.hinges if i not in set(lower.tolist())])
     w = np.zeros(character.nv)
     w[upper] = base.weights[upper]
     w[lower] = 0.01
@@ -566,6 +565,13 @@ def _frame_rows(base: "PositionContactController", q: np.ndarray, v: np.ndarray,
 
 def _leg_dofs(character: Character, side: str) -> list[int]:
     return character.dofs(*(f"{g}_{side}" for g in LEGS))
+
+
+def lower_body_dofs(character: Character) -> np.ndarray:
+    """The lower body's dofs, in order: the free root's six, then both legs' hinges (the IK's
+    dofs, :func:`recovery_reference`)."""
+    legs = sorted(_leg_dofs(character, "l") + _leg_dofs(character, "r"))
+    return np.concatenate([np.arange(6), np.array(legs)])
 
 
 def plan_step(
@@ -1829,9 +1835,9 @@ def recovery_reference(
     mujoco.mj_kinematics(m, d)
     feet = character.feet
     q = np.array(qpos, float)
-    lower = _leg_dofs(character, "l") + _leg_dofs(character, "r")
+    lower = lower_body_dofs(character)
     qidx = np.array([m.jnt_qposadr[m.dof_jntid[i]] for i in range(m.nv)])
-    upper = [i for i in range(6, m.nv) if i not in set(lower)]
+    upper = [i for i in range(6, m.nv) if i not in set(lower.tolist())]
     q[qidx[upper]] = stand[qidx[upper]]
     mid = 0.5 * (d.site_xpos[feet["l"].site] + d.site_xpos[feet["r"].site])
     # Stand up as far as the stance allows: the CoM toward the standing height (low weight, so
@@ -1842,8 +1848,7 @@ def recovery_reference(
     for f in feet.values():
         tasks.append(IKTask("site_pos", d.site_xpos[f.site].copy(), 10.0, f.site))
         tasks.append(IKTask("site_rot", d.site_xmat[f.site].reshape(3, 3).copy(), 5.0, f.site))
-    ik = LegIK(m, np.concatenate([np.arange(6), np.array(sorted(lower))]), damping=1e-3,
-               limits=True)  # fmt: skip
+    ik = LegIK(m, lower, damping=1e-3, limits=True)
     q, _ = ik.solve(q, tasks, iterations=40)
     # Keep the knees bent a little: straight knees make the two-foot contact rank deficient.
     return q

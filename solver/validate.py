@@ -117,6 +117,15 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist)
 
 
+def joint_range_excess(model: mujoco.MjModel, qpos: np.ndarray) -> float:
+    """Largest excess (rad, 0 when within) of a limited hinge beyond its range in pose
+    ``qpos``."""
+    lim = (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE) & (model.jnt_limited == 1)
+    x = np.asarray(qpos)[model.jnt_qposadr[lim]]
+    lo, hi = model.jnt_range[lim].T
+    return float(max(0.0, np.max(lo - x), np.max(x - hi)))
+
+
 def tilt_from_vertical_deg(motion: Motion, body: str) -> np.ndarray:
     """(T,) angle (degrees) of ``body``'s z axis from the world's vertical, per frame:
     ``R[2, 2] = 1 - 2 (x^2 + y^2)`` of its quaternion w x y z."""

@@ -16,7 +16,7 @@ from solver.stepping import (
     speed_bounds,
 )
 from solver.swing import choose_swing_leg
-from solver.validate import check_motion, end_state, tilt_from_vertical_deg
+from solver.validate import check_motion, end_state, joint_range_excess, tilt_from_vertical_deg
 
 FRICTION = 0.8
 
@@ -811,6 +811,4 @@ def test_recovery_reference_keeps_the_soles_on_their_anchors(character, fig7):
         sole[name] = {s: d.site_xpos[character.feet[s].site].copy() for s in "lr"}
     for s in "lr":
         assert np.linalg.norm(sole["ref"][s] - sole["now"][s]) < 1e-3, s
-    lim = (m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE) & (m.jnt_limited == 1)
-    x, (lo, hi) = ref[m.jnt_qposadr[lim]], m.jnt_range[lim].T
-    assert np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9)
+    assert joint_range_excess(m, ref) <= 1e-9
