@@ -3,6 +3,8 @@
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
+# shellcheck source=tools/pip_lib.sh
+source tools/pip_lib.sh
 py="${PYTHON:-python3.11}"
 command -v "$py" >/dev/null || py=python3
 if [ ! -x .venv/bin/python ]; then
@@ -11,7 +13,6 @@ fi
 stamp=.venv/.stepbalance-deps
 want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  .venv/bin/python -m pip install --quiet --upgrade pip
   deps="$(.venv/bin/python - <<'PY'
 import tomllib
 p = tomllib.load(open("pyproject.toml", "rb"))["project"]
@@ -19,6 +20,6 @@ print(" ".join(p["dependencies"] + p["optional-dependencies"]["dev"]))
 PY
 )"
   # shellcheck disable=SC2086
-  .venv/bin/python -m pip install --quiet $deps
+  pip_install .venv/bin/python $deps
   echo "$want" > "$stamp"
 fi

@@ -4,6 +4,8 @@
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
+# shellcheck source=tools/pip_lib.sh
+source tools/pip_lib.sh
 py="${PYTHON:-python3.11}"
 command -v "$py" >/dev/null || py=python3
 venv=.venv-bpy45
@@ -13,7 +15,6 @@ fi
 stamp="$venv/.stepbalance-deps"
 want="$(sha256sum pyproject.toml "$0" | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  "$venv/bin/python" -m pip install --quiet --upgrade pip
   deps="$("$venv/bin/python" - <<'PY'
 import tomllib
 p = tomllib.load(open("pyproject.toml", "rb"))["project"]
@@ -22,7 +23,7 @@ print(" ".join(p["dependencies"] + dev + ["bpy==4.5.15"]))
 PY
 )"
   # shellcheck disable=SC2086
-  "$venv/bin/python" -m pip install --quiet $deps
+  pip_install "$venv/bin/python" $deps
   echo "$want" > "$stamp"
 fi
 # bpy 4.5 can segfault while tearing the interpreter down, after pytest has finished: judge the run
