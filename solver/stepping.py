@@ -2103,8 +2103,10 @@ def simulate_stepping(
         raise
     except (ArithmeticError, AssertionError, LookupError, RuntimeError, ValueError) as err:
         # Never a crash: an unexpected error ends the motion as a fall that says what happened
-        # (every frame recorded before it is complete and valid).
-        failure = f"stepping controller error ({type(err).__name__}: {err})"
+        # (every frame recorded before it is complete and valid). Its first line only: Qhull's
+        # errors, for one, run to a hundred lines of diagnostics.
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        failure = f"stepping controller error ({type(err).__name__}: {first})"
         fail_frame = k
 
     outcome = "fell" if failure is not None else "stepped"

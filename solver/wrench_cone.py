@@ -25,7 +25,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import linprog
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 
 def friction_polygon(mu: float, sides: int = 8) -> np.ndarray:
@@ -36,16 +36,44 @@ def friction_polygon(mu: float, sides: int = 8) -> np.ndarray:
     return mu * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
-@lru_cache(maxsize=64)
-def _facets(corners: tuple, shear: tuple) -> np.ndarray:
+def _ray_points(corners: tuple, shear: tuple) -> np.ndarray:
+    """(n k, 5) the cone's edge rays ``(f_x, f_y, tau)`` at ``f_z = 1``."""
     pts = []
     for cx, cy in corners:
         r = np.array([cx, cy, 0.0])
         for fx, fy in shear:
-            f = np.array([fx, fy, 1.0])
-            tau = np.cross(r, f)
-            pts.append((fx, fy, tau[0], tau[1], tau[2]))  # the ray's point at f_z = 1
-    eq = ConvexHull(np.array(pts)).equations  # n . p + c <= 0 inside, p at f_z = 1
+            tau = np.cross(r, np.array([fx, fy, 1.0]))
+            pts.append((fx, fy, tau[0], tau[1], tau[2]))
+    return np.array(pts)
+
+
+def _hull_equations(corners: tuple, shear: tuple) -> np.ndarray:
+    """Qhull's facets ``n . p + c <= 0`` of the rays' points (:func:`_ray_points`).
+
+    Two soles whose edges are nearly but not exactly in line (0.4 um apart at a heading of 1e-6
+    rad, as a landed foot can be) make Qhull fail to merge the near-coplanar facets ("wide
+    merge"); exactly in line, or clearly apart, it succeeds. Then the corners are put on a 1 um
+    grid (and, should that split a pair, on the grid offset by half a cell), which lines them
+    up: the cone moves by at most ``mu F_z 0.7e-6`` m of twist, well below what the validity
+    check resolves. Joggled input (``QJ``, rows valid to ~1e-10 but about three times as many)
+    is the last resort."""
+    try:
+        return ConvexHull(_ray_points(corners, shear)).equations
+    except QhullError:
+        pass
+    for offset in (0.0, 5e-7):
+        snapped = tuple((round(x + offset, 6) - offset, round(y + offset, 6) - offset)
+                        for x, y in corners)  # fmt: skip
+        try:
+            return ConvexHull(_ray_points(snapped, shear)).equations
+        except QhullError:
+            continue
+    return ConvexHull(_ray_points(corners, shear), qhull_options="QJ").equations
+
+
+@lru_cache(maxsize=64)
+def _facets(corners: tuple, shear: tuple) -> np.ndarray:
+    eq = _hull_equations(corners, shear)  # n . p + c <= 0 inside, p at f_z = 1
     rows = np.column_stack([eq[:, 0], eq[:, 1], eq[:, 5], eq[:, 2], eq[:, 3], eq[:, 4]])
     rows /= np.linalg.norm(rows, axis=1, keepdims=True)
     # Qhull splits each face into simplices: one row per face.

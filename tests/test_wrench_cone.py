@@ -98,6 +98,44 @@ def test_two_soles_hold_more_twist_than_one():
     assert max(float((P @ _corner_wrench(rng, both)).max()) for _ in range(300)) <= 1e-9
 
 
+# Two soles as a prototype controller left them in double support (forward 350 N x 0.1 s): their
+# edges 0.4 um out of line, on which Qhull's merging fails ("wide merge").
+NEARLY_ALIGNED = np.array([
+    [0.454894024119283, 0.1529269845981378], [0.6788940241009189, 0.15292737811343007],
+    [0.6788938835572904, 0.2329273781130895], [0.45489388357565447, 0.23292698459779723],
+    [-0.10674466516056473, -0.12500059934558713], [0.11725533483929575, -0.12500034984139557],
+    [0.1172552457306578, -0.04500034984145445], [-0.10674475426920267, -0.04500059934564603],
+])  # fmt: skip
+
+
+def test_twist_rows_of_nearly_aligned_soles():
+    """Qhull fails on these corners as they are; the rows come from the corners on a 1 um grid,
+    so corner forces satisfy them to within the twist that 1 um of lever gives."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    from solver.wrench_cone import _ray_points
+
+    rel = NEARLY_ALIGNED - NEARLY_ALIGNED.mean(axis=0)
+    shear = tuple(map(tuple, friction_polygon(MU)))
+    with pytest.raises(QhullError):
+        ConvexHull(_ray_points(tuple(map(tuple, rel)), shear))
+    P = twist_rows(NEARLY_ALIGNED, MU)
+    assert 0 < len(P) < 400
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        y = _corner_wrench(rng, NEARLY_ALIGNED)
+        # |row| = 1 and the row's twist entry <= 1: a corner 0.7 um off moves P y by at most
+        # that lever times the shear (<= mu F_z).
+        assert float((P @ y).max()) <= 0.7e-6 * MU * y[2] * 2
+    # The cone is not loosened: a twist beyond what the corners give is still cut off.
+    F = np.array([0.0, 0.0, 700.0])
+    c = NEARLY_ALIGNED.mean(axis=0)
+    y = np.array([*F, c[0] * F[2], c[1] * F[2], 0.0])
+    assert float((P @ y).max()) <= 1e-9
+    y[5] = MU * F[2] * 2.0  # a 2 m lever of full friction: far beyond both soles
+    assert float((P @ y).max()) > 0.1
+
+
 def test_moment_map_moves_the_moment_to_a_point():
     centre = np.array([0.5, 0.25])
     rng = np.random.default_rng(3)
