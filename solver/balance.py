@@ -77,6 +77,11 @@ UPPER_BODY = ("lumbar", "thorax", "neck", "shoulder", "elbow")
 _FRICTION_DIRS = np.array(
     [[np.cos(a), np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
 )
+#: The friction rows' octagon has its vertices this fraction inside the Coulomb circle. DAQP meets
+#: a row to its primal tolerance (1e-6 N); at an octagon vertex under a light load (a stance sole
+#: carrying 43 N while the body fell) that put |F_t| / F_z 6e-9 above mu. The margin is
+#: 1e-6 mu F_z: 4e-5 N at that load.
+FRICTION_ROW_MARGIN = 1e-6
 
 
 _ANCHOR_STAMPS = itertools.count(1)
@@ -462,7 +467,7 @@ class FeetPlantedController:
         ``[F_x, F_y, F_z, p_x F_z, p_y F_z]`` (cached: the polygon is fixed while planted).
 
         ZMP edge (n, h): ``n . (p F_z) - (h - margin) F_z <= 0``; friction direction d:
-        ``d . F_t - mu cos(pi/8) F_z <= 0``; unilateral: ``-F_z <= -f_min``.
+        ``d . F_t - mu cos(pi/8) (1 - FRICTION_ROW_MARGIN) F_z <= 0``; unilateral: ``-F_z <= -f_min``.
         """
         key = (id(poly), margin)
         if self._rows_cache is not None and self._rows_cache[0] == key:
@@ -473,7 +478,7 @@ class FeetPlantedController:
         P[:K, 3:5] = poly.normals
         P[:K, 2] = -(poly.offsets - margin)
         P[K:-1, 0:2] = _FRICTION_DIRS
-        P[K:-1, 2] = -cfg.friction * np.cos(np.pi / 8)
+        P[K:-1, 2] = -cfg.friction * np.cos(np.pi / 8) * (1.0 - FRICTION_ROW_MARGIN)
         P[-1, 2] = -1.0
         c = np.zeros(len(P))
         c[-1] = -cfg.min_normal_fraction * self.mass * GRAVITY

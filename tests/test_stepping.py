@@ -776,6 +776,9 @@ def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_p
         (305.0, 125.0, 0.4, "abdomen", 0.1, "immediate"),
         (110.0, 246.0, 0.2, "abdomen", 0.1, "auto"),
         (174.0, 264.0, 0.3, "pelvis", 0.2, "immediate"),
+        # Falls with the stance sole carrying 43 N: the friction rows at an octagon vertex, met
+        # to DAQP's tolerance, put |F_t| / F_z 6e-9 above mu without FRICTION_ROW_MARGIN.
+        (275.13288073519163, 292.5354915874177, 0.4, "thorax", 0.2, "auto"),
     ],
 )
 def test_pushes_in_any_direction_at_any_body_stay_physically_valid(
