@@ -13,6 +13,7 @@ from .character import default_character
 from .errors import StepBalanceError
 from .push import Push
 from .simulate import SimulationConfig, simulate
+from .subjects import subject_preset
 
 
 class _UsageError(Exception):
@@ -64,10 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="stepping: off (the default) = feet planted only (ends at needs_step); "
         "auto = step when feet-planted balance is predicted to fail; immediate = after the delay",
     )
-    s.add_argument("--alpha-ratio", type=_finite("alpha-ratio"), default=1.20,
-                   help="stepping angle / lean angle at foot contact")  # fmt: skip
-    s.add_argument("--leg-stiffness", type=_finite("leg-stiffness"), default=18.5e3,
-                   help="landing-leg spring constant k_b (N/m)")  # fmt: skip
+    s.add_argument("--subject", default="average",
+                   help="the paper's subject whose alpha-ratio and leg-stiffness to use: average "
+                   "(1.20, 18 500 N/m), 1, 2, 3 or 4; the two flags below override it")  # fmt: skip
+    s.add_argument("--alpha-ratio", type=_finite("alpha-ratio"), default=None,
+                   help="stepping angle / lean angle at foot contact (default: the subject's)")  # fmt: skip
+    s.add_argument("--leg-stiffness", type=_finite("leg-stiffness"), default=None,
+                   help="landing-leg spring constant k_b (N/m; default: the subject's)")  # fmt: skip
     s.add_argument("--head-righting", type=_finite("head-righting"), default=1.0,
                    help="fraction of the head-levelling neck angle after the reaction delay "
                    "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
@@ -102,6 +106,14 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         )
     except StepBalanceError as err:
         raise StepBalanceError(f"--direction: {err}") from None
+    try:
+        subject = subject_preset(args.subject)
+    except StepBalanceError as err:
+        raise StepBalanceError(f"--subject: {err}") from None
+    if args.alpha_ratio is None:
+        args.alpha_ratio = subject.alpha_ratio
+    if args.leg_stiffness is None:
+        args.leg_stiffness = subject.leg_stiffness
     if args.alpha_ratio <= 0:
         raise StepBalanceError(f"--alpha-ratio must be > 0, got {args.alpha_ratio}")
     if args.leg_stiffness <= 0:

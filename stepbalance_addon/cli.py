@@ -21,7 +21,7 @@ import bpy
 
 from .bake import bake_armature
 from .settings import PRESETS, STEP_TIMINGS, BakeSettings
-from .solver_api import StepBalanceError
+from .solver_api import StepBalanceError, subject_preset
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -46,10 +46,13 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=float, default=d.duration_s, help="push duration (s)")
     b.add_argument("--delay", type=float, default=d.delay_s, help="reaction delay (s)")
     b.add_argument("--step-timing", choices=STEP_TIMINGS, default=d.step_timing)
-    b.add_argument("--alpha-ratio", type=float, default=d.alpha_ratio,
-                   help="alpha_c / theta_c at foot contact (paper: 1.20)")  # fmt: skip
-    b.add_argument("--leg-stiffness", type=float, default=d.leg_stiffness,
-                   help="landing leg's spring constant k_b (N/m, paper: 18500)")  # fmt: skip
+    b.add_argument("--subject", default="average",
+                   help="the paper's subject whose alpha-ratio and leg-stiffness to use: average "
+                   "(1.20, 18500 N/m), 1, 2, 3 or 4; the two flags below override it")  # fmt: skip
+    b.add_argument("--alpha-ratio", type=float, default=None,
+                   help="alpha_c / theta_c at foot contact (default: the subject's)")  # fmt: skip
+    b.add_argument("--leg-stiffness", type=float, default=None,
+                   help="landing leg's spring constant k_b (N/m; default: the subject's)")  # fmt: skip
     b.add_argument("--head-righting", type=float, default=d.head_righting,
                    help="how much the neck levels the head, 0 to 1 (1: level)")  # fmt: skip
     b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
@@ -158,6 +161,7 @@ def main(argv: list[str]) -> int:
     try:
         if args.cmd == "batch":
             return 1 if run_batch(args.file) else 0
+        subject = subject_preset(args.subject)
         _open(args.input)
         s = BakeSettings(
             armature=args.armature, preset=args.preset, mass_kg=args.mass, force_n=args.force,
@@ -166,7 +170,9 @@ def main(argv: list[str]) -> int:
             start_frame=(bpy.context.scene.frame_start if args.start_frame is None
                          else args.start_frame),
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
-            alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness,
+            alpha_ratio=subject.alpha_ratio if args.alpha_ratio is None else args.alpha_ratio,
+            leg_stiffness=(subject.leg_stiffness if args.leg_stiffness is None
+                           else args.leg_stiffness),
             head_righting=args.head_righting, total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow,
         )  # fmt: skip

@@ -4,7 +4,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from .solver_api import InvalidInputError
+from .solver_api import InvalidInputError, subject_preset
 
 STEP_TIMINGS = ("auto", "immediate", "off")
 PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "DETECT", "CUSTOM")
@@ -98,14 +98,21 @@ class BakeSettings:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "BakeSettings":
-        """From a batch-file entry; unknown keys are an error naming them."""
+        """From a batch-file entry; unknown keys are an error naming them. ``subject`` (the
+        paper's ``average`` or ``1``-``4``) sets ``alpha_ratio`` and ``leg_stiffness`` where the
+        entry does not give them."""
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - known - {"subject"})
         if unknown:
             raise InvalidInputError(
-                f"unknown bake setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+                f"unknown bake setting(s) {', '.join(unknown)}; known: "
+                f"{', '.join(sorted(known | {'subject'}))}"
             )
         kw = dict(d)
+        if "subject" in kw:
+            p = subject_preset(kw.pop("subject"))
+            kw.setdefault("alpha_ratio", p.alpha_ratio)
+            kw.setdefault("leg_stiffness", p.leg_stiffness)
         if "offset_m" in kw:
             kw["offset_m"] = tuple(float(x) for x in kw["offset_m"])
         return cls(**kw)

@@ -13,6 +13,7 @@ try:
     from ..solver.pose import qpos_from_pose
     from ..solver.push import Push
     from ..solver.skeleton import REQUIRED_LANDMARKS, Skeleton
+    from ..solver.subjects import PAPER_SUBJECTS, subject_preset
 except ImportError:  # source tree: "attempted relative import beyond top-level package"
     import solver  # type: ignore[no-redef]
     from solver.character import Character, build_character  # type: ignore[no-redef]
@@ -21,6 +22,7 @@ except ImportError:  # source tree: "attempted relative import beyond top-level 
     from solver.pose import qpos_from_pose  # type: ignore[no-redef]
     from solver.push import Push  # type: ignore[no-redef]
     from solver.skeleton import REQUIRED_LANDMARKS, Skeleton  # type: ignore[no-redef]
+    from solver.subjects import PAPER_SUBJECTS, subject_preset  # type: ignore[no-redef]
 
 
 def simulate_module():
@@ -34,6 +36,7 @@ def stepping_module():
 
 
 __all__ = [
+    "PAPER_SUBJECTS",
     "REQUIRED_LANDMARKS",
     "Character",
     "InvalidInputError",
@@ -46,4 +49,5 @@ __all__ = [
     "simulate_module",
     "solver",
     "stepping_module",
+    "subject_preset",
 ]

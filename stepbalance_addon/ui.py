@@ -19,7 +19,7 @@ from . import bonemap as bm
 from . import rig
 from .bake import bake_armature
 from .settings import BakeSettings
-from .solver_api import StepBalanceError
+from .solver_api import PAPER_SUBJECTS, StepBalanceError
 
 _PRESET_ITEMS = [
     ("AUTO", "Auto-detect", "Stored/edited map, else the preset the bone names fit, else names"),
@@ -28,6 +28,15 @@ _PRESET_ITEMS = [
     ("MIXAMO", "Mixamo", "mixamorig:Hips, mixamorig:LeftUpLeg, ..."),
     ("DETECT", "From bone names", "Match common names (Hips, thigh_l, UpperLeg.L, ...)"),
     ("CUSTOM", "Custom (edited)", "The map stored on the armature by Detect Bones, as edited"),
+]
+_SUBJECT_ITEMS = [
+    (
+        p.name,
+        "Average" if p.name == "average" else f"Subject {p.name}",
+        f"alpha_c/theta_c {p.alpha_ratio:.2f}, landing stiffness {p.leg_stiffness:.0f} N/m "
+        "(Kudoh et al., Table 1 and Fig. 4)",
+    )
+    for p in PAPER_SUBJECTS.values()
 ]
 _BODY_ITEMS = [(b, b.replace("_", " ").title(), f"Solver body {b}") for b in bm.BODIES]
 
@@ -207,6 +216,24 @@ class STEPBALANCE_OT_detect_bones(bpy.types.Operator):  # noqa: N801 (Blender's 
         return {"FINISHED"}
 
 
+class STEPBALANCE_OT_subject_preset(bpy.types.Operator):  # noqa: N801 (Blender's naming)
+    """Set the step ratio and landing stiffness to one of the paper's subjects"""
+
+    bl_idname = "stepbalance.subject_preset"
+    bl_label = "Paper Subject"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (read by Blender)
+
+    subject: EnumProperty(items=_SUBJECT_ITEMS, name="Subject")  # type: ignore[valid-type]
+
+    def execute(self, context: Any) -> set[str]:
+        sb = context.scene.stepbalance
+        p = PAPER_SUBJECTS[self.subject]
+        sb.alpha_ratio, sb.leg_stiffness = p.alpha_ratio, p.leg_stiffness
+        self.report({"INFO"}, f"StepBalance: subject {p.name}: ratio {p.alpha_ratio:.2f}, "
+                              f"stiffness {p.leg_stiffness:.0f} N/m")  # fmt: skip
+        return {"FINISHED"}
+
+
 class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming convention)
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -251,6 +278,9 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
         col.prop(sb, "delay_s")
         col.prop(sb, "step_timing")
         if sb.step_timing != "off":
+            col.operator_menu_enum(
+                "stepbalance.subject_preset", "subject", text="Paper subject", icon="PRESET"
+            )
             col.prop(sb, "alpha_ratio")
             col.prop(sb, "leg_stiffness")
         col.prop(sb, "head_righting")
@@ -270,6 +300,7 @@ CLASSES = (
     StepBalanceSettings,
     STEPBALANCE_OT_bake,
     STEPBALANCE_OT_detect_bones,
+    STEPBALANCE_OT_subject_preset,
     VIEW3D_PT_stepbalance,
 )
 

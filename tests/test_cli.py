@@ -27,6 +27,7 @@ def _cli(*args):
         (["--step-timing", "auto", "--alpha-ratio", "-1"], "--alpha-ratio"),
         (["--step-timing", "later"], "--step-timing"),
         (["--head-righting", "1.5"], "--head-righting"),
+        (["--step-timing", "auto", "--subject", "5"], "--subject"),
     ],
 )
 def test_bad_input_names_the_parameter(tmp_path, args, word):
@@ -66,3 +67,16 @@ def test_stepping_summary_has_the_common_keys(tmp_path):
     assert 0.0 < summary["min_zmp_margin_m"] < 0.2
     for c in summary["contacts"]:
         assert {"theta_c", "alpha_c"} <= set(c)
+
+
+def test_a_subject_sets_the_ratio_and_an_explicit_flag_overrides_it(tmp_path):
+    """Fig. 9 with the paper's subject 2 (alpha_c / theta_c 1.07), then with its ratio
+    overridden by --alpha-ratio 1.2: each contact meets the ratio asked for."""
+    ratios = []
+    for extra in ([], ["--alpha-ratio", "1.2"]):
+        p = _cli("--force", "300", "--duration", "0.1", "--step-timing", "immediate",
+                 "--total", "1.5", "--subject", "2", *extra, "--out", str(tmp_path / "s.npz"))  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        (c,) = json.loads(p.stdout.strip().splitlines()[-1])["contacts"]
+        ratios.append(c["alpha_c"] / c["theta_c"])
+    assert abs(ratios[0] - 1.07) <= 0.02 and abs(ratios[1] - 1.20) <= 0.02, ratios

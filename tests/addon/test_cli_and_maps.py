@@ -63,6 +63,23 @@ def test_cli_refuses_bad_head_righting(scene_file, capsys):
     assert "head_righting must be a finite number >= 0 and <= 1" in capsys.readouterr().err
 
 
+def test_cli_refuses_an_unknown_subject(scene_file, capsys):
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--subject", "5"])
+    assert code == 2
+    assert "unknown subject '5'" in capsys.readouterr().err
+
+
+def test_a_batch_entry_takes_a_subject_and_its_own_values_win():
+    from stepbalance_addon.settings import BakeSettings
+
+    s = BakeSettings.from_dict({"force_n": 200.0, "subject": "2"})
+    assert (s.alpha_ratio, s.leg_stiffness) == (1.07, 17.9e3)
+    s = BakeSettings.from_dict({"subject": "subject 1", "leg_stiffness": 30e3})
+    assert (s.alpha_ratio, s.leg_stiffness) == (1.29, 30e3)
+    with pytest.raises(ValueError, match="unknown subject"):
+        BakeSettings.from_dict({"subject": "9"})
+
+
 def test_batch_toml_reports_progress(scene_file, capsys):
     batch = scene_file.parent / "batch.toml"
     batch.write_text(f"""

@@ -130,3 +130,21 @@ def test_one_undo_step_restores_the_scene(scene):
     obj = bpy.data.objects["metarig"]
     assert obj.animation_data.action.name == act_name
     assert len(obj.animation_data.nla_tracks) == 0
+
+
+def test_paper_subject_sets_ratio_and_stiffness_and_undoes(scene):
+    """The panel's Paper Subject menu sets both stepping parameters of the subject chosen; one
+    undo step puts back the animator's own values."""
+    sb = scene.stepbalance
+    sb.alpha_ratio, sb.leg_stiffness = 1.25, 20e3
+    bpy.ops.ed.undo_push(message="before preset")
+    assert bpy.ops.stepbalance.subject_preset(subject="3") == {"FINISHED"}
+    sb = bpy.context.scene.stepbalance
+    assert math.isclose(sb.alpha_ratio, 1.30, rel_tol=1e-6)
+    assert math.isclose(sb.leg_stiffness, 12.7e3, rel_tol=1e-6)
+    bpy.ops.ed.undo_push(message="Paper Subject")
+    bpy.ops.ed.undo()
+    sb = bpy.context.scene.stepbalance
+    assert math.isclose(sb.alpha_ratio, 1.25, rel_tol=1e-6) and sb.leg_stiffness == 20e3
+    with pytest.raises(TypeError, match='enum "5" not found'):
+        bpy.ops.stepbalance.subject_preset(subject="5")
