@@ -6,8 +6,10 @@ delay (at 0.31 s), so the steps start right after it (0.40 s), as in Fig. 9.
 Fig. 8: 300 N for 0.1 s, ``auto`` (no step expected).
 Fig. 9: 300 N for 0.1 s, ``immediate`` (a step right after the reaction delay, shorter than Fig. 7's).
 
-Usage: ``PYTHONPATH=. python experiments/paper_figures.py [--out DIR]`` — writes each motion as NPZ
-and a stick-figure strip PNG (every 0.08 s, as in the paper) into DIR when given.
+Usage: ``PYTHONPATH=. python experiments/paper_figures.py [--out DIR] [--subject NAME]`` — writes
+each motion as NPZ and a stick-figure strip PNG (every 0.08 s, as in the paper) into DIR when
+given; ``--subject`` takes the step ratio and landing stiffness of one of the paper's subjects
+(``average``, the default, or ``1``-``4``; :mod:`solver.subjects`).
 """
 
 import argparse
@@ -22,6 +24,7 @@ from solver.character import default_character
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
+from solver.subjects import subject_preset
 
 EXPERIMENTS = (
     ("Fig. 7", 0.4, "auto"),
@@ -64,7 +67,11 @@ def stick_strip(motion, path: Path, every_s: float = 0.08) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="directory for NPZ and PNG files")
+    ap.add_argument("--subject", default="average", help="the paper's subject: average, 1-4")
     args = ap.parse_args()
+    subject = subject_preset(args.subject)
+    print(f"subject {subject.name}: alpha_c/theta_c {subject.alpha_ratio:.2f}, "
+          f"k_b {subject.leg_stiffness:.0f} N/m")  # fmt: skip
     ch = default_character()
     print(
         f"{'experiment':<8} {'push':>12} {'timing':>9} {'outcome':>8} {'steps':>5} "
@@ -73,7 +80,8 @@ def main() -> None:
     )
     for name, dur, timing in EXPERIMENTS:
         push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=dur)
-        res = simulate_stepping(ch, push, SimulationConfig(total_s=3.0), StepConfig(timing=timing))
+        step = subject.step_config(StepConfig(timing=timing))
+        res = simulate_stepping(ch, push, SimulationConfig(total_s=3.0), step)
         s = res.summary
         c = s.get("contacts") or [{}]
         lengths = ",".join(f"{x:.3f}" for x in s.get("step_lengths_m", [])) or "-"
