@@ -1899,7 +1899,7 @@ def simulate_stepping(
             pre.summary["steps"] = 0
             pre.summary["step_lengths_m"] = []
             pre.summary["contacts"] = []
-            return pre
+            return _noting_step_config(pre, step)
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
@@ -1912,7 +1912,7 @@ def simulate_stepping(
             if step.timing != "auto":
                 pre = simulate(character, push, config, initial_qpos)
             pre.summary.update(steps=0, step_lengths_m=[], contacts=[])
-            return pre
+            return _noting_step_config(pre, step)
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)
@@ -2110,8 +2110,21 @@ def simulate_stepping(
         fail_frame = k
 
     outcome = "fell" if failure is not None else "stepped"
-    return _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
-                   contacts, stand)  # fmt: skip
+    return _noting_step_config(
+        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,
+                stand),
+        step,
+    )  # fmt: skip
+
+
+def _noting_step_config(result: SimulationResult, step: StepConfig) -> SimulationResult:
+    """``result`` with the stepping parameters it ran with in its summary (``step_config``:
+    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m), so a motion file says how it was made."""
+    note = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
+            "leg_stiffness": step.leg_stiffness}  # fmt: skip
+    result.summary["step_config"] = note
+    result.motion.summary["step_config"] = note
+    return result
 
 
 def _first_capture_exit(

@@ -77,6 +77,12 @@ def test_a_subject_sets_the_ratio_and_an_explicit_flag_overrides_it(tmp_path):
         p = _cli("--force", "300", "--duration", "0.1", "--step-timing", "immediate",
                  "--total", "1.5", "--subject", "2", *extra, "--out", str(tmp_path / "s.npz"))  # fmt: skip
         assert p.returncode == 0, p.stderr
-        (c,) = json.loads(p.stdout.strip().splitlines()[-1])["contacts"]
+        summary = json.loads(p.stdout.strip().splitlines()[-1])
+        (c,) = summary["contacts"]
         ratios.append(c["alpha_c"] / c["theta_c"])
+        # The summary, and the motion file's copy of it, say what the run used.
+        used = {"timing": "immediate", "alpha_ratio": 1.2 if extra else 1.07,
+                "leg_stiffness": 17.9e3}  # fmt: skip
+        assert summary["step_config"] == used
+        assert load_motion(tmp_path / "s.npz").summary["step_config"] == used
     assert abs(ratios[0] - 1.07) <= 0.02 and abs(ratios[1] - 1.20) <= 0.02, ratios
