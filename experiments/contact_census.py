@@ -20,8 +20,9 @@ Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), f
 >= 90 % of standing, CoM over the final support, the motion's physical validity
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
-lumbar plus thoracic, whose ranges allow 52) and the largest head tilt (degrees from the
-vertical). A table of counts closes the print-out.
+lumbar plus thoracic, whose ranges allow 52), the largest head tilt (degrees from the
+vertical) and the closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table
+of counts closes the print-out.
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
@@ -106,6 +107,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
         counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
+        counts["leg gap"] = rep.min_leg_clearance
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
@@ -114,7 +116,8 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
             f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''},"
             f" arms at most {counts['arm speed']:.1f} rad/s,"
             f" trunk side bend at most {counts['side bend']:.0f} deg,"
-            f" head tilt at most {counts['head tilt']:.0f} deg"
+            f" head tilt at most {counts['head tilt']:.0f} deg,"
+            f" legs at least {1000 * counts['leg gap']:.0f} mm apart"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -141,6 +144,7 @@ def main() -> None:
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
     arm_speed = side_bend = head_tilt = 0.0
+    leg_gap = np.inf
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
             if not lines:
@@ -152,6 +156,7 @@ def main() -> None:
             arm_speed = max(arm_speed, counts.pop("arm speed", 0.0))
             side_bend = max(side_bend, counts.pop("side bend", 0.0))
             head_tilt = max(head_tilt, counts.pop("head tilt", 0.0))
+            leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
@@ -163,6 +168,9 @@ def main() -> None:
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
     print(f"  largest trunk side bend of a stepped push: {side_bend:.0f} deg")
     print(f"  largest head tilt (from the vertical) of a stepped push: {head_tilt:.0f} deg")
+    print(
+        f"  closest the legs came (left to right geoms) in a stepped push: {1000 * leg_gap:.1f} mm"
+    )
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(
         f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip

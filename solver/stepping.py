@@ -1180,6 +1180,12 @@ class SingleSupportController:
             cfg.max_retarget_m + float(np.linalg.norm(v_off[:2])) * (plan.t_contact - plan.t_lift),
             max(cfg.max_retarget_run_m, cfg.max_retarget_m),
         )
+        # The corrected landing keeps the plan's side rule (keep_on_side): min_width_m on the
+        # swing side of the stance foot, along the stance sole's left axis from the pivot.
+        side = 1.0 if plan.swing == "l" else -1.0
+        self._side_axis = (side * float(self.stance_site_rot[0, 1]),
+                           side * float(self.stance_site_rot[1, 1]))  # fmt: skip
+        self._min_width = float(cfg.min_width_m)
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -1213,8 +1219,17 @@ class SingleSupportController:
         dy = cy + reach * uy - self._foot_off[1] - self._land_xy[1]
         n = math.hypot(dx, dy)
         k = self._max_shift / n if n > self._max_shift else 1.0
+        dx, dy = dx * k, dy * k
+        # Never across the stance foot: a late correction toward a CoM falling past the stance
+        # leg took a landing to 1.5 cm beside it, the soles overlapping (heading 298 deg,
+        # 208 N x 0.3 s at the thorax).
+        ux, uy = self._side_axis
+        short = self._min_width - ((self._land_xy[0] + dx - px) * ux
+                                   + (self._land_xy[1] + dy - py) * uy)  # fmt: skip
+        if short > 0.0:
+            dx, dy = dx + short * ux, dy + short * uy
         shift = self.path.shift
-        shift[0], shift[1] = dx * k, dy * k
+        shift[0], shift[1] = dx, dy
 
     def _contact_time(self, t: float) -> float:
         """When the swing sole will be declared down (s), by following its height frame by frame

@@ -37,6 +37,9 @@ class ValidityReport:
             the soles' corners (which span a flat sole's wrench cone) gives the whole wrench
             (:func:`.wrench_cone.twist_excess`). Frames whose force or CoP no corner forces can
             give are left to the CoP and friction checks.
+        min_leg_clearance: Smallest distance (m) between a geom of the left leg (thigh, shank,
+            sole) and one of the right (``mj_geomDistance``, capsules and boxes as modelled);
+            must be > 0: the swing leg never passes through the stance leg.
     """
 
     min_normal_force: float
@@ -47,6 +50,7 @@ class ValidityReport:
     max_foot_drift: float
     max_torsion_arm: float = 0.0
     max_twist_excess: float = 0.0
+    min_leg_clearance: float = np.inf
 
     def ok(
         self,
@@ -66,6 +70,7 @@ class ValidityReport:
             and self.max_qvel_error < 1e-6
             and self.max_qacc_error < 1e-6
             and self.max_foot_drift <= drift_tol
+            and self.min_leg_clearance > 0.0
         )
 
 
@@ -79,12 +84,14 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     # The push point is stored in world coordinates; its body only matters for the Jacobian.
     push_body = character.body_id(motion.summary.get("push", {}).get("body", "pelvis"))
     fz_min, cop_out, fr_max, drift, torsion, twist = np.inf, 0.0, 0.0, 0.0, 0.0, 0.0
+    legs, clearance = leg_geom_pairs(character), np.inf
     anchors: dict[str, np.ndarray] = {}
     for k in range(len(motion.time)):
         force, tau, zmp = ground_reaction_from_motion(
             character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
             motion.push_force[k], motion.push_point[k], push_body, d,
         )  # fmt: skip
+        clearance = min(clearance, leg_clearance(m, d, legs))  # d is at qpos[k]
         fz_min = min(fz_min, float(force[2]))
         fr_max = max(fr_max, float(np.linalg.norm(force[:2]) / max(force[2], 1e-12)))
         planted = tuple(bool(x) for x in motion.support[k])
@@ -114,7 +121,28 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
         qv_err = max(qv_err, float(np.abs(dq - motion.qvel[k]).max()))
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
-    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist)
+    return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist,
+                          clearance)  # fmt: skip
+
+
+_LEG_BODIES = ("thigh", "shank", "foot")
+
+
+def leg_geom_pairs(character) -> list[tuple[int, int]]:
+    """Every (left-leg geom, right-leg geom) pair of ``character``'s model: the geoms of its
+    ``thigh``, ``shank`` and ``foot`` bodies on each side."""
+    m = character.model
+    side = {s: [g for g in range(m.ngeom)
+                if m.geom_bodyid[g] in {character.body_id(f"{b}_{s}") for b in _LEG_BODIES}]
+            for s in "lr"}  # fmt: skip
+    return [(a, b) for a in side["l"] for b in side["r"]]
+
+
+def leg_clearance(m: mujoco.MjModel, d: mujoco.MjData, pairs: list[tuple[int, int]]) -> float:
+    """Smallest distance (m; negative: interpenetrating) between the geoms of ``pairs`` at the
+    pose of ``d`` (its geom poses computed, e.g. by ``mj_kinematics``)."""
+    fromto = np.zeros(6)
+    return min(mujoco.mj_geomDistance(m, d, a, b, 1.0, fromto) for a, b in pairs)
 
 
 def joint_range_excess(model: mujoco.MjModel, qpos: np.ndarray) -> float:

@@ -16,7 +16,14 @@ from solver.stepping import (
     speed_bounds,
 )
 from solver.swing import choose_swing_leg
-from solver.validate import check_motion, end_state, joint_range_excess, tilt_from_vertical_deg
+from solver.validate import (
+    check_motion,
+    end_state,
+    joint_range_excess,
+    leg_clearance,
+    leg_geom_pairs,
+    tilt_from_vertical_deg,
+)
 
 FRICTION = 0.8
 
@@ -46,8 +53,10 @@ def fig7(character):
 
 def check_physical_validity(character, motion, push):
     """Every frame: GRF by mj_rne unilateral, in friction, ZMP in the planted feet's polygon;
-    planted soles drift <= 1 mm; qvel/qacc consistent with qpos (:func:`check_motion`)."""
+    planted soles drift <= 1 mm; qvel/qacc consistent with qpos; the legs at least 5 mm apart
+    (:func:`check_motion`)."""
     rep = check_motion(motion)
+    assert rep.min_leg_clearance >= 5e-3, rep  # the swing leg never passes through the other
     assert rep.min_normal_force > 0.0, rep
     assert rep.max_friction_ratio <= FRICTION + 1e-9, rep
     assert rep.max_cop_outside <= 1e-4, rep
@@ -779,6 +788,9 @@ def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_p
         # Falls with the stance sole carrying 43 N: the friction rows at an octagon vertex, met
         # to DAQP's tolerance, put |F_t| / F_z 6e-9 above mu without FRICTION_ROW_MARGIN.
         (275.13288073519163, 292.5354915874177, 0.4, "thorax", 0.2, "auto"),
+        # Its second step's late landing correction took the left foot to 1.5 cm beside the
+        # right one, the soles 4.9 cm into each other, when it did not keep the side rule.
+        (297.88638095168403, 207.90339592194402, 0.3, "thorax", 0.2, "auto"),
     ],
 )
 def test_pushes_in_any_direction_at_any_body_stay_physically_valid(
@@ -815,3 +827,19 @@ def test_recovery_reference_keeps_the_soles_on_their_anchors(character, fig7):
     for s in "lr":
         assert np.linalg.norm(sole["ref"][s] - sole["now"][s]) < 1e-3, s
     assert joint_range_excess(m, ref) <= 1e-9
+
+
+def test_leg_clearance_sees_crossed_legs(character):
+    """The legs' clearance (``mj_geomDistance`` over left-right geom pairs) is the thighs' gap
+    at the hips standing (hip centres 0.16 m apart, capsules of radius 0.04), and negative with
+    both hips adducted so far that the legs cross."""
+    m = character.model
+    d = mujoco.MjData(m)
+    pairs = leg_geom_pairs(character)
+    assert len(pairs) == 9
+    mujoco.mj_kinematics(m, d)
+    assert leg_clearance(m, d, pairs) == pytest.approx(0.08, abs=1e-3)
+    for name, q in (("hip_l_x", -0.45), ("hip_r_x", 0.45)):
+        d.qpos[m.jnt_qposadr[m.joint(name).id]] = q
+    mujoco.mj_kinematics(m, d)
+    assert leg_clearance(m, d, pairs) < -0.05
