@@ -148,7 +148,8 @@ class StepConfig:
             0.05 and 4.9 body weights, the foot came down 5 frames after the planned contact
             and the body fell in the next swing.
         clearance_m: Swing-foot lift at mid-swing (m).
-        min_width_m: The swing ankle stays this far to its own side of the stance ankle (m).
+        min_width_m: The swing ankle stays this far to its own side of the stance ankle (m):
+            along the swing path, at the planned landing and after the late landing correction.
         max_steps: Steps allowed before the outcome is ``fell``.
         swing_max_joint_acc: Acceleration bound of the swing leg's hinges (rad/s^2); a fast
             swing's knee reaches a few hundred (the feet-planted bound is for the loaded body).
