@@ -110,10 +110,7 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         subject = subject_preset(args.subject)
     except StepBalanceError as err:
         raise StepBalanceError(f"--subject: {err}") from None
-    if args.alpha_ratio is None:
-        args.alpha_ratio = subject.alpha_ratio
-    if args.leg_stiffness is None:
-        args.leg_stiffness = subject.leg_stiffness
+    args.alpha_ratio, args.leg_stiffness = subject.values(args.alpha_ratio, args.leg_stiffness)
     if args.alpha_ratio <= 0:
         raise StepBalanceError(f"--alpha-ratio must be > 0, got {args.alpha_ratio}")
     if args.leg_stiffness <= 0:

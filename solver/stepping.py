@@ -2135,11 +2135,10 @@ def simulate_stepping(
 
 def _noting_step_config(result: SimulationResult, step: StepConfig) -> SimulationResult:
     """``result`` with the stepping parameters it ran with in its summary (``step_config``:
-    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m), so a motion file says how it was made."""
-    note = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
-            "leg_stiffness": step.leg_stiffness}  # fmt: skip
-    result.summary["step_config"] = note
-    result.motion.summary["step_config"] = note
+    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m), so a motion file says how it was made
+    (the result's summary is its motion's: one dict)."""
+    result.summary["step_config"] = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
+                                     "leg_stiffness": step.leg_stiffness}  # fmt: skip
     return result
 
 

@@ -27,6 +27,16 @@ class SubjectPreset:
     leg_stiffness: float
     leg_stiffness_std: float
 
+    def values(
+        self, alpha_ratio: float | None = None, leg_stiffness: float | None = None
+    ) -> tuple[float, float]:
+        """``(alpha_ratio, leg_stiffness)``: each given value, else this subject's (a command
+        line's explicit flags over its ``--subject``)."""
+        return (
+            self.alpha_ratio if alpha_ratio is None else alpha_ratio,
+            self.leg_stiffness if leg_stiffness is None else leg_stiffness,
+        )
+
     def step_config(self, base: "StepConfig | None" = None) -> "StepConfig":
         """``base`` (default: :class:`StepConfig`'s defaults) with this subject's ratio and
         stiffness."""

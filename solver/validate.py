@@ -132,9 +132,10 @@ def leg_geom_pairs(character) -> list[tuple[int, int]]:
     """Every (left-leg geom, right-leg geom) pair of ``character``'s model: the geoms of its
     ``thigh``, ``shank`` and ``foot`` bodies on each side."""
     m = character.model
-    side = {s: [g for g in range(m.ngeom)
-                if m.geom_bodyid[g] in {character.body_id(f"{b}_{s}") for b in _LEG_BODIES}]
-            for s in "lr"}  # fmt: skip
+    side = {}
+    for s in "lr":
+        bodies = {character.body_id(f"{b}_{s}") for b in _LEG_BODIES}
+        side[s] = [g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
     return [(a, b) for a in side["l"] for b in side["r"]]
 
 

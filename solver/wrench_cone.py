@@ -57,8 +57,9 @@ def _hull_equations(corners: tuple, shear: tuple) -> np.ndarray:
     up: the cone moves by at most ``mu F_z 0.7e-6`` m of twist, well below what the validity
     check resolves. Joggled input (``QJ``, rows valid to ~1e-10 but about three times as many)
     is the last resort."""
+    pts = _ray_points(corners, shear)
     try:
-        return ConvexHull(_ray_points(corners, shear)).equations
+        return ConvexHull(pts).equations
     except QhullError:
         pass
     for offset in (0.0, 5e-7):
@@ -68,7 +69,7 @@ def _hull_equations(corners: tuple, shear: tuple) -> np.ndarray:
             return ConvexHull(_ray_points(snapped, shear)).equations
         except QhullError:
             continue
-    return ConvexHull(_ray_points(corners, shear), qhull_options="QJ").equations
+    return ConvexHull(pts, qhull_options="QJ").equations
 
 
 @lru_cache(maxsize=64)

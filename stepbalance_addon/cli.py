@@ -161,7 +161,9 @@ def main(argv: list[str]) -> int:
     try:
         if args.cmd == "batch":
             return 1 if run_batch(args.file) else 0
-        subject = subject_preset(args.subject)
+        alpha_ratio, leg_stiffness = subject_preset(args.subject).values(
+            args.alpha_ratio, args.leg_stiffness
+        )
         _open(args.input)
         s = BakeSettings(
             armature=args.armature, preset=args.preset, mass_kg=args.mass, force_n=args.force,
@@ -170,9 +172,7 @@ def main(argv: list[str]) -> int:
             start_frame=(bpy.context.scene.frame_start if args.start_frame is None
                          else args.start_frame),
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
-            alpha_ratio=subject.alpha_ratio if args.alpha_ratio is None else args.alpha_ratio,
-            leg_stiffness=(subject.leg_stiffness if args.leg_stiffness is None
-                           else args.leg_stiffness),
+            alpha_ratio=alpha_ratio, leg_stiffness=leg_stiffness,
             head_righting=args.head_righting, total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow,
         )  # fmt: skip

@@ -21,6 +21,8 @@ def test_the_average_is_the_step_config_default_and_a_base_keeps_its_other_field
     avg = PAPER_SUBJECTS["average"].step_config()
     d = StepConfig()
     assert (avg.alpha_ratio, avg.leg_stiffness) == (d.alpha_ratio, d.leg_stiffness)
+    assert PAPER_SUBJECTS["2"].values() == (1.07, 17.9e3)
+    assert PAPER_SUBJECTS["2"].values(1.2) == (1.2, 17.9e3)  # an explicit value wins
     cfg = PAPER_SUBJECTS["3"].step_config(StepConfig(timing="immediate", swing_s=0.32))
     assert (cfg.timing, cfg.swing_s, cfg.alpha_ratio, cfg.leg_stiffness) == (
         "immediate", 0.32, 1.30, 12.7e3)  # fmt: skip
