@@ -51,6 +51,8 @@ from solver.ik import IKTask, LegIK
 from solver.push import Push
 from solver.qp import QPProblem, solve_qp
 from solver.simulate import SimulationConfig
+from solver.single_support import SingleSupportController
+from solver.task_qp import lower_body_dofs
 from solver.validate import joint_range_excess
 
 PUSHES = (  # (name, heading, force N, duration s, timing)
@@ -63,7 +65,7 @@ PUSHES = (  # (name, heading, force N, duration s, timing)
 #: Task weights (per row) of the single-support QP; the stance sole, a hard row there, is stiff.
 #: No pelvis task: an upright pelvis reached in one frame from its lift-off tilt would make the
 #: scheme's first frames a jump (the QP reaches it with a PD).
-_SS = stepping.SingleSupportController
+_SS = SingleSupportController
 W_STANCE_POS, W_STANCE_ROT = 300.0, 300.0
 W_SWING_POS, W_SWING_ROT = _SS.SWING_W, _SS.SWING_ROT_W
 W_COM = _SS.COM_W  # one weight for the three rows (LegIK's tasks have one)
@@ -86,7 +88,7 @@ class Frame:
 class Swing:
     """One swing's frames with what stays fixed through it."""
 
-    ctrl: "stepping.SingleSupportController"
+    ctrl: "SingleSupportController"
     stance_site: int
     stance_pos: np.ndarray
     stance_rot: np.ndarray
@@ -98,7 +100,7 @@ class Swing:
 def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], object]:
     """Run the stepping simulation, recording each single-support frame's targets."""
     swings: dict[int, Swing] = {}
-    step = stepping.SingleSupportController.step
+    step = SingleSupportController.step
 
     def recording_step(self, q, v, t, p):
         out = step(self, q, v, t, p)
@@ -116,18 +118,18 @@ def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], obje
                                self.plan.targets(t + self.dt)[0].copy()))  # fmt: skip
         return out
 
-    stepping.SingleSupportController.step = recording_step
+    SingleSupportController.step = recording_step
     try:
         res = stepping.simulate_stepping(character, push, SimulationConfig(total_s=3.0),
                                          stepping.StepConfig(timing=timing))  # fmt: skip
     finally:
-        stepping.SingleSupportController.step = step
+        SingleSupportController.step = step
     return list(swings.values()), res
 
 
 def upper_dofs(character) -> np.ndarray:
     """The dofs the IK holds: the hinges of neither leg."""
-    low = set(stepping.lower_body_dofs(character).tolist())
+    low = set(lower_body_dofs(character).tolist())
     return np.array([i for i in range(6, character.nv) if i not in low])
 
 
@@ -138,7 +140,7 @@ class PinvIK:
     name = "pinv"
 
     def __init__(self, character, sw: Swing):
-        self.ik = LegIK(character.model, stepping.lower_body_dofs(character), damping=1e-3,
+        self.ik = LegIK(character.model, lower_body_dofs(character), damping=1e-3,
                         limits=True)  # fmt: skip
         self.sw = sw
 
@@ -242,7 +244,7 @@ def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
     m, ctrl = character.model, sw.ctrl
     base, poly, dt = ctrl.base, ctrl.polygon, ctrl.dt
     data = mujoco.MjData(m)
-    low, up = stepping.lower_body_dofs(character), upper_dofs(character)
+    low, up = lower_body_dofs(character), upper_dofs(character)
     legs = low[6:]
     dyn = Dynamics(character)
     margin = base.config.zmp_margin_m
@@ -315,7 +317,7 @@ def ours(character, swings: list[Swing], motion) -> tuple[float, float, float, i
     error against the targets (mm), peak lower-body hinge acceleration (rad/s^2), frames)."""
     m = character.model
     data = mujoco.MjData(m)
-    legs = stepping.lower_body_dofs(character)[6:]
+    legs = lower_body_dofs(character)[6:]
     e_sw, e_com, peak, n = 0.0, 0.0, 0.0, 0
     for sw in swings:
         for f in sw.frames:

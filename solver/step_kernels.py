@@ -1,11 +1,11 @@
-"""Compiled assembly of the single-support QP of :mod:`.stepping` (numba, optional).
+"""Compiled assembly of the single-support QP of :mod:`.task_qp` (numba, optional).
 
 One stance sole's six contact rows fix the free root's accelerations given the hinges'
-(:func:`.stepping._root_solve`), so the QP's variables are the hinge accelerations. Forming its
+(:func:`.task_qp._root_solve`), so the QP's variables are the hinge accelerations. Forming its
 Hessian, linear term and ground rows from the task rows is a few dozen products of arrays of 3 to
 35 numbers, where numpy's per-call cost dominates; :func:`ss_qp_terms` does it in one compiled
-call. It computes exactly what the numpy path of :func:`.stepping._task_qp` computes (a test holds
-them equal); without numba (Blender's bundled Python) the numpy path runs.
+call. It computes exactly what the numpy path of :func:`.task_qp.solve_task_qp` computes (a test
+holds them equal); without numba (Blender's bundled Python) the numpy path runs.
 """
 
 import numpy as np
@@ -304,8 +304,8 @@ def ss_tasks(
     a_ref: np.ndarray,
 ) -> None:
     """The single-support frame's algebra around the MuJoCo queries (numpy form in
-    :meth:`.stepping.SingleSupportController.step`): the own acceleration bounds ``amax`` of the
-    swing leg's and the arms' hinges (``sw_*``, ranges ``sw_lo, sw_hi``) into ``lo, hi``; the
+    :meth:`.single_support.SingleSupportController.step`): the own acceleration bounds ``amax``
+    of the swing leg's and the arms' hinges (``sw_*``, ranges ``sw_lo, sw_hi``) into ``lo, hi``; the
     task right-hand sides ``tt`` (swing sole position and attitude at the predicted pose, CoM on
     the plan ``targets = [c, v, a]`` from the ground reaction, pelvis upright) and the CoM rows
     ``T[6:9]``; the posture reference ``a_ref``."""
@@ -356,7 +356,7 @@ def braking_bounds(
     lo_out: np.ndarray,
     hi_out: np.ndarray,
 ) -> None:
-    """:func:`.stepping.braking_bounds` into ``lo_out``, ``hi_out`` (same arithmetic)."""
+    """:func:`.position_contact.braking_bounds` into ``lo_out``, ``hi_out`` (same arithmetic)."""
     for j in range(lo.shape[0]):
         ad = amax[j] * dt
         v_up = -ad + np.sqrt(ad * ad + 2.0 * amax[j] * max(q_hi[j] - q[j], 0.0))
@@ -371,7 +371,7 @@ def braking_bounds(
 def speed_bounds(
     lo: np.ndarray, hi: np.ndarray, pos: np.ndarray, v: np.ndarray, vmax: float, dt: float
 ) -> None:
-    """:func:`.stepping.speed_bounds` (same arithmetic)."""
+    """:func:`.position_contact.speed_bounds` (same arithmetic)."""
     for i in range(pos.shape[0]):
         j = pos[i]
         h = max(min(hi[j], (vmax - v[i]) / dt), lo[j])

@@ -6,15 +6,11 @@ import pytest
 
 from solver.character import default_character
 from solver.ipm import landing_ankle, simulate_ipm, simulate_spring_contact, tilt
+from solver.landing import recovery_reference
+from solver.position_contact import braking_bounds, speed_bounds
 from solver.push import Push
 from solver.simulate import SimulationConfig
-from solver.stepping import (
-    StepConfig,
-    braking_bounds,
-    recovery_reference,
-    simulate_stepping,
-    speed_bounds,
-)
+from solver.stepping import StepConfig, simulate_stepping
 from solver.swing import choose_swing_leg
 from solver.validate import (
     check_motion,
@@ -390,7 +386,7 @@ def test_compiled_single_support_qp_terms_equal_numpy(character):
     """The numba assembly of the single-support QP (when numba is installed) computes what the
     numpy path computes, on a real frame's rows; and both parametrise the contact exactly."""
     from solver import step_kernels
-    from solver.stepping import _ss_qp_terms
+    from solver.task_qp import _ss_qp_terms
 
     rng = np.random.default_rng(3)
     m = character.model
@@ -426,10 +422,10 @@ def test_two_sole_task_qp_matches_the_null_space_solution(character, monkeypatch
     """In double support (the landing controller) the second sole's rows as equality rows on
     the hinge accelerations give the same accelerations as eliminating both soles' rows
     through an SVD null space, on real landing frames of Fig. 9."""
-    from solver import stepping
+    from solver import task_qp as task_qp_module
 
     calls = []
-    task_qp = stepping._task_qp
+    task_qp = task_qp_module.solve_task_qp
 
     def spy(base, Jc, bc, *args):
         if Jc.shape[0] == 12 and len(calls) < 5:
@@ -437,7 +433,7 @@ def test_two_sole_task_qp_matches_the_null_space_solution(character, monkeypatch
                                                        else a for a in args]))  # fmt: skip
         return task_qp(base, Jc, bc, *args)
 
-    monkeypatch.setattr(stepping, "_task_qp", spy)
+    monkeypatch.setattr(task_qp_module, "solve_task_qp", spy)
     _run(character, 0.1, "immediate", total_s=1.0)
     assert len(calls) == 5
     for base, Jc, bc, args in calls:
@@ -527,10 +523,10 @@ def test_compiled_rotation_error_matches(character):
 def test_controller_error_is_a_reported_fall(character, monkeypatch):
     """An unexpected error inside the stepping controller ends the motion as ``fell`` with the
     error in the reason and the frame, never as an exception; the frames before it are valid."""
-    from solver import stepping
+    from solver.single_support import SingleSupportController
 
     calls = {"n": 0}
-    real = stepping.SingleSupportController.step
+    real = SingleSupportController.step
 
     def failing(self, q, v, t, push):
         calls["n"] += 1
@@ -538,7 +534,7 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
             raise np.linalg.LinAlgError("injected")
         return real(self, q, v, t, push)
 
-    monkeypatch.setattr(stepping.SingleSupportController, "step", failing)
+    monkeypatch.setattr(SingleSupportController, "step", failing)
     res, push = _run(character, 0.1, "immediate")
     assert res.outcome == "fell"
     assert "LinAlgError" in res.summary["reason"] and "injected" in res.summary["reason"]
@@ -587,7 +583,7 @@ def test_rule_contacts_come_when_the_ratio_is_met(fig7, fig9):
 def test_plan_keeps_the_lift_off_velocity(character):
     """The rigid pendulum drops the radial part of the CoM velocity; the plan's CoM target
     starts with the body's own velocity and converges to the pendulum's."""
-    from solver.stepping import plan_step
+    from solver.step_plan import plan_step
 
     m = character.model
     d = mujoco.MjData(m)
@@ -614,7 +610,7 @@ def test_dip_profiles_are_consistent(name):
     (central differences). The smoothstep reaches ``d`` at rest; the sinking ones reach it
     still sinking (falling: at constant acceleration ``2 d / T^2``; ramp: acceleration rising
     from 0 to ``6 d / T^2``) and then go on at their contact speed."""
-    from solver.stepping import _SINKING_POWER, _dip_profile, _sinking_profile
+    from solver.step_plan import _SINKING_POWER, _dip_profile, _sinking_profile
 
     d, T, h = 0.05, 0.25, 1e-6
     if name == "smooth":
@@ -649,7 +645,7 @@ def test_plan_table_matches_the_interpolated_plan(character, profile):
     """The per-plan table of CoM targets (read at frame times) equals the plan evaluated away
     from the sample times (pendulum interpolation, dip and lift-off offset added per call),
     for each dip profile."""
-    from solver.stepping import plan_step
+    from solver.step_plan import plan_step
 
     m = character.model
     d = mujoco.MjData(m)

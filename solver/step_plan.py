@@ -1,0 +1,507 @@
+"""One step's plan (paper Section 3, :func:`plan_step`): the stance leg's inverted pendulum
+forward-simulated from lift-off (push included), the contact when ``alpha_c = r theta_c``, the
+landing within the leg's reach and the ankles' roll ranges, and the CoM the swing follows
+(:class:`StepPlan`: the pendulum lowered by the dip, plus the decaying lift-off velocity offset).
+World frame, Z up, SI units.
+"""
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .character import Character
+from .ipm import (
+    IPMTrajectory,
+    landing_ankle,
+    simulate_ipm,
+    tilt,
+)
+from .push import Push
+from .step_config import StepConfig
+from .swing import choose_swing_leg, keep_on_side, within_reach
+
+
+@dataclass
+class StepPlan:
+    """One planned step (world frame, m, s)."""
+
+    stance: str
+    swing: str
+    t_lift: float
+    t_contact: float
+    ipm: IPMTrajectory
+    dip_m: float
+    landing_ankle: np.ndarray
+    landing_site: np.ndarray
+    theta_plan: float
+    alpha_plan: float
+    ratio_met: bool
+    note: str = ""
+    shortfall_m: float = 0.0
+    dip_profile: str = "smooth"
+    v_offset: np.ndarray | None = None
+    offset_tau_s: float = 0.15
+    aim_capture: bool = False
+    foot_offset: np.ndarray | None = None
+
+    def contact_angles(
+        self, com: np.ndarray, stance_ankle: np.ndarray, swing_ankle: np.ndarray
+    ) -> tuple[float, float]:
+        """``(theta, alpha)`` (rad) of the CoM ``com`` with the swing foot down at
+        ``swing_ankle``: its leans about the pendulum's pivot and about the landed foot's same
+        point (``foot_offset`` from each ankle), as the rule ``alpha = r theta`` reads them."""
+        off = self.foot_offset if self.foot_offset is not None else np.zeros(3)
+        return tilt(com - stance_ankle - off), tilt(com - swing_ankle - off)
+
+    def _offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, acceleration) added to the IPM at ``t``: the lift-off velocity
+        the rigid pendulum dropped (``v_offset``), decaying with ``offset_tau_s``."""
+        if self.v_offset is None or t < self.t_lift:
+            z = np.zeros(3)
+            return z, z, z
+        kc, kv, ka = _offset_factors(math.exp(-(t - self.t_lift) / self.offset_tau_s),
+                                     self.offset_tau_s)  # fmt: skip
+        vr = self.v_offset
+        return kc * vr, kv * vr, ka * vr
+
+    def _dip(self, t: float) -> tuple[float, float, float]:
+        T = self.t_contact - self.t_lift
+        x = (t - self.t_lift) / T
+        if self.dip_profile != "smooth":
+            if x <= 0.0:
+                return 0.0, 0.0, 0.0
+            return _sinking_profile(x, self.dip_m, T, _SINKING_POWER[self.dip_profile])
+        if x <= 0.0 or x >= 1.0:
+            return self.dip_m * float(x >= 1.0), 0.0, 0.0
+        return _dip_profile(x, self.dip_m, T)
+
+    def targets(self, t: float) -> np.ndarray:
+        """Rows (CoM, velocity, acceleration) of the plan at ``t``: the IPM lowered by the dip,
+        plus the decaying lift-off velocity offset. At the pendulum's sample times (the
+        controller's frame times) a row of a table made once per plan, shared: do not modify."""
+        span = self.__dict__.get("_span")
+        if span is None:  # first sample time, spacing, last sample time as floats; the table
+            times = self.ipm.time
+            span = self.__dict__["_span"] = (
+                (float(times[0]), float(times[1] - times[0]), float(times[-1]))
+                if len(times) > 1
+                else (0.0, 1.0, -1.0)
+            )
+            self.__dict__["_table"] = self._targets_table()
+        if span[0] <= t <= span[2]:
+            x = (t - span[0]) / span[1]
+            i = round(x)
+            if abs(x - i) < 1e-9:
+                return self.__dict__["_table"][i]
+        c, v = self.ipm.sample(t)
+        a = self.ipm.sample_acc(t)
+        dz, dv, da = self._dip(t)
+        c[2] -= dz
+        v[2] -= dv
+        a[2] -= da
+        oc, ov, oa = self._offset(t)
+        return np.array([c + oc, v + ov, a + oa])
+
+    def _targets_table(self) -> np.ndarray:
+        """(N, 3, 3) :meth:`targets` at the pendulum's N sample times, in one pass."""
+        ipm = self.ipm
+        ipm.sample_acc(float(ipm.time[0]))  # makes ipm._acc, the sampled accelerations
+        table = np.stack([ipm.com, ipm.com_vel, ipm._acc], axis=1)
+        s = ipm.time - self.t_lift
+        if self.v_offset is not None:
+            tau = self.offset_tau_s
+            e = np.where(s >= 0.0, np.exp(-np.maximum(s, 0.0) / tau), 1.0)
+            on = (s >= 0.0)[:, None]
+            vr = self.v_offset
+            for row, k in enumerate(_offset_factors(e, tau)):
+                table[:, row] += np.where(on, k[:, None] * vr, 0.0)
+        T = self.t_contact - self.t_lift
+        x = s / T
+        # The contact frame (x = 1 up to rounding) still ends the dip's deceleration.
+        d = self.dip_m
+        if self.dip_profile != "smooth":
+            on = x > 0.0
+            n = _SINKING_POWER[self.dip_profile]
+            dz, dv, da = _sinking_profile(np.where(on, x, 0.0), d, T, n)
+            rest = 0.0
+        else:
+            on = (x > 0.0) & (x < 1.0 + 1e-9)
+            dz, dv, da = _dip_profile(x, d, T)
+            rest = d * (x >= 1.0)  # held at its depth after the contact
+        table[:, 0, 2] -= np.where(on, dz, rest)
+        table[:, 1, 2] -= np.where(on, dv, 0.0)
+        table[:, 2, 2] -= np.where(on, da, 0.0)
+        table.flags.writeable = False
+        return table
+
+    def com_target(self, t: float) -> np.ndarray:
+        """CoM of the plan at ``t`` (the IPM lowered by the dip)."""
+        return self.targets(t)[0].copy()
+
+    def com_velocity(self, t: float) -> np.ndarray:
+        return self.targets(t)[1].copy()
+
+    def com_acceleration(self, t: float) -> np.ndarray:
+        return self.targets(t)[2].copy()
+
+
+def _offset_factors(e, tau: float) -> tuple:
+    """Factors of the lift-off velocity offset ``v_offset`` in the plan's (CoM, velocity,
+    acceleration) with ``e = exp(-(t - t_lift) / tau)`` (floats or arrays)."""
+    return tau * (1.0 - e), e, -(e / tau)
+
+
+def _dip_profile(x, d: float, T: float) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a smoothstep dip of depth ``d``
+    (m) over a swing of ``T`` (s) at swing fraction ``x`` (floats or arrays; 0 < x < 1)."""
+    return d * x * x * (3.0 - 2.0 * x), d * 6.0 * x * (1.0 - x) / T, d * (6.0 - 12.0 * x) / T**2
+
+
+def _sinking_profile(x, d: float, T: float, n: int) -> tuple:
+    """(lowering m, its rate m/s, its acceleration m/s^2) of a dip sinking into the step:
+    ``d x^n`` (m) over a swing of ``T`` s, reaching ``d`` at the contact (``x = 1``) still
+    sinking at ``n d / T``, then going on at that speed (a late contact). Floats or arrays,
+    ``x >= 0``. ``n = 2`` falls at the constant acceleration ``2 d / T^2``; ``n = 3`` ramps its
+    acceleration from 0 at lift-off to ``6 d / T^2``: from a nearly straight stance knee the
+    CoM height has no first-order dependence on the knee, and a dip that starts at its full
+    acceleration needs ~370 rad/s^2 of knee acceleration there (4.5 m/s^2 from 0.06 rad), the
+    ramp at most ~40."""
+    xa = np.minimum(x, 1.0)
+    late = np.maximum(x - 1.0, 0.0)
+    acc = np.where(x < 1.0, n * (n - 1) * d * xa ** (n - 2) / T**2, 0.0)
+    if np.ndim(x) == 0:
+        xa, late, acc = float(xa), float(late), float(acc)
+    return d * xa**n + n * d * late, n * d * xa ** (n - 1) / T, acc
+
+
+#: Dips that arrive at the contact still sinking (``StepPlan.dip_profile``): the power ``n``
+#: of :func:`_sinking_profile`, whose peak acceleration is ``n (n - 1) d / T^2``.
+_SINKING_POWER = {"falling": 2, "ramp": 3}
+
+
+#: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
+_PIVOT_INSET_M = 0.02
+
+
+def plan_step(
+    character: Character,
+    data: mujoco.MjData,
+    com: np.ndarray,
+    com_vel: np.ndarray,
+    t: float,
+    push: Push,
+    cfg: StepConfig,
+    support: tuple[bool, bool] = (True, True),
+    last_swing: str | None = None,
+) -> StepPlan:
+    """Plan a step from the state held in ``data`` (kinematics and CoM computed) at time ``t``.
+
+    ``last_swing`` is the foot that made the previous contact: a fall that is still mostly along
+    the previous step (lateral part below 0.7 of the heading) is caught by the other foot, as
+    in running, rather than by lifting the foot that has just landed again."""
+    feet = character.feet
+    ankle = {s: data.xpos[feet[s].body].copy() for s in "lr"}
+    heading = com_vel[:2] if np.linalg.norm(com_vel[:2]) > 0.05 else np.asarray(push.force_world)
+    left_axis = data.xmat[feet["l"].body].reshape(3, 3)[:2, 1]
+    h_unit = heading / max(float(np.linalg.norm(heading[:2])), 1e-9)
+    lateral = 0.3 if last_swing is None else 0.7
+    # A sideways fall (the swing leg chosen by its side): the step is aimed at the capture point.
+    sideways = abs(float(h_unit[:2] @ left_axis)) > lateral
+    if all(support):
+        swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
+        if cfg.run_past_landed_foot and swing == last_swing:
+            # The foot that has just landed again: only when the capture point is beyond its
+            # outer side. Past its toe or heel (a diagonal fall), the other foot steps.
+            R_l = data.xmat[feet[swing].body].reshape(3, 3)
+            cp = com[:2] + com_vel[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+            d = cp - ankle[swing][:2]
+            outward = float(d @ R_l[:2, 1]) * (1.0 if swing == "l" else -1.0)
+            if abs(float(d @ R_l[:2, 0])) > outward:
+                swing = "r" if swing == "l" else "l"
+    else:  # only the planted foot can be the stance
+        swing = "r" if support[0] else "l"
+    mass = character.total_mass
+    dt = float(character.model.opt.timestep)
+    n_min = round(cfg.min_swing_s / dt)
+    n_max = round(cfg.swing_s / dt)
+
+    def pivot_of(stance: str) -> np.ndarray:
+        """The pendulum's pivot: the stance ankle, or at a sideways step the point of the
+        stance sole's long axis under the CoM (``side_pivot_under_com``)."""
+        a = ankle[stance]
+        if not (cfg.side_pivot_under_com and sideways):
+            return a
+        fwd = data.xmat[feet[stance].body].reshape(3, 3)[:2, 0]
+        fwd = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
+        cx = feet[stance].corners_body[:, 0]
+        s = float(fwd @ (com[:2] - a[:2]))
+        s = min(max(s, float(cx.min()) + _PIVOT_INSET_M), float(cx.max()) - _PIVOT_INSET_M)
+        return a + np.array([s * fwd[0], s * fwd[1], 0.0])
+
+    def pendulum(stance: str) -> tuple[np.ndarray, IPMTrajectory, int]:
+        """(stance foot rotation, pendulum about its pivot, last contact sample its roll
+        allows). The pendulum is simulated past the longest swing by the time the contact may
+        come late, so the plan goes on falling (rather than stopping) while a late foot is still
+        descending. The stance ankle's roll follows the stance leg's sideways tilt: the contact
+        must come while the roll is still inside its range, with room to stop it (paper: the
+        IPM's lean must stay one the stance foot can support; a flat foot cannot roll onto its
+        edge here)."""
+        R = data.xmat[feet[stance].body].reshape(3, 3)
+        p = simulate_ipm(pivot_of(stance), com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
+                         push.force_at)  # fmt: skip
+        return R, p, _last_contact_within_roll(character, data, com, p, stance, R, cfg)
+
+    stance = "r" if swing == "l" else "l"
+    R_st, ipm, i_roll = pendulum(stance)
+    if cfg.closing_steps and sideways and all(support) and swing == last_swing and i_roll < n_min:
+        # A further sideways step with the foot that has just landed: the other foot, left far
+        # behind, would be the stance, its ankle already out of roll for even the shortest
+        # swing (the CoM has moved across to the landed foot). The trailing foot steps instead,
+        # toward the landed one (never crossing it), which is the stance: a closing step.
+        R_alt, ipm_alt, i_alt = pendulum(swing)
+        if i_alt >= n_min:
+            swing, stance = stance, swing
+            R_st, ipm, i_roll = R_alt, ipm_alt, i_alt
+    pivot = ipm.pivot
+    # The landing is for the swing foot's point at the pivot's offset from the stance ankle:
+    # its ankle is that far from where the rule puts that point.
+    off = pivot - ankle[stance]
+    off[2] = 0.0
+    left_axis = R_st[:2, 1]
+    hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
+    lm = character.skeleton.landmarks
+    leg = np.linalg.norm(lm[f"hip_{swing}"] - lm[f"knee_{swing}"]) + np.linalg.norm(
+        lm[f"knee_{swing}"] - lm[f"ankle_{swing}"]
+    )
+    reach = cfg.reach_fraction * leg
+    ankle_h = float(ankle[swing][2])
+    v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
+    # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
+    # the landing point: a wide side step needs more roll than the ankle has.
+    roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
+    aim_capture = cfg.land_toward_capture and sideways
+    # A backward fall (toward the stance heel, which is short) is aimed there too.
+    backward = float(h_unit[:2] @ R_st[:2, 0]) < 0.0
+    aim_capture = aim_capture or (cfg.backward_toward_capture and backward)
+
+    def aim(ipm: IPMTrajectory, i: int, c_d: np.ndarray) -> np.ndarray | None:
+        """Where the step is aimed at sample ``i``: the capture point, or None (the lean)."""
+        if not aim_capture:
+            return None
+        v = ipm.com_vel[i] + (v_off if v_off is not None else 0.0) * math.exp(
+            -float(ipm.time[i] - ipm.time[0]) / cfg.offset_tau_s
+        )
+        return c_d[:2] + v[:2] / math.sqrt(9.81 / max(float(c_d[2]), 1e-3))
+
+    def fitted(target: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """The landing narrowed to the swing ankle's roll range and kept off the stance leg's
+        side, with the notes saying which (none: unchanged)."""
+        target, notes = target.copy(), []
+        xy, moved = roll_sw.clamp(target, hip_c)
+        if moved:
+            target[:2] = xy
+            notes.append("landing narrowed to the swing ankle's roll range")
+        xy, moved = keep_on_side(target[:2], pivot[:2], left_axis, swing, cfg.min_width_m)
+        if moved:
+            target[:2] = xy
+            notes.append("landing moved to avoid crossing the stance leg")
+        return target, notes
+
+    def dip_limit(T: float, profile: str) -> float:
+        """Deepest dip (m) over a swing of ``T`` s with the named profile: its peak
+        acceleration at ``max_dip_acc`` (smoothstep, ``6 d / T^2``) or ``fall_dip_acc``."""
+        if profile == "smooth":
+            return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
+        n = _SINKING_POWER[profile]
+        return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / (n * (n - 1)))
+
+    def contact_meeting_rule(profile: str):
+        """The latest contact sample at which the rule's landing is within reach (with a dip)
+        and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
+        None."""
+        for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
+            c_c = ipm.com[i]
+            dip = 0.0
+            for _ in range(4):  # landing point and dip depend on each other
+                c_d = c_c - np.array([0.0, 0.0, dip])
+                target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
+                                               aim(ipm, i, c_d))  # fmt: skip
+                target = target - off
+                hip_c = hip + (c_d - com)
+                need = target - hip_c
+                horiz2 = float(need[:2] @ need[:2])
+                if horiz2 >= reach**2:
+                    dip = np.inf
+                    break
+                # Lower the hip until the ankle is within reach.
+                dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
+            T = float(ipm.time[i] - ipm.time[0])
+            if dip <= dip_limit(T, profile) and roll_sw.fits(target, hip_c):
+                return (i, dip, target, th, al, True, "")
+        return None
+
+    profile = "smooth"
+    chosen = contact_meeting_rule(profile)
+    model = character.model
+    knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
+    # Sinking into the step: at constant acceleration from a bent stance knee, with the
+    # acceleration rising from zero from a nearly straight one; only along the lean (a step
+    # aimed at the capture point loses the pendulum the longer it swings, and a deeper dip
+    # lets it swing longer).
+    sinking = () if cfg.fall_dip_acc <= 0.0 or aim_capture else (
+        ("falling",) if knee >= cfg.fall_min_knee_rad else ("ramp",))  # fmt: skip
+    if chosen is None and sinking:
+        profile = sinking[0]
+        chosen = contact_meeting_rule(profile)
+    shortfall = 0.0
+    if chosen is None:  # no contact time lets the rule's landing be reached
+        # Land at the reach limit, at the contact time (and dip) whose clamped landing comes
+        # nearest the rule (the largest alpha/theta below r). ``shortfall`` is how much longer
+        # than the leg the rule's landing is at best (over every contact time, with the deepest
+        # dip allowed there): the evidence that the rule cannot be met.
+        shortfall = np.inf
+        best, first = None, None
+        for j in range(n_min, min(n_max, max(i_roll, n_min)) + 1):
+            T = float(ipm.time[j] - ipm.time[0])
+            for prof in ("smooth", *sinking):
+                dip_j = dip_limit(T, prof)
+                c_d = ipm.com[j] - np.array([0.0, 0.0, dip_j])
+                tgt, th_j, al_j = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
+                                                aim(ipm, j, c_d))  # fmt: skip
+                tgt = tgt - off
+                hip_c = hip + (c_d - com)
+                shortfall = min(shortfall, float(np.linalg.norm(tgt - hip_c)) - reach)
+                vert = hip_c[2] - ankle_h
+                horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
+                dxy = tgt[:2] - hip_c[:2]
+                if float(np.linalg.norm(dxy)) > horiz:
+                    tgt[:2] = hip_c[:2] + dxy / max(float(np.linalg.norm(dxy)), 1e-9) * horiz
+                ratio_j = tilt(c_d - fitted(tgt, hip_c)[0] - off) / max(th_j, 1e-9)
+                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), prof)
+                if first is None and prof == "smooth":
+                    first = cand
+                if best is None or ratio_j > best[0] + 1e-9:
+                    best = cand
+        # Nearly within reach, a step along the lean lands when the clamped step is nearest
+        # the rule. Far beyond it the rule's timing means nothing, and a step aimed at the
+        # capture point (sideways, backward) loses the pendulum the longer it swings: the
+        # shortest swing stops the fall soonest.
+        wait = shortfall <= cfg.near_reach_m and not aim_capture
+        _, chosen, profile = best if wait else first
+        why = "landing clamped to leg reach"
+        if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
+            why += " (the rule's landings within reach need more ankle roll)"
+        chosen = (*chosen[:6], why)
+    i, dip, target, th, al, ok, note = chosen
+    hip_c = hip + (ipm.com[i] - np.array([0.0, 0.0, dip]) - com)
+    target, notes = fitted(target, hip_c)
+    if notes:
+        ok = False
+        note = "; ".join(([note] if note else []) + notes)
+    assert within_reach(target, hip_c, reach + 0.02)
+    site_off = R_st @ character.model.site_pos[feet[swing].site]
+    return StepPlan(
+        stance=stance,
+        swing=swing,
+        t_lift=t,
+        t_contact=float(ipm.time[i]),
+        ipm=ipm,
+        dip_m=float(dip),
+        landing_ankle=target,
+        landing_site=np.array([*(target[:2] + site_off[:2]), 0.0]),
+        theta_plan=float(th),
+        alpha_plan=float(al),
+        ratio_met=bool(ok),
+        note=note,
+        shortfall_m=float(shortfall),
+        dip_profile=profile,
+        v_offset=v_off,
+        offset_tau_s=cfg.offset_tau_s,
+        aim_capture=aim_capture,
+        foot_offset=off,
+    )
+
+
+class _SwingRoll:
+    """The swing ankle's roll (rad) when the swing foot lands flat at a point.
+
+    The swing sole keeps the stance sole's attitude (flat), so its roll joint (axis along the
+    foot's +X) turns by the change of the swing leg's sideways tilt, ankle to hip, measured in
+    the stance foot's frame: ``q = q0 + sgn (tilt(hip_c - ankle) - tilt(hip - ankle_0))``, the
+    same model as the stance ankle's (:func:`_last_contact_within_roll`). The landing fits if
+    ``q`` is ``margin`` (rad) inside the ankle's range."""
+
+    def __init__(self, character, data, swing: str, R_st: np.ndarray, hip: np.ndarray,
+                 margin: float):  # fmt: skip
+        m = character.model
+        jid = m.joint(f"ankle_{swing}_x").id
+        foot = character.feet[swing].body
+        R_sw = data.xmat[foot].reshape(3, 3)
+        self.sgn = 1.0 if float(data.xaxis[jid] @ R_sw[:, 0]) >= 0.0 else -1.0
+        self.y, self.z = R_st[:, 1].copy(), R_st[:, 2].copy()
+        self.q0 = float(data.qpos[m.jnt_qposadr[jid]])
+        self.tilt0 = self._tilt(np.asarray(hip, float) - data.xpos[foot])
+        lo, hi = (float(x) for x in m.jnt_range[jid])
+        self.lo, self.hi = lo + margin, hi - margin
+
+    def _tilt(self, leg: np.ndarray) -> float:
+        return math.atan2(float(leg @ self.y), float(leg @ self.z))
+
+    def roll(self, ankle: np.ndarray, hip_c: np.ndarray) -> float:
+        """Predicted roll (rad) for the ankle at ``ankle`` and the swing hip at ``hip_c``."""
+        return self.q0 + self.sgn * (self._tilt(np.asarray(hip_c) - ankle) - self.tilt0)
+
+    def fits(self, ankle: np.ndarray, hip_c: np.ndarray) -> bool:
+        return self.lo <= self.roll(ankle, hip_c) <= self.hi
+
+    def clamp(self, ankle: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The landing point moved along the stance foot's lateral axis until the roll fits
+        (its forward part kept). Returns (point xy, moved)."""
+        q = self.roll(ankle, hip_c)
+        if self.lo <= q <= self.hi:
+            return np.asarray(ankle, float)[:2].copy(), False
+        q_t = min(max(q, self.lo), self.hi)
+        tilt = self.tilt0 + self.sgn * (q_t - self.q0)
+        leg = np.asarray(hip_c, float) - ankle
+        # Keep the leg's height along the foot's z; put the ankle at that tilt from the hip.
+        dy = float(leg @ self.z) * math.tan(tilt) - float(leg @ self.y)
+        return np.asarray(ankle, float)[:2] - dy * self.y[:2], True
+
+
+def _last_contact_within_roll(
+    character: Character,
+    data: mujoco.MjData,
+    com: np.ndarray,
+    ipm: IPMTrajectory,
+    stance: str,
+    R_st: np.ndarray,
+    cfg: StepConfig,
+) -> int:
+    """Index of the last IPM sample at which the stance ankle's predicted roll (plus the
+    distance to stop it at ``roll_stop_acc``) is still ``roll_margin_rad`` inside its range.
+
+    With the pelvis upright the stance leg (ankle to hip) tilts sideways as the CoM moves: the
+    hip follows the CoM at the offset it has now, so the leg's tilt toward the stance foot's +Y
+    at CoM ``c`` is ``atan2((c - o - ankle) . y, (c - o - ankle) . z)``, ``o = com - hip``; the
+    roll joint (axis along the foot's +X, in the foot body) turns by that tilt's change."""
+    m = character.model
+    jid = m.joint(f"ankle_{stance}_x").id
+    axis = data.xaxis[jid]
+    sgn = 1.0 if float(axis @ R_st[:, 0]) >= 0.0 else -1.0
+    q0 = float(data.qpos[m.jnt_qposadr[jid]])
+    lo, hi = (float(x) for x in m.jnt_range[jid])
+    hip = data.xpos[character.body_id(f"thigh_{stance}")]
+    leg = ipm.com - (com - hip) - data.xpos[character.feet[stance].body]
+    y = R_st[:, 1]
+    tilt_y = np.arctan2(leg @ y, leg[:, 2])
+    q = q0 + sgn * (tilt_y - tilt_y[0])
+    dt = float(ipm.time[1] - ipm.time[0]) if len(ipm.time) > 1 else 0.01
+    w = np.gradient(q, dt) if len(q) > 1 else np.zeros(1)
+    stop = w * np.abs(w) / (2.0 * cfg.roll_stop_acc)  # signed stopping distance
+    reach_q = q + stop
+    ok = (reach_q <= hi - cfg.roll_margin_rad) & (reach_q >= lo + cfg.roll_margin_rad)
+    ok[0] = True
+    bad = np.flatnonzero(~ok)
+    return int(bad[0] - 1) if len(bad) else len(q) - 1
