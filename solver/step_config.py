@@ -86,22 +86,23 @@ class StepConfig:
             contact then removes at most this much velocity in one frame.
         stand_up_weight: IK weight (per m of CoM height error, against 10 on the soles) of the
             recovery reference's CoM height toward the standing height; 0 keeps the crouch.
-        brake_at_limits: Bound joint accelerations so every joint can still stop before its
-            range limit (:func:`.position_contact.braking_bounds`), in single support and after a
-            landing. Without it the single-support QP drives cheap joints (the trunk's side bend with the
+        brake_at_limits: Bound joint accelerations so every joint can still stop before its range
+            limit (:func:`.position_contact.braking_bounds`), in single support and after a landing.
+            Without it the single-support QP drives cheap joints (the trunk's side bend with the
             human-like feet-planted weights) into their range at speed, and the frame where they
             arrive has no solution (Fig. 7 fell at 0.68 s).
-        roll_margin_rad: The planned contact comes while the stance ankle's predicted roll,
-            plus the distance to stop it at ``roll_stop_acc`` (rad/s^2), is this far (rad)
-            inside its range (:func:`.step_plan._last_contact_within_roll`); the swing ankle's roll
-            that a flat landing needs (the swing leg's sideways tilt) is kept as far inside its
-            range (:class:`.step_plan._SwingRoll`). Without the swing check a wide side step (left
-            400 N x 0.1 s: 0.58 m, swing leg tilted 0.43 rad against the ankle's 0.4) pinned the swing ankle
-            at its limit, and levelling the sole at touchdown rolled the body over the stance
-            ankle until its QP had no solution.
+        roll_margin_rad: The planned contact comes while the stance ankle's predicted roll, plus the
+            distance to stop it at ``roll_stop_acc`` (rad/s^2), is this far (rad) inside its range
+            (:func:`.step_plan._last_contact_within_roll`); the swing ankle's roll that a flat
+            landing needs (the swing leg's sideways tilt) is kept as far inside its range
+            (:class:`.step_plan._SwingRoll`). Without the swing check a wide side step (left 400 N x
+            0.1 s: 0.58 m, swing leg tilted 0.43 rad against the ankle's 0.4) pinned the swing ankle
+            at its limit, and levelling the sole at touchdown rolled the body over the stance ankle
+            until its QP had no solution.
         brake_after_landing: After each contact, brake the CoM with
-            :class:`.landing.LandingController` (CoM and pelvis tasks in a whole-body QP) before the feet-planted controller settles
-            the body; off, the feet-planted controller takes over at contact.
+            :class:`.landing.LandingController` (CoM and pelvis tasks in a whole-body QP) before
+            the feet-planted controller settles the body; off, the feet-planted controller takes
+            over at contact.
         settle_speed_mps: The feet-planted controller takes over once the CoM is slower than
             this (m/s) with the capture point inside the support, and within
             ``settle_offset_m`` of the support's middle, for 5 frames.
@@ -172,13 +173,13 @@ class StepConfig:
             the second foot 0.24 m ahead of the first while the body fell backward at
             0.45 m/s, and fell after two steps. Forward steps keep the lean's direction.
         closing_steps: A further sideways step (a previous contact made, the fall still mostly
-            sideways) is by the leg on the fall's side, the foot that has just landed; if the
-            other foot, the stance then, has its ankle roll
-            (:func:`.step_plan._last_contact_within_roll`) out of range before even ``min_swing_s``, the trailing foot steps instead, toward
-            the landed foot and never across it, with the landed foot as the stance (a closing
-            step, as people shuffle sideways). The CoM has by then moved across to the landed
-            foot: with the far foot as the stance its leg is tilted to the roll limit at lift-off
-            (left 500 N x 0.1 s: +0.400 rad of 0.4) and no single-support motion exists.
+            sideways) is by the leg on the fall's side, the foot that has just landed; if the other
+            foot, the stance then, has its ankle roll (:func:`.step_plan._last_contact_within_roll`)
+            out of range before even ``min_swing_s``, the trailing foot steps instead, toward the
+            landed foot and never across it, with the landed foot as the stance (a closing step, as
+            people shuffle sideways). The CoM has by then moved across to the landed foot: with the
+            far foot as the stance its leg is tilted to the roll limit at lift-off (left 500 N x 0.1
+            s: +0.400 rad of 0.4) and no single-support motion exists.
         run_past_landed_foot: A further step whose heading picks the foot that has just
             landed (a fall still mostly sideways) is taken by the other foot when the capture
             point is farther past the landed foot's toe or heel than beyond its outer side: a

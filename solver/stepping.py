@@ -43,26 +43,26 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    second half of the swing, never while it is in the air, so planting it does not demand a
    one-frame stop the joints and ground cannot supply. Joint accelerations are bounded so every
    joint can still stop before its range limit (:func:`.position_contact.braking_bounds`). The
-   plan's rigid pendulum drops the radial part of the lift-off velocity; the CoM target keeps that difference, decaying
-   (``offset_tau_s``).
-4. **Contact.** The after-contact spring model (stiffness ``k_b``, :func:`~.ipm.simulate_spring_contact`)
-   gives the impact the landing leg absorbs (its peak force and compression are reported, and
-   the landing QP's CoM height follows the model's until the impact is absorbed); the
-   whole-body motion then continues in double support, re-planted where the feet are, with a
-   reference pose that is upright over the new support (IK within the joint ranges: both soles
-   fixed, CoM over their midpoint, pelvis upright, standing upper body). First
+   plan's rigid pendulum drops the radial part of the lift-off velocity; the CoM target keeps
+   that difference, decaying (``offset_tau_s``).
+4. **Contact.** The after-contact spring model (stiffness ``k_b``,
+   :func:`~.ipm.simulate_spring_contact`) gives the impact the landing leg absorbs (its peak force
+   and compression are reported, and the landing QP's CoM height follows the model's until the
+   impact is absorbed); the whole-body motion then continues in double support, re-planted where
+   the feet are, with a reference pose that is upright over the new support (IK within the joint
+   ranges: both soles fixed, CoM over their midpoint, pelvis upright, standing upper body). First
    :class:`.landing.LandingController` brakes the CoM (capture point driven to the middle of the
    support, height held, pelvis upright), then, once the body is nearly still over that middle
-   (``settle_offset_m``), the feet-planted controller settles it. If the capture point leaves
-   the new support for ``capture_horizon_s`` (or no valid motion exists, or the body sinks
-   below 60 % of its standing height while it is out), another step starts from the frame it
-   left; a fall still mostly along the previous step is caught by the other foot (running
-   steps), and a further sideways step whose stance ankle has no roll left is made by the far
-   foot, closing toward the landed one (``closing_steps``). The recovery reference also raises
-   the CoM toward the standing height as far as the stance allows. From the landing on the neck
-   levels the head (``BalanceConfig.head_righting``, :mod:`.head_righting`); single support holds
-   it straight on the thorax, as the head's motion would move the CoM by a few mm, about a
-   frame's worth of alpha/theta at contact.
+   (``settle_offset_m``), the feet-planted controller settles it. If the capture point leaves the
+   new support for ``capture_horizon_s`` (or no valid motion exists, or the body sinks below 60 %
+   of its standing height while it is out), another step starts from the frame it left; a fall
+   still mostly along the previous step is caught by the other foot (running steps), and a further
+   sideways step whose stance ankle has no roll left is made by the far foot, closing toward the
+   landed one (``closing_steps``). The recovery reference also raises the CoM toward the standing
+   height as far as the stance allows. From the landing on the neck levels the head
+   (``BalanceConfig.head_righting``, :mod:`.head_righting`); single support holds it straight on
+   the thorax, as the head's motion would move the CoM by a few mm, about a frame's worth of
+   alpha/theta at contact.
 
 Modules, one idea each: :mod:`.step_config` (the parameters), :mod:`.step_plan` (step 2),
 :mod:`.single_support` (step 3), :mod:`.landing` (step 4), :mod:`.task_qp` (the QP those two
