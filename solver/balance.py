@@ -43,7 +43,7 @@ rank tolerance, so the problem stays well posed, and the knee range is a hard bo
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -94,36 +94,36 @@ class AnchorMap(dict):
     by all maps, so a controller's cached rows know they are stale by comparing one integer
     (the ``version`` a map had when they were built) instead of the pairs."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any):
         super().__init__(*args, **kwargs)
         self.version = next(_ANCHOR_STAMPS)
 
     def _touch(self) -> None:
         self.version = next(_ANCHOR_STAMPS)
 
-    def __setitem__(self, key, value) -> None:
+    def __setitem__(self, key: str, value: tuple) -> None:
         super().__setitem__(key, value)
         self._touch()
 
-    def __delitem__(self, key) -> None:
+    def __delitem__(self, key: str) -> None:
         super().__delitem__(key)
         self._touch()
 
-    def update(self, *args, **kwargs) -> None:
+    def update(self, *args: Any, **kwargs: Any) -> None:
         super().update(*args, **kwargs)
         self._touch()
 
-    def pop(self, *args):
+    def pop(self, *args: Any) -> Any:
         value = super().pop(*args)
         self._touch()
         return value
 
-    def popitem(self):
+    def popitem(self) -> tuple[str, tuple]:
         item = super().popitem()
         self._touch()
         return item
 
-    def setdefault(self, key, default=None):
+    def setdefault(self, key: str, default: tuple | None = None) -> tuple | None:
         value = super().setdefault(key, default)
         self._touch()
         return value
@@ -132,7 +132,7 @@ class AnchorMap(dict):
         super().clear()
         self._touch()
 
-    def __ior__(self, other):
+    def __ior__(self, other: Any) -> "AnchorMap":
         super().__ior__(other)
         self._touch()
         return self
@@ -555,7 +555,9 @@ class FeetPlantedController:
                 return out
         return self._pd_frame_numpy(q, v, qfrc_push)
 
-    def _pd_frame_compiled(self, q, v, qfrc_push) -> tuple | None:
+    def _pd_frame_compiled(
+        self, q: np.ndarray, v: np.ndarray, qfrc_push: np.ndarray
+    ) -> tuple | None:
         dyn, cfg, m, d = self.dyn, self.config, self.dyn.model, self.dyn.data
         sites = self._sites
         if self._own_contact_rows:
@@ -619,7 +621,7 @@ class FeetPlantedController:
         self._anchors_seen[user] = version
         return True
 
-    def _pd_frame_numpy(self, q, v, qfrc_push) -> tuple:
+    def _pd_frame_numpy(self, q: np.ndarray, v: np.ndarray, qfrc_push: np.ndarray) -> tuple:
         dyn, cfg = self.dyn, self.config
         self._pd_zmp = None
         Jc, bc = self.contact_rows()
@@ -921,7 +923,17 @@ class FeetPlantedController:
         )
 
     def _solve_assembled(
-        self, phase: str, problem: QPProblem, a_pd, Jc, bc, G, g, lower, upper, follow
+        self,
+        phase: str,
+        problem: QPProblem,
+        a_pd: np.ndarray,
+        Jc: np.ndarray,
+        bc: np.ndarray,
+        G: np.ndarray,
+        g: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        follow: np.ndarray,
     ) -> tuple[np.ndarray, int]:
         """Solve the assembled QP; if DAQP fails, the same problem in the contact null space."""
         cfg, nv, H, f = self.config, len(a_pd), problem.H, problem.f
@@ -946,7 +958,9 @@ class FeetPlantedController:
         return a_p + N @ sol.x, sol.iterations
 
 
-def integrate(model: mujoco.MjModel, q: np.ndarray, v: np.ndarray, qacc: np.ndarray, dt: float):
+def integrate(
+    model: mujoco.MjModel, q: np.ndarray, v: np.ndarray, qacc: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Semi-implicit Euler: ``v' = v + dt qacc``, ``q' = q (+) dt v'``. Returns (q', v')."""
     v1 = v + dt * qacc
     q1 = q.copy()

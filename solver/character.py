@@ -165,7 +165,7 @@ class Character:
         return sorted(out)
 
 
-def _fmt(v) -> str:
+def _fmt(v: np.ndarray | float) -> str:
     return " ".join(f"{x:.9g}" for x in np.ravel(v))
 
 

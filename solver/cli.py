@@ -8,6 +8,8 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
+from typing import NoReturn
 
 from .character import default_character
 from .errors import StepBalanceError
@@ -21,11 +23,11 @@ class _UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2, no usage dump
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, no usage dump
         raise _UsageError(message)
 
 
-def _finite(name: str):
+def _finite(name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
             value = float(text)

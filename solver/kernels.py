@@ -14,6 +14,7 @@ derivatives come from MuJoCo (:mod:`.dynamics`); this is the linear algebra that
 """
 
 import os
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,7 +27,7 @@ try:
 except ImportError:  # pragma: no cover - exercised inside Blender
     AVAILABLE = False
 
-    def njit(*_args, **_kwargs):  # type: ignore[no-redef]
+    def njit(*_args: object, **_kwargs: object) -> Callable:  # type: ignore[no-redef]
         return lambda f: f
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from . import step_kernels
 from .character import Character
 from .dynamics import Dynamics, GroundWrenchMap
-from .support import sole_corners_world
+from .support import SupportPolygon, sole_corners_world
 from .wrench_cone import shrink_rectangle, twist_rows
 
 if TYPE_CHECKING:
@@ -69,7 +69,7 @@ class LazyTwistRows:
     def ground_rows(
         self,
         base: FeetPlantedController,
-        polygon,
+        polygon: SupportPolygon,
         wmap: GroundWrenchMap,
         qfrc_push: np.ndarray,
         extra: int = 0,

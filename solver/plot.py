@@ -23,7 +23,7 @@ def _segments(model: mujoco.MjModel) -> list[tuple[int, int]]:
     return [(int(model.body_parentid[b]), b) for b in range(2, model.nbody)]
 
 
-def _support_extent(model, motion: Motion, axis: np.ndarray) -> np.ndarray:
+def _support_extent(model: mujoco.MjModel, motion: Motion, axis: np.ndarray) -> np.ndarray:
     """(T, 2): min and max of the planted soles' corners along ``axis`` (m)."""
     d = mujoco.MjData(model)
     out = np.full((len(motion.time), 2), np.nan)

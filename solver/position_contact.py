@@ -5,6 +5,7 @@ and the hinge acceleration bounds stepping adds: braking before a range limit
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from . import step_kernels
 from .balance import FeetPlantedController
@@ -62,7 +63,7 @@ def speed_bounds(
     hi[pos] = h
 
 
-def _anchor_matrix(rot0) -> np.ndarray:
+def _anchor_matrix(rot0: Rotation | np.ndarray) -> np.ndarray:
     """Rotation matrix of a planted-foot anchor (a scipy Rotation or a w x y z quaternion)."""
     if hasattr(rot0, "as_matrix"):
         return rot0.as_matrix()

@@ -105,7 +105,7 @@ def solve_qp_arrays(
     return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
 
 
-def _contiguous(a: np.ndarray, dtype=np.float64) -> np.ndarray:
+def _contiguous(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
     """``a`` itself when it already is C-contiguous of ``dtype`` (most calls), else a copy."""
     if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous:
         return a

@@ -170,7 +170,17 @@ def end_warning(cp_margin_m: np.ndarray, phase: np.ndarray) -> str | None:
     return None
 
 
-def _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config):
+def _summary(
+    character: Character,
+    motion: Motion,
+    push: Push,
+    outcome: str,
+    failure: str | None,
+    exit_frame: int | None,
+    arr: dict[str, np.ndarray],
+    st: np.ndarray,
+    config: SimulationConfig,
+) -> dict[str, Any]:
     phases = list(dict.fromkeys(motion.phase.tolist()))
     peaks = peak_angles(character, motion.qpos)
     s: dict[str, Any] = {

@@ -12,6 +12,7 @@ import numpy as np
 from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
+from .dynamics import GroundWrenchMap
 from .ik import rotation_error
 from .lazy_twist import LazyTwistRows
 from .position_contact import PositionContactController, braking_bounds, speed_bounds
@@ -296,7 +297,7 @@ class SingleSupportController:
         sw[2] = plan.landing_ankle[2]  # the ankle as it will be with the sole down
         r = cfg.alpha_ratio
 
-        def ratio(c):
+        def ratio(c: np.ndarray) -> float:
             th, al = plan.contact_angles(c, st, sw)
             return al / th if th > 1e-6 else np.inf
 
@@ -306,7 +307,9 @@ class SingleSupportController:
             return cfg.final_descent_ratio * h, True
         return max(rho * h, self._h_hover), False
 
-    def _ground_rows(self, wmap, qfrc_push: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _ground_rows(
+        self, wmap: GroundWrenchMap, qfrc_push: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
         the swing sole's touchdown rows, at the head of the lazy twist rows' buffer (reused
         frame after frame), which also takes the frame's rows for the twist."""

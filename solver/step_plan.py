@@ -147,19 +147,19 @@ class StepPlan:
         return self.targets(t)[2].copy()
 
 
-def _offset_factors(e, tau: float) -> tuple:
+def _offset_factors(e: float | np.ndarray, tau: float) -> tuple:
     """Factors of the lift-off velocity offset ``v_offset`` in the plan's (CoM, velocity,
     acceleration) with ``e = exp(-(t - t_lift) / tau)`` (floats or arrays)."""
     return tau * (1.0 - e), e, -(e / tau)
 
 
-def _dip_profile(x, d: float, T: float) -> tuple:
+def _dip_profile(x: float | np.ndarray, d: float, T: float) -> tuple:
     """(lowering m, its rate m/s, its acceleration m/s^2) of a smoothstep dip of depth ``d``
     (m) over a swing of ``T`` (s) at swing fraction ``x`` (floats or arrays; 0 < x < 1)."""
     return d * x * x * (3.0 - 2.0 * x), d * 6.0 * x * (1.0 - x) / T, d * (6.0 - 12.0 * x) / T**2
 
 
-def _sinking_profile(x, d: float, T: float, n: int) -> tuple:
+def _sinking_profile(x: float | np.ndarray, d: float, T: float, n: int) -> tuple:
     """(lowering m, its rate m/s, its acceleration m/s^2) of a dip sinking into the step:
     ``d x^n`` (m) over a swing of ``T`` s, reaching ``d`` at the contact (``x = 1``) still
     sinking at ``n d / T``, then going on at that speed (a late contact). Floats or arrays,
@@ -317,7 +317,7 @@ def plan_step(
         n = _SINKING_POWER[profile]
         return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / (n * (n - 1)))
 
-    def contact_meeting_rule(profile: str):
+    def contact_meeting_rule(profile: str) -> tuple | None:
         """The latest contact sample at which the rule's landing is within reach (with a dip)
         and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
         None."""
@@ -433,8 +433,8 @@ class _SwingRoll:
     same model as the stance ankle's (:func:`_last_contact_within_roll`). The landing fits if
     ``q`` is ``margin`` (rad) inside the ankle's range."""
 
-    def __init__(self, character, data, swing: str, R_st: np.ndarray, hip: np.ndarray,
-                 margin: float):  # fmt: skip
+    def __init__(self, character: Character, data: mujoco.MjData, swing: str, R_st: np.ndarray,
+                 hip: np.ndarray, margin: float):  # fmt: skip
         m = character.model
         jid = m.joint(f"ankle_{swing}_x").id
         foot = character.feet[swing].body

@@ -363,8 +363,7 @@ def simulate_stepping(
 
     outcome = "fell" if failure is not None else "stepped"
     return _noting_step_config(
-        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,
-                stand),
+        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts),
         step,
     )  # fmt: skip
 
@@ -403,8 +402,17 @@ def _first_capture_exit(
     return k_last
 
 
-def _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,
-            stand) -> SimulationResult:  # fmt: skip
+def _result(
+    character: Character,
+    push: Push,
+    config: SimulationConfig,
+    rec: dict[str, list],
+    step_times: list[float],
+    outcome: str,
+    failure: str | None,
+    fail_frame: int | None,
+    contacts: list[dict[str, Any]],
+) -> SimulationResult:
     n = len(rec["qpos"])
     arr = {k: np.asarray(rec[k]) for k in _KEYS}
     motion = Motion(

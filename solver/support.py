@@ -3,6 +3,7 @@
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull
 
@@ -49,7 +50,7 @@ class SupportPolygon:
                 best = d
         return best
 
-    def nearest_inside(self, p_xy, margin: float = 0.0) -> tuple[float, float]:
+    def nearest_inside(self, p_xy: np.ndarray, margin: float = 0.0) -> tuple[float, float]:
         """The point (m) of the polygon shrunk by ``margin`` (m) nearest to ``p_xy``: the point
         itself when inside, else its Euclidean projection (onto an edge, or a corner)."""
         x, y = float(p_xy[0]), float(p_xy[1])
@@ -92,7 +93,7 @@ class SupportPolygon:
 
 
 def sole_corners_world(
-    character: Character, data, side: str, front_fraction: float = 1.0
+    character: Character, data: mujoco.MjData, side: str, front_fraction: float = 1.0
 ) -> np.ndarray:
     """(4, 3) world positions of a foot's sole corners for the state held in ``data``.
 
@@ -108,7 +109,10 @@ def sole_corners_world(
 
 
 def support_polygon(
-    character: Character, data, planted: tuple[bool, bool], front_fraction: float = 1.0
+    character: Character,
+    data: mujoco.MjData,
+    planted: tuple[bool, bool],
+    front_fraction: float = 1.0,
 ) -> SupportPolygon:
     """Support polygon of the planted feet (``planted`` = (left, right))."""
     pts = [

@@ -10,11 +10,13 @@ import numpy as np
 from . import step_kernels
 from .balance import ControlOutput, FeetPlantedController, null_space
 from .character import Character
+from .dynamics import GroundWrenchMap
 from .errors import QPInfeasibleError
 from .lazy_twist import LazyTwistRows
 from .position_contact import PositionContactController
 from .push import Push
 from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
+from .support import SupportPolygon
 
 LEGS = ("hip", "knee", "ankle")
 
@@ -86,8 +88,8 @@ def task_output(
     phase: str,
     qacc: np.ndarray,
     iterations: int,
-    wmap,
-    polygon,
+    wmap: GroundWrenchMap,
+    polygon: SupportPolygon,
     capture_xy: np.ndarray,
     f_push: np.ndarray,
     push_point: np.ndarray,
@@ -213,8 +215,22 @@ def _ss_workspace(base: FeetPlantedController, nh: int, n_eq: int, ng: int) -> t
     return ws
 
 
-def twist_bounded_qp(base, twist: LazyTwistRows, Jc, bc, G, g, lo, hi, T, tt, wt, w_post,
-                     a_ref, what) -> tuple[np.ndarray, int]:  # fmt: skip
+def twist_bounded_qp(
+    base: FeetPlantedController,
+    twist: LazyTwistRows,
+    Jc: np.ndarray,
+    bc: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    T: np.ndarray,
+    tt: np.ndarray,
+    wt: np.ndarray,
+    w_post: np.ndarray,
+    a_ref: np.ndarray,
+    what: str | tuple[str, float],
+) -> tuple[np.ndarray, int]:
     """:func:`solve_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
     twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
     pass adds a row, so at most ``len(twist)`` passes)."""
@@ -232,7 +248,17 @@ def _label(what: str | tuple[str, float]) -> str:
     return what if isinstance(what, str) else f"{what[0]} at t={what[1]:.2f} s"
 
 
-def _ss_qp_terms(Jc, bc, T, tt, wt, w_post, a_ref, G, g) -> tuple:
+def _ss_qp_terms(
+    Jc: np.ndarray,
+    bc: np.ndarray,
+    T: np.ndarray,
+    tt: np.ndarray,
+    wt: np.ndarray,
+    w_post: np.ndarray,
+    a_ref: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+) -> tuple:
     """Numpy form of :func:`.step_kernels.ss_qp_terms`: ``(K, r0, Hn, fn, GN, gn)``."""
     nh = Jc.shape[1] - 6
     K, r0 = _root_solve(Jc, bc)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .character import character_from_xml
+from .character import Character, character_from_xml
 from .dynamics import ground_reaction_from_motion
 from .motion_file import Motion
 from .skeleton import default_skeleton
@@ -128,7 +128,7 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
 _LEG_BODIES = ("thigh", "shank", "foot")
 
 
-def leg_geom_pairs(character) -> list[tuple[int, int]]:
+def leg_geom_pairs(character: Character) -> list[tuple[int, int]]:
     """Every (left-leg geom, right-leg geom) pair of ``character``'s model: the geoms of its
     ``thigh``, ``shank`` and ``foot`` bodies on each side."""
     m = character.model

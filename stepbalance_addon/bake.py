@@ -282,7 +282,15 @@ def _helper_object(scene: Any, arm: Any, name: str, data: Any) -> Any:
     return ob
 
 
-def _push_arrow(scene, arm, m: Motion, t, fr, to_world: np.ndarray, s: BakeSettings) -> str:
+def _push_arrow(
+    scene: bpy.types.Scene,
+    arm: bpy.types.Object,
+    m: Motion,
+    t: np.ndarray,
+    fr: np.ndarray,
+    to_world: np.ndarray,
+    s: BakeSettings,
+) -> str:
     """An arrow Empty whose tip touches the push point, visible only during the push."""
     f = frames.resample_linear(m.time, m.push_force, t)
     p = frames.resample_linear(m.time, m.push_point, t)
@@ -314,7 +322,9 @@ def _push_arrow(scene, arm, m: Motion, t, fr, to_world: np.ndarray, s: BakeSetti
     return ob.name
 
 
-def _trail(scene, arm, label: str, pts: np.ndarray, to_world: np.ndarray) -> str:
+def _trail(
+    scene: bpy.types.Scene, arm: bpy.types.Object, label: str, pts: np.ndarray, to_world: np.ndarray
+) -> str:
     """A poly curve through the baked frames' CoM or ZMP (Blender world)."""
     cu = bpy.data.curves.new(f"SB {label} {arm.name}", "CURVE")
     cu.dimensions = "3D"

@@ -53,7 +53,9 @@ def write_channels(channelbag: Any, frames: np.ndarray, channels: list[Channel])
     return total
 
 
-def _new_fcurve(channelbag, data_path: str, index: int, group: str | None):
+def _new_fcurve(
+    channelbag: "bpy.types.ActionChannelbag", data_path: str, index: int, group: str | None
+) -> bpy.types.FCurve:
     """An F-curve in ``group``: Blender 5.0 takes ``group_name``; 4.5 needs the group set after."""
     try:
         return channelbag.fcurves.new(data_path, index=index, group_name=group)

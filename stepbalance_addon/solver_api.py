@@ -5,6 +5,8 @@ Inside the installed extension (``bl_ext.<repo>.stepbalance``) the solver is the
 add-on is a top-level package and the solver is plain ``solver``.
 """
 
+from types import ModuleType
+
 try:
     from .. import solver
     from ..solver.character import Character, build_character
@@ -25,12 +27,12 @@ except ImportError:  # source tree: "attempted relative import beyond top-level 
     from solver.subjects import PAPER_SUBJECTS, subject_preset  # type: ignore[no-redef]
 
 
-def simulate_module():
+def simulate_module() -> ModuleType:
     """``solver.simulate`` (imported late: it pulls in the QP solver)."""
     return __import__(solver.__name__ + ".simulate", fromlist=["simulate"])
 
 
-def stepping_module():
+def stepping_module() -> ModuleType:
     """``solver.stepping`` (imported late, like :func:`simulate_module`)."""
     return __import__(solver.__name__ + ".stepping", fromlist=["simulate_stepping"])
 
