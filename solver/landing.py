@@ -223,7 +223,7 @@ def settling_controller(
     balance: BalanceConfig,
     cfg: StepConfig,
     anchors: dict,
-) -> "PositionContactController":
+) -> PositionContactController:
     """A feet-planted controller over both feet after a step (the one that settles the body,
     and the landing controller's base): PD toward ``qpos_ref``, joints braking before their
     range limits as ``cfg`` says, the soles in ``anchors`` held there, any other planted

@@ -45,7 +45,7 @@ def task_posture_weights(
     return upper, w
 
 
-def frame_rows(base: "PositionContactController", q: np.ndarray, v: np.ndarray, t: float,
+def frame_rows(base: PositionContactController, q: np.ndarray, v: np.ndarray, t: float,
                push: Push) -> tuple:  # fmt: skip
     """The start of a task-QP frame at state ``(q, v)``, time ``t``: ``(f_push, push point,
     contact rows Jc, bc at the predicted pose, ground wrench map, generalised push force)``."""
