@@ -1,7 +1,8 @@
 """Figures of a motion file: CoM and ZMP along the push, and a stick-figure strip.
 
-Drawn like the paper's Figs. 7–9: the strip shows the character every 0.08 s in the vertical plane
-of the push direction.
+Drawn like the paper's Figs. 7–9: the strip shows the character every 0.08 s (wider apart for a
+long motion) in the vertical plane of the push direction, from just before the push until the
+body is still.
 """
 
 from pathlib import Path
@@ -41,6 +42,26 @@ def _support_extent(model: mujoco.MjModel, motion: Motion, axis: np.ndarray) -> 
     return out
 
 
+def strip_frames(motion: Motion, every_s: float = 0.08, max_figures: int = 24) -> np.ndarray:
+    """Frame indices of the stick-figure strip: from 0.1 s before the push to 0.3 s after the
+    body last moved (CoM faster than 0.05 m/s, or a foot in the air), every ``every_s`` seconds,
+    spaced wider where that would draw more than ``max_figures`` (so the figures stay legible)."""
+    n = len(motion.time)
+    if n == 0:
+        return np.zeros(0, dtype=int)
+    dt = motion.dt
+    pushing = np.flatnonzero(np.linalg.norm(motion.push_force, axis=1) > 0)
+    first = max(0, int(pushing[0]) - round(0.1 / dt)) if len(pushing) else 0
+    speed = np.zeros(n)
+    speed[1:] = np.linalg.norm(np.diff(motion.com, axis=0), axis=1) / dt
+    moving = np.flatnonzero((speed > 0.05) | ~np.asarray(motion.support, bool).all(axis=1))
+    last = min(n - 1, int(moving[-1]) + round(0.3 / dt)) if len(moving) else n - 1
+    last = max(last, first)
+    step = max(1, round(every_s / dt))
+    step *= max(1, -(-((last - first) // step + 1) // max_figures))  # ceil: at most max_figures
+    return np.arange(first, last + 1, step)
+
+
 def plot_motion(
     motion: Motion,
     path: str | Path,
@@ -48,7 +69,8 @@ def plot_motion(
     every_s: float = 0.08,
     title: str | None = None,
 ) -> None:
-    """Write a PNG with the CoM/ZMP plot (top) and the stick-figure strip (bottom)."""
+    """Write a PNG with the CoM/ZMP plot (top) and the stick-figure strip (bottom, the frames of
+    :func:`strip_frames`)."""
     model = mujoco.MjModel.from_xml_string(motion.model_xml)
     if push_direction is None:
         f = motion.push_force[np.argmax(np.linalg.norm(motion.push_force, axis=1))]
@@ -92,8 +114,7 @@ def plot_motion(
     strip = fig.add_axes((0.03, 0.03, 0.94, 0.42))
     strip.set_aspect("equal")
     strip.axis("off")
-    step = max(1, round(every_s / motion.dt))
-    frames = list(range(0, len(t), step))
+    frames = strip_frames(motion, every_s)
     gap = 0.5
     segs = _segments(model)
     for i, k in enumerate(frames):

@@ -1,0 +1,25 @@
+"""The motion picture's stick-figure strip: the frames it draws."""
+
+import numpy as np
+
+from solver.plot import strip_frames
+
+
+def test_strip_spans_the_push_to_rest_and_stays_legible(run):
+    """Fig. 8's motion (3 s): the strip starts 0.1 s before the push, ends once the CoM has been
+    slower than 0.05 m/s for 0.3 s, draws at most 24 figures and every 0.08 s where that fits
+    (a multiple of it otherwise)."""
+    motion = run(300.0, 0.1).motion
+    dt = motion.dt
+    frames = strip_frames(motion)
+    k_push = int(np.flatnonzero(np.linalg.norm(motion.push_force, axis=1) > 0)[0])
+    assert frames[0] == k_push - round(0.1 / dt)
+    speed = np.linalg.norm(np.diff(motion.com, axis=0), axis=1) / dt
+    k_rest = int(np.flatnonzero(speed > 0.05)[-1]) + 1 + round(0.3 / dt)
+    assert frames[-1] <= k_rest < frames[-1] + (frames[1] - frames[0])
+    assert k_rest < len(motion.time) - 1  # the still end is left out
+    assert len(frames) <= 24
+    step = set(np.diff(frames).tolist())
+    assert len(step) == 1 and step.pop() % round(0.08 / dt) == 0
+    # Uncapped, the strip keeps the paper's 0.08 s.
+    assert np.diff(strip_frames(motion, max_figures=1000))[0] == round(0.08 / dt)
