@@ -3,8 +3,8 @@
 Before foot contact the body is a point mass on a massless rod of fixed length from the stance
 ankle (the pivot) to the CoM: a spherical inverted pendulum under gravity and, while it acts, the
 push (applied at the CoM). A point mass, not the upright body's inertia: the IK keeps the pelvis
-upright (:mod:`.stepping`), so the body translates rather than rotates rigidly about the ankle and
-its angular momentum about the CoM stays small. All positions are world frame (m), Z up.
+upright (:mod:`.single_support`), so the body translates rather than rotates rigidly about the
+ankle and its angular momentum about the CoM stays small. All positions are world frame (m), Z up.
 
 Angles (radians, from the vertical):
 
