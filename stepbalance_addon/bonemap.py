@@ -151,17 +151,17 @@ def detect_preset(bone_names: Iterable[str]) -> str | None:
 _ROLE_PATTERNS: dict[str, tuple[str, ...]] = {
     # role -> regexes matched against the normalised, side-stripped name (first match wins)
     "pelvis": (r"^(hips?|pelvis|root_?hips?)$",),
-    "abdomen": (r"^(spine|spine_?0*1|lowerback|abdomen)$",),
-    "thorax": (r"^(spine_?0*2|spine1|chest|upperback|thorax)$",),
-    "neck": (r"^(neck|neck_?0*1)$",),
+    "abdomen": (r"^(spine|spine_?0*1|lowerback|abdomen|abdomen_?lower)$",),
+    "thorax": (r"^(spine_?0*2|spine1|chest|chest_?lower|upperback|thorax)$",),
+    "neck": (r"^(neck|neck_?0*1|neck_?lower|neck_?twist_?0*1)$",),
     "headbone": (r"^head$",),
-    "upper_arm": (r"^(upper_?arm|arm|up_?arm)$",),
+    "upper_arm": (r"^(upper_?arm|arm|up_?arm|shldr)$",),
     "forearm": (r"^(fore_?arm|lower_?arm|elbow)$",),
     "hand": (r"^(hand|wrist)$",),
     "thigh": (r"^(thigh|up_?leg|upper_?leg|femur)$",),
     "shank": (r"^(shin|calf|leg|lower_?leg|knee)$",),
     "foot": (r"^(foot|ankle)$",),
-    "toe": (r"^(toe_?base|toes?|ball)$",),
+    "toe": (r"^(toe_?base|toes?|toe_?0|ball)$",),
 }
 _SIDE_RE = (
     (re.compile(r"^(left[_.]?|l[_.])(?=[a-z])"), re.compile(r"^(right[_.]?|r[_.])(?=[a-z])")),
@@ -173,7 +173,10 @@ def _normalise(name: str) -> tuple[str, str | None]:
     """(role-comparable name, side "l"/"r"/None) of a bone name: prefix, case and side stripped."""
     n = name.rsplit(":", 1)[-1]  # "mixamorig:LeftArm" -> "LeftArm"
     n = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", n).lower().replace(" ", "_")  # camelCase
-    n = re.sub(r"^(def|org|bip0*1|cc_base|mixamorig\d*)[_.-]", "", n)
+    # Prefixes of rig families; VRoid marks the centre line (J_Bip_C_Hips) as sides are marked.
+    n = re.sub(r"^(def|org|bip0*1|cc_base|mixamorig\d*|j_bip_c|j_bip)[_.-]", "", n)
+    # DAZ Genesis splits a limb into a bend and a twist bone: the bend bone carries the joint.
+    n = re.sub(r"_bend$", "", n)
     for left, right in _SIDE_RE:
         if left.search(n):
             return left.sub("", n).strip("_."), "l"
@@ -183,7 +186,9 @@ def _normalise(name: str) -> tuple[str, str | None]:
 
 
 def detect_by_names(bone_names: Iterable[str]) -> dict[str, Any]:
-    """Build a bone map from name patterns (Mixamo without prefix, Unreal, generic ``_L``/``.L``).
+    """Build a bone map from name patterns: Mixamo without its prefix, Unreal, Character
+    Creator (``CC_Base_``), VRoid/VRM (``J_Bip_``), DAZ Genesis (``lThighBend``), 3ds Max Biped
+    (``Bip01 L Thigh``), BVH-style and generic ``_L``/``.L`` names.
 
     Joints are bone heads; limb ends are tails; toe and heel are dropped onto the ground, the heel
     extrapolated behind the ankle from the toe (a foot without a heel bone). Raises

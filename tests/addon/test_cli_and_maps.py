@@ -143,6 +143,43 @@ def test_name_detector_on_unreal_names():
     assert not bm.missing_bones(m, names)
 
 
+@pytest.mark.parametrize(
+    "family,names,expect",
+    [
+        ("VRoid/VRM",
+         ["Root", "J_Bip_C_Hips", "J_Bip_C_Spine", "J_Bip_C_Chest", "J_Bip_C_UpperChest",
+          "J_Bip_C_Neck", "J_Bip_C_Head"]
+         + [f"J_Bip_{s}_{n}" for s in "LR" for n in ("UpperLeg", "LowerLeg", "Foot", "ToeBase",
+                                                     "Shoulder", "UpperArm", "LowerArm", "Hand")],
+         {"pelvis": "J_Bip_C_Hips", "thigh_l": "J_Bip_L_UpperLeg", "shank_r": "J_Bip_R_LowerLeg",
+          "abdomen": "J_Bip_C_Spine", "thorax": "J_Bip_C_Chest", "head": "J_Bip_C_Neck",
+          "forearm_l": "J_Bip_L_LowerArm"}),
+        ("Character Creator",
+         ["CC_Base_BoneRoot", "CC_Base_Hip", "CC_Base_Pelvis", "CC_Base_Waist", "CC_Base_Spine01",
+          "CC_Base_Spine02", "CC_Base_NeckTwist01", "CC_Base_NeckTwist02", "CC_Base_Head"]
+         + [f"CC_Base_{s}_{n}" for s in "LR" for n in ("Thigh", "Calf", "Foot", "ToeBase",
+                                                       "Clavicle", "Upperarm", "Forearm", "Hand")],
+         {"pelvis": "CC_Base_Hip", "shank_l": "CC_Base_L_Calf", "abdomen": "CC_Base_Spine01",
+          "thorax": "CC_Base_Spine02", "head": "CC_Base_NeckTwist01"}),
+        ("3ds Max Biped",
+         ["Bip01", "Bip01 Pelvis", "Bip01 Spine", "Bip01 Spine1", "Bip01 Neck", "Bip01 Head"]
+         + [f"Bip01 {s} {n}" for s in "LR" for n in ("Thigh", "Calf", "Foot", "Toe0", "Clavicle",
+                                                     "UpperArm", "Forearm", "Hand")],
+         {"pelvis": "Bip01 Pelvis", "thigh_r": "Bip01 R Thigh", "foot_l": "Bip01 L Foot",
+          "thorax": "Bip01 Spine1", "upper_arm_l": "Bip01 L UpperArm"}),
+    ],
+)  # fmt: skip
+def test_name_detector_on_other_rig_families(family, names, expect):
+    """The naming schemes of other rig families (Genesis has a round trip of its own): every
+    role found, on the bone that carries its joint, every landmark's bone present."""
+    m = bm.detect_by_names(names)
+    assert {b: m["bodies"].get(b) for b in expect} == expect, family
+    assert all(f"{b}_{s}" in m["bodies"] for b in ("upper_arm", "forearm", "hand") for s in "lr")
+    assert not bm.missing_bones(m, names)
+    toe = m["landmarks"]["toe_l"]["ground"]
+    assert toe.split(":")[0] in names and toe.split(":")[0] != m["bodies"]["foot_l"]  # the toe bone
+
+
 def test_name_detector_names_what_is_missing():
     with pytest.raises(bm.BoneMapError, match="foot_l"):
         bm.detect_by_names(["Hips", "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "RightFoot"])

@@ -153,6 +153,83 @@ def test_mixamo_scaled_rotated_roundtrip():
     assert 'pose.bones["mixamorig:LeftToe_End"].rotation_quaternion' not in paths  # unmapped leaf
 
 
+def build_genesis():
+    """A DAZ-Genesis-named armature (as the Diffeomorphic importer leaves one: metres, facing
+    -Y) from the default character's landmarks: ``hip`` at the root with an unmapped ``pelvis``
+    between it and the thighs, and every limb split into a bend and a twist bone (``lThighBend``,
+    ``lThighTwist``, ``lShin``...), so the mapped bones' parents are often unmapped ones."""
+    from solver.skeleton import default_skeleton
+
+    lm = {k: np.asarray(v) for k, v in default_skeleton().landmarks.items()}
+    # solver (fwd, left, up) -> armature space facing -Y: (x, y, z) = (left, -fwd, up)
+    to_arm = lambda p: np.array([p[1], -p[0], p[2]])  # noqa: E731
+    up = np.array([0.0, 0.0, 0.1])
+    mid = lambda a, b: (lm[a] + lm[b]) / 2  # noqa: E731
+    chain = [("hip", None, lm["pelvis"], lm["lumbar"]),
+             ("pelvis", "hip", lm["pelvis"], lm["pelvis"] - up),
+             ("abdomenLower", "hip", lm["lumbar"], mid("lumbar", "thorax")),
+             ("abdomenUpper", "abdomenLower", mid("lumbar", "thorax"), lm["thorax"]),
+             ("chestLower", "abdomenUpper", lm["thorax"], mid("thorax", "neck")),
+             ("chestUpper", "chestLower", mid("thorax", "neck"), lm["neck"]),
+             ("neckLower", "chestUpper", lm["neck"], lm["neck"] + up / 2),
+             ("neckUpper", "neckLower", lm["neck"] + up / 2, lm["neck"] + up),
+             ("head", "neckUpper", lm["neck"] + up, lm["head_top"])]  # fmt: skip
+    for s in ("l", "r"):
+        ball = lm[f"ankle_{s}"] + 0.7 * (lm[f"toe_{s}"] - lm[f"ankle_{s}"])
+        ball[2] = 0.02
+        chain += [(f"{s}Collar", "chestUpper", lm["neck"] - up / 2, lm[f"shoulder_{s}"]),
+                  (f"{s}ShldrBend", f"{s}Collar", lm[f"shoulder_{s}"], mid(f"shoulder_{s}", f"elbow_{s}")),
+                  (f"{s}ShldrTwist", f"{s}ShldrBend", mid(f"shoulder_{s}", f"elbow_{s}"), lm[f"elbow_{s}"]),
+                  (f"{s}ForearmBend", f"{s}ShldrTwist", lm[f"elbow_{s}"], mid(f"elbow_{s}", f"wrist_{s}")),
+                  (f"{s}ForearmTwist", f"{s}ForearmBend", mid(f"elbow_{s}", f"wrist_{s}"), lm[f"wrist_{s}"]),
+                  (f"{s}Hand", f"{s}ForearmTwist", lm[f"wrist_{s}"], lm[f"hand_end_{s}"]),
+                  (f"{s}ThighBend", "pelvis", lm[f"hip_{s}"], mid(f"hip_{s}", f"knee_{s}")),
+                  (f"{s}ThighTwist", f"{s}ThighBend", mid(f"hip_{s}", f"knee_{s}"), lm[f"knee_{s}"]),
+                  (f"{s}Shin", f"{s}ThighTwist", lm[f"knee_{s}"], lm[f"ankle_{s}"]),
+                  (f"{s}Foot", f"{s}Shin", lm[f"ankle_{s}"], ball),
+                  (f"{s}Toe", f"{s}Foot", ball, lm[f"toe_{s}"])]  # fmt: skip
+    arm = bpy.data.armatures.new("GenesisRig")
+    obj = bpy.data.objects.new("Genesis 8", arm)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, parent, head, tail in chain:
+        eb = arm.edit_bones.new(name)
+        eb.head, eb.tail = to_arm(head), to_arm(tail)
+        if parent:
+            eb.parent = arm.edit_bones[parent]
+            eb.use_connect = np.allclose(eb.parent.tail, eb.head)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for pb in obj.pose.bones:  # Diffeomorphic's rigs use Euler rotations
+        pb.rotation_mode = "YZX"
+    bpy.context.view_layer.update()
+    return obj
+
+
+def test_genesis_names_detected_and_roundtrip():
+    """No preset fits a Genesis rig: the name detector maps its bend bones (``lThighBend``,
+    ``lShldrBend``) and ``hip``, and the bake through the unmapped twist bones and ``pelvis``
+    in between still puts every joint within 1 cm of the solver's, the planted ankle within
+    2 mm."""
+    fresh_scene(fps=24)
+    obj = build_genesis()
+    names = [b.name for b in obj.data.bones]
+    assert bm.detect_preset(names) is None
+    m = bm.detect_by_names(names)
+    assert m["bodies"]["pelvis"] == "hip"
+    assert (m["bodies"]["thigh_l"], m["bodies"]["shank_l"]) == ("lThighBend", "lShin")
+    assert (m["bodies"]["upper_arm_r"], m["bodies"]["forearm_r"]) == ("rShldrBend", "rForearmBend")
+    res = bake_armature(bpy.context.scene, obj, BakeSettings(start_frame=1, mass_kg=60, **PUSH))
+    assert res.frame_end - res.frame_start >= 15
+    err, travel = check_roundtrip(obj, res, 24.0)
+    print(
+        f"genesis: max joint error {1000 * err:.3f} mm, planted ankle travel {1000 * travel:.3f} mm"
+    )
+    assert err <= 0.01
+    assert travel <= 0.002
+
+
 def test_rigify_generated_rig_bakes_onto_fk_controls():
     """Generated Rigify rig: keys on the FK controls (limbs switched to FK); the deforming bones
     Blender evaluates must follow the solver within 1 cm."""
