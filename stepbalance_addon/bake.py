@@ -45,6 +45,8 @@ class BakeResult:
         solver_to_world: 4x4 similarity solver world -> Blender world.
         timings: Wall times (s): ``measure``, ``solver``, ``keys``, ``total``.
         keys: Number of keyframes written on the armature.
+        helpers: Names of the helper objects made (push arrow, trails).
+        markers: Names of the timeline markers put down (``BakeSettings.markers``).
     """
 
     action: Any
@@ -57,6 +59,7 @@ class BakeResult:
     timings: dict[str, float] = field(default_factory=dict)
     keys: int = 0
     helpers: list[str] = field(default_factory=list)
+    markers: list[str] = field(default_factory=list)
 
 
 def _scene_fps(scene: Any) -> float:
@@ -240,8 +243,35 @@ def write_bake(
         for key, label_ in (("com", "CoM"), ("zmp", "ZMP")):
             pts = frames.resample_linear(m.time, getattr(m, key), t)
             helpers.append(_trail(scene, obj, label_, pts, to_world))
+    marks = _step_markers(scene, obj, summary, s.start_frame, fps, m.dt) if s.markers else []
     return BakeResult(act, outcome, summary, int(fr[0]), int(fr[-1]), m, to_world,
-                      {"keys": keys_s}, nkeys, helpers)  # fmt: skip
+                      {"keys": keys_s}, nkeys, helpers, marks)  # fmt: skip
+
+
+def _step_markers(
+    scene: Any, obj: Any, summary: dict[str, Any], start: int, fps: float, dt: float
+) -> list[str]:
+    """Timeline markers ``SB <armature>: step N lift-off (L)``, ``... step N contact (L)``,
+    ``... fell`` and ``... needs a step`` at the scene frames of the solver's frames (``dt`` s apart from ``start`` at
+    ``fps``). The armature's earlier markers go first, so a re-bake leaves only its own."""
+    prefix = f"SB {obj.name}: "
+    tm = scene.timeline_markers
+    for mk in [mk for mk in tm if mk.name.startswith(prefix)]:
+        tm.remove(mk)
+
+    def frame(k: int) -> int:
+        return start + round(k * dt * fps)
+
+    events = []
+    for i, c in enumerate(summary.get("contacts", []), 1):
+        side = c["swing"].upper()
+        events += [(f"step {i} lift-off ({side})", c["lift_frame"]),
+                   (f"step {i} contact ({side})", c["frame"])]  # fmt: skip
+    if summary.get("outcome") == "fell" and summary.get("fell_frame") is not None:
+        events.append(("fell", summary["fell_frame"]))
+    if summary.get("outcome") == "needs_step":  # feet planted (timing off): where it would step
+        events.append(("needs a step", summary["needs_step_frame"]))
+    return [tm.new(prefix + what, frame=frame(int(k))).name for what, k in events]
 
 
 def _assign_nla(obj: Any, act: Any, slot: Any, start: int, label: str) -> None:

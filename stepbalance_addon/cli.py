@@ -58,6 +58,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
+    b.add_argument("--no-markers", action="store_true")
     bt = sub.add_parser("batch", help="many bakes from a JSON or TOML file")
     bt.add_argument("file", type=Path)
     return ap
@@ -174,7 +175,7 @@ def main(argv: list[str]) -> int:
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
             alpha_ratio=alpha_ratio, leg_stiffness=leg_stiffness,
             head_righting=args.head_righting, total_s=args.total,
-            trails=not args.no_trails, arrow=not args.no_arrow,
+            trails=not args.no_trails, arrow=not args.no_arrow, markers=not args.no_markers,
         )  # fmt: skip
         row = run_one(s, args.output)
     except (StepBalanceError, ValueError, OSError) as err:

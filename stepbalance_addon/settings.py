@@ -43,6 +43,8 @@ class BakeSettings:
         total_s: Simulated time after the push start (s).
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.
+        markers: Also put timeline markers on each step's lift-off and foot contact (and on a
+            fall's frame), named ``SB <armature>: ...``; a re-bake of the armature replaces them.
     """
 
     armature: str = ""
@@ -63,6 +65,7 @@ class BakeSettings:
     total_s: float = 3.0
     trails: bool = True
     arrow: bool = True
+    markers: bool = True
 
     def validate(self) -> "BakeSettings":
         """Raise ``InvalidInputError`` naming the first bad value; returns ``self``."""

@@ -103,6 +103,9 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]
     arrow: BoolProperty(name="Push arrow", default=True)  # type: ignore[valid-type]
+    markers: BoolProperty(name="Step markers", default=True,
+                          description="Timeline markers on each step's lift-off and foot "
+                          "contact")  # type: ignore[valid-type]  # fmt: skip
     # last result
     result_outcome: StringProperty(name="Outcome")  # type: ignore[valid-type]
     result_margin_mm: FloatProperty(name="Min ZMP margin (mm)")  # type: ignore[valid-type]
@@ -133,6 +136,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         total_s=sb.total_s,
         trails=sb.trails,
         arrow=sb.arrow,
+        markers=sb.markers,
     )
 
 
@@ -287,6 +291,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
         col.prop(sb, "total_s")
         col.prop(sb, "arrow")
         col.prop(sb, "trails")
+        col.prop(sb, "markers")
         lay.operator("stepbalance.bake", icon="ARMATURE_DATA")
         if sb.result_outcome:
             box = lay.box()

@@ -16,7 +16,9 @@ def configure(scene, **kw) -> None:
 
 
 def snapshot() -> tuple:
-    return (sorted(a.name for a in bpy.data.actions), sorted(o.name for o in bpy.data.objects))
+    markers = bpy.context.scene.timeline_markers
+    return (sorted(a.name for a in bpy.data.actions), sorted(o.name for o in bpy.data.objects),
+            sorted((mk.name, mk.frame) for mk in markers))  # fmt: skip
 
 
 def test_armature_without_feet_names_the_bone(scene):
@@ -148,3 +150,36 @@ def test_paper_subject_sets_ratio_and_stiffness_and_undoes(scene):
     assert math.isclose(sb.alpha_ratio, 1.25, rel_tol=1e-6) and sb.leg_stiffness == 20e3
     with pytest.raises(TypeError, match='enum "5" not found'):
         bpy.ops.stepbalance.subject_preset(subject="5")
+
+
+def test_step_markers_mark_each_step_and_replace_only_their_own(scene):
+    """A stepping bake puts a timeline marker on each step's lift-off and contact, at the scene
+    frames of the solver's; a re-bake replaces them (no duplicates), the animator's own marker
+    stays, and one undo step removes the bake's markers with the rest of it."""
+    from stepbalance_addon.bake import bake_armature
+    from stepbalance_addon.ui import settings_from_props
+
+    obj = add_metarig()
+    scene.timeline_markers.new("Beat", frame=3)
+    configure(scene, force_n=300.0, duration_s=0.1, total_s=1.5, step_timing="immediate")
+    fps = scene.render.fps / scene.render.fps_base
+    for _ in range(2):
+        res = bake_armature(scene, obj, settings_from_props(scene.stepbalance, obj))
+        assert res.outcome == "stepped" and res.summary["steps"] >= 1
+        want = {("Beat", 3)}
+        for i, c in enumerate(res.summary["contacts"], 1):
+            side = c["swing"].upper()
+            for what, k in (("lift-off", c["lift_frame"]), ("contact", c["frame"])):
+                want.add((f"SB metarig: step {i} {what} ({side})", 10 + round(k * 0.01 * fps)))
+        assert {(mk.name, mk.frame) for mk in scene.timeline_markers} == want
+        assert len(scene.timeline_markers) == len(want)
+    for mk in [mk for mk in scene.timeline_markers if mk.name.startswith("SB ")]:
+        scene.timeline_markers.remove(mk)
+    bpy.ops.ed.undo_push(message="before bake")
+    before = snapshot()
+    assert bpy.ops.stepbalance.bake() == {"FINISHED"}
+    assert len(bpy.context.scene.timeline_markers) == len(want)
+    bpy.ops.ed.undo_push(message="StepBalance bake")
+    bpy.ops.ed.undo()
+    assert snapshot() == before
+    assert [mk.name for mk in bpy.context.scene.timeline_markers] == ["Beat"]
