@@ -183,3 +183,21 @@ def test_step_markers_mark_each_step_and_replace_only_their_own(scene):
     bpy.ops.ed.undo()
     assert snapshot() == before
     assert [mk.name for mk in bpy.context.scene.timeline_markers] == ["Beat"]
+
+
+def test_needs_step_marker_where_the_feet_planted_bake_ends(scene):
+    """Feet kept planted (timing off) against a push that needs a step: one marker, at the scene
+    frame of the solver's needs_step_frame, the last baked frame."""
+    from stepbalance_addon.bake import bake_armature
+    from stepbalance_addon.ui import settings_from_props
+
+    obj = add_metarig()
+    configure(scene, force_n=300.0, duration_s=0.4, total_s=2.0, step_timing="off")
+    res = bake_armature(scene, obj, settings_from_props(scene.stepbalance, obj))
+    assert res.outcome == "needs_step"
+    fps = scene.render.fps / scene.render.fps_base
+    frame = 10 + round(res.summary["needs_step_frame"] * 0.01 * fps)
+    assert [(mk.name, mk.frame) for mk in scene.timeline_markers] == [
+        ("SB metarig: needs a step", frame)
+    ]
+    assert abs(frame - res.frame_end) <= 1
