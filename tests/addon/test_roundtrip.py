@@ -75,6 +75,26 @@ def test_metarig_bake_moves_the_body(metarig_bake):
     assert np.max(np.linalg.norm(head - head[0], axis=1)) > 0.05
 
 
+def armature_from_chain(name: str, chain: list) -> object:
+    """A new armature object ``name`` in the scene, active and selected, with one bone per
+    ``(bone, parent or None, head, tail)`` of ``chain`` (armature space; parents listed first),
+    connected where the head sits on the parent's tail."""
+    arm = bpy.data.armatures.new(f"{name} armature")
+    obj = bpy.data.objects.new(name, arm)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for bone, parent, head, tail in chain:
+        eb = arm.edit_bones.new(bone)
+        eb.head, eb.tail = head, tail
+        if parent:
+            eb.parent = arm.edit_bones[parent]
+            eb.use_connect = np.allclose(eb.parent.tail, eb.head)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return obj
+
+
 def build_mixamo(scale: float = 0.01, rot_z_deg: float = 180.0):
     """A Mixamo-named armature from the default character's landmarks, bones in centimetres,
     object at ``scale`` and rotated about Z (as an FBX import leaves it)."""
@@ -104,19 +124,8 @@ def build_mixamo(scale: float = 0.01, rot_z_deg: float = 180.0):
                   (f"{S}Foot", f"{S}Leg", lm[f"ankle_{s}"], ball),
                   (f"{S}ToeBase", f"{S}Foot", ball, lm[f"toe_{s}"]),
                   (f"{S}Toe_End", f"{S}ToeBase", lm[f"toe_{s}"], lm[f"toe_{s}"] + [0.02, 0, 0])]  # fmt: skip
-    arm = bpy.data.armatures.new("MixamoRig")
-    obj = bpy.data.objects.new("Mixamo", arm)
-    bpy.context.scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    obj.select_set(True)
-    bpy.ops.object.mode_set(mode="EDIT")
-    for name, parent, head, tail in chain:
-        eb = arm.edit_bones.new(P + name)
-        eb.head, eb.tail = to_arm(head), to_arm(tail)
-        if parent:
-            eb.parent = arm.edit_bones[P + parent]
-            eb.use_connect = np.allclose(eb.parent.tail, eb.head)
-    bpy.ops.object.mode_set(mode="OBJECT")
+    chain = [(P + n, P + p if p else None, to_arm(h), to_arm(t)) for n, p, h, t in chain]
+    obj = armature_from_chain("Mixamo", chain)
     obj.scale = (scale,) * 3
     obj.rotation_euler = (0.0, 0.0, math.radians(rot_z_deg))
     obj.location = (1.5, -2.0, 0.0)
@@ -188,19 +197,7 @@ def build_genesis():
                   (f"{s}Shin", f"{s}ThighTwist", lm[f"knee_{s}"], lm[f"ankle_{s}"]),
                   (f"{s}Foot", f"{s}Shin", lm[f"ankle_{s}"], ball),
                   (f"{s}Toe", f"{s}Foot", ball, lm[f"toe_{s}"])]  # fmt: skip
-    arm = bpy.data.armatures.new("GenesisRig")
-    obj = bpy.data.objects.new("Genesis 8", arm)
-    bpy.context.scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    obj.select_set(True)
-    bpy.ops.object.mode_set(mode="EDIT")
-    for name, parent, head, tail in chain:
-        eb = arm.edit_bones.new(name)
-        eb.head, eb.tail = to_arm(head), to_arm(tail)
-        if parent:
-            eb.parent = arm.edit_bones[parent]
-            eb.use_connect = np.allclose(eb.parent.tail, eb.head)
-    bpy.ops.object.mode_set(mode="OBJECT")
+    obj = armature_from_chain("Genesis 8", [(n, p, to_arm(h), to_arm(t)) for n, p, h, t in chain])
     for pb in obj.pose.bones:  # Diffeomorphic's rigs use Euler rotations
         pb.rotation_mode = "YZX"
     bpy.context.view_layer.update()
