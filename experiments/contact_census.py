@@ -8,7 +8,9 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
   leg at every contact time it may choose (``rule_shortfall_m`` > 0); ``moved`` when the landing
   was narrowed for the ankle's roll or moved off the stance leg; ``MISS`` otherwise (a planned
   rule step whose body did not meet it);
-* ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %).
+* ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %);
+* ``swing``: lift-off to contact (s; the issue's human swing is about 0.25-0.35 s, counted
+  below 0.25 s);
 
 Per stepped push also the ground's twist (its moment about the vertical): the largest part of
 it that the planted soles' Coulomb friction could not give (``ValidityReport.max_twist_excess``,
@@ -49,6 +51,7 @@ RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
 TWIST_TOL = 1e-3  # N m
+HUMAN_SWING_S = 0.25  # the issue's human swing, lift-off to contact: about 0.25-0.35 s
 
 
 def _tag(c: dict, r: float) -> str:
@@ -83,11 +86,13 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         gap_ok = c["lean_gap"] <= LEAN_GAP_MAX
         counts[tag] = counts.get(tag, 0) + 1
         counts["gap>10%"] = counts.get("gap>10%", 0) + (not gap_ok)
+        short = c["swing_s"] < HUMAN_SWING_S - 1e-9
+        counts[f"swing<{HUMAN_SWING_S}s"] = counts.get(f"swing<{HUMAN_SWING_S}s", 0) + short
         ratio = c.get("ratio") or float("nan")
         lines.append(
             f"  c{i + 1} t={c['time_s']:.2f}s {c['swing']} ratio {ratio:.3f} {tag:<5} "
             f"gap {100 * c['lean_gap']:5.1f}%{'' if gap_ok else ' >10%'} "
-            f"dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
+            f"swing {c['swing_s']:.2f}s dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
         )
     head = f"{direction:>8} {dur:.1f}s {f:5.0f}N {res.outcome:>8} steps={res.summary['steps']}"
     if res.outcome == "stepped":
@@ -161,7 +166,7 @@ def main() -> None:
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
-    for k in ("ok", "reach", "moved", "MISS", "gap>10%"):
+    for k in ("ok", "reach", "moved", "MISS", "gap>10%", f"swing<{HUMAN_SWING_S}s"):
         print(f"  {k:<8} {total.get(k, 0):4d}")
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
