@@ -24,7 +24,8 @@ Per stepped push: still (CoM slower than 0.05 m/s 2 s after the last contact), f
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
 lumbar plus thoracic, whose ranges allow 52), the largest head tilt (degrees from the
 vertical) and the closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table
-of counts closes the print-out.
+of counts closes the print-out, with the number of pushes that fell before their first contact
+(they have no contact line).
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
 [--directions D ...] [--durations S ...] [--set NAME=VALUE ...]``.
@@ -150,10 +151,12 @@ def main() -> None:
     fell_contacts: dict[str, int] = {}
     arm_speed = side_bend = head_tilt = 0.0
     leg_gap = np.inf
+    fell_first = 0  # pushes that fell before any foot contact (no contact line to print)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
             if not lines:
-                continue  # balanced
+                fell_first += " fell " in head
+                continue  # balanced, or fell in its first swing
             print(head, flush=True)
             for line in lines:
                 print(line)
@@ -176,6 +179,7 @@ def main() -> None:
     print(
         f"  closest the legs came (left to right geoms) in a stepped push: {1000 * leg_gap:.1f} mm"
     )
+    print(f"pushes that fell before their first contact: {fell_first}")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(
         f"{k} {fell_contacts.get(k, 0)}" for k in ("ok", "reach", "moved", "MISS", "gap>10%")))  # fmt: skip
