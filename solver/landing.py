@@ -12,15 +12,14 @@ import numpy as np
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
 from .ik import IKTask, LegIK, rotation_error
-from .ipm import (
-    SpringContact,
-)
+from .ipm import SpringContact
 from .lazy_twist import LazyTwistRows
 from .position_contact import PositionContactController, speed_bounds
 from .push import Push
 from .step_config import StepConfig
 from .support import support_polygon
 from .task_qp import (
+    TaskQP,
     frame_rows,
     lower_body_dofs,
     posture_reference,
@@ -171,8 +170,8 @@ class LandingController:
         a_ref = posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                   self.qpos_ref)  # fmt: skip
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
-        qacc, iters = twist_bounded_qp(base, twist, Jc, bc, G, g, lo, hi, T, tt, wt,
-                                       self.w_post, a_ref, ("landing QP", t))  # fmt: skip
+        qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
+        qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

@@ -22,6 +22,7 @@ from .step_plan import StepPlan
 from .support import support_polygon
 from .swing import SwingPath
 from .task_qp import (
+    TaskQP,
     frame_rows,
     leg_dofs,
     posture_reference,
@@ -444,8 +445,8 @@ class SingleSupportController:
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
         speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
-        qacc, iters = twist_bounded_qp(base, self._twist, Jc, bc, G, g, lo, hi, T, tt, wt,
-                                       self.w_post, a_ref, ("single-support QP", t))  # fmt: skip
+        qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
+        qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, ("single-support QP", t))
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

@@ -5,6 +5,8 @@ through one sole's contact rows; with the lazy twist rows (:func:`twist_bounded_
 pieces both controllers build their frame from.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import step_kernels
@@ -109,25 +111,40 @@ def task_output(
     )
 
 
+@dataclass(slots=True)
+class TaskQP:
+    """One frame's task QP over the joint accelerations ``a`` (nv,), apart from its ground rows
+    (which the lazy twist rows change between solves of the frame).
+
+    Attributes:
+        Jc, bc: Contact equalities ``Jc a = bc`` (6 rows per planted sole, position level).
+        lo, hi: Hinge acceleration bounds ``lo <= a_h <= hi`` (rad/s^2, per ``base.hinges``).
+        T, tt, wt: Task rows ``T a = tt`` and their weights (one per row).
+        w_post, a_ref: Posture term ``(a - a_ref)^T diag(w_post) (a - a_ref)``.
+    """
+
+    Jc: np.ndarray
+    bc: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    T: np.ndarray
+    tt: np.ndarray
+    wt: np.ndarray
+    w_post: np.ndarray
+    a_ref: np.ndarray
+
+
 def solve_task_qp(
     base: FeetPlantedController,
-    Jc: np.ndarray,
-    bc: np.ndarray,
+    qp: TaskQP,
     G: np.ndarray,
     g: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    T: np.ndarray,
-    tt: np.ndarray,
-    wt: np.ndarray,
-    w_post: np.ndarray,
-    a_ref: np.ndarray,
     what: str | tuple[str, float],
     memo: dict | None = None,
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc``, the ground rows ``G a <= g`` and the hinge bounds
-    ``lo <= a_h <= hi``. Returns (qacc, QP iterations).
+    ``lo <= a_h <= hi`` (``qp``'s). Returns (qacc, QP iterations).
 
     With one or two planted soles (6 or 12 rows) the first sole's 6 rows fix the free root's
     accelerations given the hinges' (the root block of a sole Jacobian is a rigid-body map,
@@ -137,6 +154,8 @@ def solve_task_qp(
     equalities are eliminated through an SVD null space instead. ``memo``: one frame's store
     for the numpy path's objective terms, so a second solve of that frame with more ground
     rows (the lazy twist rows) reuses them (the compiled path recomputes them, cheaply)."""
+    Jc, bc, lo, hi, T, tt, wt, w_post, a_ref = (qp.Jc, qp.bc, qp.lo, qp.hi, qp.T, qp.tt, qp.wt,
+                                                qp.w_post, qp.a_ref)  # fmt: skip
     hinges = base.hinges
     nh = len(hinges)
     n_eq = Jc.shape[0] - 6
@@ -218,17 +237,9 @@ def _ss_workspace(base: FeetPlantedController, nh: int, n_eq: int, ng: int) -> t
 def twist_bounded_qp(
     base: FeetPlantedController,
     twist: LazyTwistRows,
-    Jc: np.ndarray,
-    bc: np.ndarray,
+    qp: TaskQP,
     G: np.ndarray,
     g: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    T: np.ndarray,
-    tt: np.ndarray,
-    wt: np.ndarray,
-    w_post: np.ndarray,
-    a_ref: np.ndarray,
     what: str | tuple[str, float],
 ) -> tuple[np.ndarray, int]:
     """:func:`solve_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
@@ -237,8 +248,7 @@ def twist_bounded_qp(
     memo: dict = {}
     while True:
         Gq, gq = twist.with_rows(len(g))
-        qacc, iters = solve_task_qp(base, Jc, bc, Gq, gq, lo, hi, T, tt, wt, w_post, a_ref, what,
-                                    memo)  # fmt: skip
+        qacc, iters = solve_task_qp(base, qp, Gq, gq, what, memo)
         if twist.accept(qacc):
             return qacc, iters
 
@@ -248,17 +258,8 @@ def _label(what: str | tuple[str, float]) -> str:
     return what if isinstance(what, str) else f"{what[0]} at t={what[1]:.2f} s"
 
 
-def _ss_qp_terms(
-    Jc: np.ndarray,
-    bc: np.ndarray,
-    T: np.ndarray,
-    tt: np.ndarray,
-    wt: np.ndarray,
-    w_post: np.ndarray,
-    a_ref: np.ndarray,
-    G: np.ndarray,
-    g: np.ndarray,
-) -> tuple:
+def _ss_qp_terms(Jc: np.ndarray, bc: np.ndarray, T: np.ndarray, tt: np.ndarray, wt: np.ndarray,
+                 w_post: np.ndarray, a_ref: np.ndarray, G: np.ndarray, g: np.ndarray) -> tuple:  # fmt: skip
     """Numpy form of :func:`.step_kernels.ss_qp_terms`: ``(K, r0, Hn, fn, GN, gn)``."""
     nh = Jc.shape[1] - 6
     K, r0 = _root_solve(Jc, bc)

@@ -427,21 +427,21 @@ def test_two_sole_task_qp_matches_the_null_space_solution(character, monkeypatch
     calls = []
     task_qp = task_qp_module.solve_task_qp
 
-    def spy(base, Jc, bc, *args):
-        if Jc.shape[0] == 12 and len(calls) < 5:
-            calls.append((base, Jc.copy(), bc.copy(), [np.array(a) if isinstance(a, np.ndarray)
-                                                       else a for a in args]))  # fmt: skip
-        return task_qp(base, Jc, bc, *args)
+    def spy(base, qp, G, g, *args):
+        if qp.Jc.shape[0] == 12 and len(calls) < 5:
+            frozen = task_qp_module.TaskQP(*(np.array(getattr(qp, f)) for f in qp.__slots__))
+            calls.append((base, frozen, G.copy(), g.copy(), args))
+        return task_qp(base, qp, G, g, *args)
 
     monkeypatch.setattr(task_qp_module, "solve_task_qp", spy)
     _run(character, 0.1, "immediate", total_s=1.0)
     assert len(calls) == 5
-    for base, Jc, bc, args in calls:
-        fast, _ = task_qp(base, Jc, bc, *args)
+    for base, qp, G, g, args in calls:
+        fast, _ = task_qp(base, qp, G, g, *args)
         monkeypatch.setattr(base, "hinges_after_root", False)
-        svd, _ = task_qp(base, Jc, bc, *args)
+        svd, _ = task_qp(base, qp, G, g, *args)
         monkeypatch.setattr(base, "hinges_after_root", True)
-        assert np.abs(Jc @ fast - bc).max() < 1e-10  # both soles' rows hold
+        assert np.abs(qp.Jc @ fast - qp.bc).max() < 1e-10  # both soles' rows hold
         assert np.abs(fast - svd).max() < 1e-7  # rad/s^2 (the null-space path adds 1e-9 I)
 
 
