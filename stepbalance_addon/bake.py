@@ -243,21 +243,30 @@ def write_bake(
         for key, label_ in (("com", "CoM"), ("zmp", "ZMP")):
             pts = frames.resample_linear(m.time, getattr(m, key), t)
             helpers.append(_trail(scene, obj, label_, pts, to_world))
-    marks = _step_markers(scene, obj, summary, s.start_frame, fps, m.dt) if s.markers else []
+    marks = _step_markers(scene, obj, summary, s.start_frame, fps, m.dt, place=s.markers)
     return BakeResult(act, outcome, summary, int(fr[0]), int(fr[-1]), m, to_world,
                       {"keys": keys_s}, nkeys, helpers, marks)  # fmt: skip
 
 
 def _step_markers(
-    scene: Any, obj: Any, summary: dict[str, Any], start: int, fps: float, dt: float
+    scene: Any,
+    obj: Any,
+    summary: dict[str, Any],
+    start: int,
+    fps: float,
+    dt: float,
+    place: bool = True,
 ) -> list[str]:
     """Timeline markers ``SB <armature>: step N lift-off (L)``, ``... step N contact (L)``,
-    ``... fell`` and ``... needs a step`` at the scene frames of the solver's frames (``dt`` s apart from ``start`` at
-    ``fps``). The armature's earlier markers go first, so a re-bake leaves only its own."""
+    ``... fell`` and ``... needs a step`` at the scene frames of the solver's frames (``dt`` s
+    apart, the first at scene frame ``start``, ``fps``). The armature's earlier markers go
+    first, whether or not new ones are placed (``place``): they marked a superseded bake."""
     prefix = f"SB {obj.name}: "
     tm = scene.timeline_markers
     for mk in [mk for mk in tm if mk.name.startswith(prefix)]:
         tm.remove(mk)
+    if not place:
+        return []
 
     def frame(k: int) -> int:
         return start + round(k * dt * fps)

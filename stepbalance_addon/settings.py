@@ -44,7 +44,8 @@ class BakeSettings:
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.
         markers: Also put timeline markers on each step's lift-off and foot contact (and on a
-            fall's frame), named ``SB <armature>: ...``; a re-bake of the armature replaces them.
+            fall's frame), named ``SB <armature>: ...``. A re-bake of the armature removes its
+            earlier ones either way.
     """
 
     armature: str = ""

@@ -154,8 +154,9 @@ def test_paper_subject_sets_ratio_and_stiffness_and_undoes(scene):
 
 def test_step_markers_mark_each_step_and_replace_only_their_own(scene):
     """A stepping bake puts a timeline marker on each step's lift-off and contact, at the scene
-    frames of the solver's; a re-bake replaces them (no duplicates), the animator's own marker
-    stays, and one undo step removes the bake's markers with the rest of it."""
+    frames of the solver's; a re-bake replaces them (no duplicates; without markers it only
+    removes them), the animator's own marker stays, and one undo step removes the bake's markers
+    with the rest of it."""
     from stepbalance_addon.bake import bake_armature
     from stepbalance_addon.ui import settings_from_props
 
@@ -173,8 +174,11 @@ def test_step_markers_mark_each_step_and_replace_only_their_own(scene):
                 want.add((f"SB metarig: step {i} {what} ({side})", 10 + round(k * 0.01 * fps)))
         assert {(mk.name, mk.frame) for mk in scene.timeline_markers} == want
         assert len(scene.timeline_markers) == len(want)
-    for mk in [mk for mk in scene.timeline_markers if mk.name.startswith("SB ")]:
-        scene.timeline_markers.remove(mk)
+    # Baked again without markers, the superseded bake's markers go all the same.
+    s = settings_from_props(scene.stepbalance, obj)
+    s.markers = False
+    assert bake_armature(scene, obj, s).markers == []
+    assert [mk.name for mk in scene.timeline_markers] == ["Beat"]
     bpy.ops.ed.undo_push(message="before bake")
     before = snapshot()
     assert bpy.ops.stepbalance.bake() == {"FINISHED"}
