@@ -16,8 +16,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from solver.character import default_character
@@ -34,11 +32,14 @@ EXPERIMENTS = (
 
 
 def stick_strip(motion, path: Path, every_s: float = 0.08) -> None:
-    """Side view (x-z) stick figures every ``every_s`` seconds, offset along x like the paper's."""
+    """Side view (x-z) stick figures every ``every_s`` seconds from just before the push until
+    the body is still (:func:`solver.plot.strip_frames`), offset along x like the paper's."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from solver.plot import strip_frames
 
     names = list(motion.body_names)
     chains = [
@@ -48,7 +49,7 @@ def stick_strip(motion, path: Path, every_s: float = 0.08) -> None:
         ["thorax", "upper_arm_r", "forearm_r", "hand_r"],
     ]
     idx = [[names.index(b) for b in c if b in names] for c in chains]
-    frames = np.arange(0, len(motion.time), max(1, round(every_s / motion.dt)))
+    frames = strip_frames(motion, every_s, max_figures=60)  # from the push until still
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(frames)), 2.5))
     for j, k in enumerate(frames):
         off = 0.6 * j
