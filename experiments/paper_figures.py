@@ -49,7 +49,7 @@ def stick_strip(motion, path: Path, every_s: float = 0.08) -> None:
         ["thorax", "upper_arm_r", "forearm_r", "hand_r"],
     ]
     idx = [[names.index(b) for b in c if b in names] for c in chains]
-    frames = strip_frames(motion, every_s, max_figures=60)  # from the push until still
+    frames = strip_frames(motion, every_s)  # from just before the push until still
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(frames)), 2.5))
     for j, k in enumerate(frames):
         off = 0.6 * j

@@ -1,8 +1,7 @@
 """Figures of a motion file: CoM and ZMP along the push, and a stick-figure strip.
 
-Drawn like the paper's Figs. 7–9: the strip shows the character every 0.08 s (wider apart for a
-long motion) in the vertical plane of the push direction, from just before the push until the
-body is still.
+Drawn like the paper's Figs. 7–9: the strip shows the character every 0.08 s in the vertical plane
+of the push direction, from just before the push until the body is still.
 """
 
 from pathlib import Path
@@ -42,10 +41,10 @@ def _support_extent(model: mujoco.MjModel, motion: Motion, axis: np.ndarray) -> 
     return out
 
 
-def strip_frames(motion: Motion, every_s: float = 0.08, max_figures: int = 24) -> np.ndarray:
-    """Frame indices of the stick-figure strip: from 0.1 s before the push to 0.3 s after the
-    body last moved (CoM faster than 0.05 m/s, or a foot in the air), every ``every_s`` seconds,
-    spaced wider where that would draw more than ``max_figures`` (so the figures stay legible)."""
+def strip_frames(motion: Motion, every_s: float = 0.08) -> np.ndarray:
+    """Frame indices of the stick-figure strip, every ``every_s`` seconds (the paper's 0.08):
+    from 0.1 s before the push to 0.3 s after the body last moved (CoM faster than 0.05 m/s, or
+    a foot in the air), so a long still end does not crowd the action."""
     n = len(motion.time)
     if n == 0:
         return np.zeros(0, dtype=int)
@@ -57,9 +56,7 @@ def strip_frames(motion: Motion, every_s: float = 0.08, max_figures: int = 24) -
     moving = np.flatnonzero((speed > 0.05) | ~np.asarray(motion.support, bool).all(axis=1))
     last = min(n - 1, int(moving[-1]) + round(0.3 / dt)) if len(moving) else n - 1
     last = max(last, first)
-    step = max(1, round(every_s / dt))
-    step *= max(1, -(-((last - first) // step + 1) // max_figures))  # ceil: at most max_figures
-    return np.arange(first, last + 1, step)
+    return np.arange(first, last + 1, max(1, round(every_s / dt)))
 
 
 def plot_motion(
@@ -83,7 +80,9 @@ def plot_motion(
     zmp = motion.zmp @ axis
     support = _support_extent(model, motion, axis)
 
-    fig = plt.figure(figsize=(12, 7))
+    frames = strip_frames(motion, every_s)
+    # Wide enough for every figure of the strip at a legible size (0.6 in each, as paper_figures).
+    fig = plt.figure(figsize=(max(12.0, 0.6 * len(frames)), 7))
     ax = fig.add_axes((0.07, 0.55, 0.9, 0.38))
     k0 = 0
     for k in range(1, len(t) + 1):
@@ -114,7 +113,6 @@ def plot_motion(
     strip = fig.add_axes((0.03, 0.03, 0.94, 0.42))
     strip.set_aspect("equal")
     strip.axis("off")
-    frames = strip_frames(motion, every_s)
     gap = 0.5
     segs = _segments(model)
     for i, k in enumerate(frames):

@@ -5,10 +5,10 @@ import numpy as np
 from solver.plot import strip_frames
 
 
-def test_strip_spans_the_push_to_rest_and_stays_legible(run):
+def test_strip_spans_the_push_to_rest_every_0_08_s(run):
     """Fig. 8's motion (3 s): the strip starts 0.1 s before the push, ends once the CoM has been
-    slower than 0.05 m/s for 0.3 s, draws at most 24 figures and every 0.08 s where that fits
-    (a multiple of it otherwise)."""
+    slower than 0.05 m/s for 0.3 s (the still end left out), a figure every 0.08 s (the paper's,
+    and the feet-planted issue's)."""
     motion = run(300.0, 0.1).motion
     dt = motion.dt
     frames = strip_frames(motion)
@@ -16,10 +16,6 @@ def test_strip_spans_the_push_to_rest_and_stays_legible(run):
     assert frames[0] == k_push - round(0.1 / dt)
     speed = np.linalg.norm(np.diff(motion.com, axis=0), axis=1) / dt
     k_rest = int(np.flatnonzero(speed > 0.05)[-1]) + 1 + round(0.3 / dt)
-    assert frames[-1] <= k_rest < frames[-1] + (frames[1] - frames[0])
+    assert frames[-1] <= k_rest < frames[-1] + round(0.08 / dt)
     assert k_rest < len(motion.time) - 1  # the still end is left out
-    assert len(frames) <= 24
-    step = set(np.diff(frames).tolist())
-    assert len(step) == 1 and step.pop() % round(0.08 / dt) == 0
-    # Uncapped, the strip keeps the paper's 0.08 s.
-    assert np.diff(strip_frames(motion, max_figures=1000))[0] == round(0.08 / dt)
+    assert set(np.diff(frames).tolist()) == {round(0.08 / dt)}
