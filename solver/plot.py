@@ -42,21 +42,24 @@ def _support_extent(model: mujoco.MjModel, motion: Motion, axis: np.ndarray) -> 
 
 
 def strip_frames(motion: Motion, every_s: float = 0.08) -> np.ndarray:
-    """Frame indices of the stick-figure strip, every ``every_s`` seconds (the paper's 0.08):
-    from 0.1 s before the push to 0.3 s after the body last moved (CoM faster than 0.05 m/s, or
-    a foot in the air), so a long still end does not crowd the action."""
+    """Frame indices of the stick-figure strip, every ``every_s`` seconds (the paper's 0.08) on a
+    grid through the push's first frame: from one figure before the push to 0.3 s after the body
+    last moved (CoM faster than 0.05 m/s, or a foot in the air), so a long still end does not
+    crowd the action."""
     n = len(motion.time)
     if n == 0:
         return np.zeros(0, dtype=int)
     dt = motion.dt
+    step = max(1, round(every_s / dt))
     pushing = np.flatnonzero(np.linalg.norm(motion.push_force, axis=1) > 0)
-    first = max(0, int(pushing[0]) - round(0.1 / dt)) if len(pushing) else 0
+    first = int(pushing[0]) - step if len(pushing) else 0
+    first = first % step if first < 0 else first  # still on the push's grid
     speed = np.zeros(n)
     speed[1:] = np.linalg.norm(np.diff(motion.com, axis=0), axis=1) / dt
     moving = np.flatnonzero((speed > 0.05) | ~np.asarray(motion.support, bool).all(axis=1))
     last = min(n - 1, int(moving[-1]) + round(0.3 / dt)) if len(moving) else n - 1
     last = max(last, first)
-    return np.arange(first, last + 1, max(1, round(every_s / dt)))
+    return np.arange(first, last + 1, step)
 
 
 def plot_motion(
