@@ -52,7 +52,7 @@ from solver.push import Push
 from solver.qp import QPProblem, solve_qp
 from solver.simulate import SimulationConfig
 from solver.single_support import SingleSupportController
-from solver.task_qp import lower_body_dofs
+from solver.task_qp import lower_body_dofs, upper_body_dofs
 from solver.validate import joint_range_excess
 
 PUSHES = (  # (name, heading, force N, duration s, timing)
@@ -127,12 +127,6 @@ def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], obje
     return list(swings.values()), res
 
 
-def upper_dofs(character) -> np.ndarray:
-    """The dofs the IK holds: the hinges of neither leg."""
-    low = set(lower_body_dofs(character).tolist())
-    return np.array([i for i in range(6, character.nv) if i not in low])
-
-
 class PinvIK:
     """:class:`solver.ik.LegIK`: the paper's pseudo-inverse iteration, damped, within the
     joint ranges (an active set on the limits)."""
@@ -173,7 +167,7 @@ class MinkIK:
         self.swing = mink.FrameTask(site(sw.swing_site), "site", W_SWING_POS, W_SWING_ROT)
         self.com = mink.ComTask(W_COM)
         self.tasks = [stance, self.swing, self.com]
-        self.frozen = [mink.DofFreezingTask(m, upper_dofs(character).tolist())]
+        self.frozen = [mink.DofFreezingTask(m, upper_body_dofs(character).tolist())]
         self.limits = [mink.ConfigurationLimit(m)]
 
     def _se3(self, R: np.ndarray, p: np.ndarray):
@@ -244,7 +238,7 @@ def paper_scheme(character, sw: Swing, ik, st: SchemeStats) -> None:
     m, ctrl = character.model, sw.ctrl
     base, poly, dt = ctrl.base, ctrl.polygon, ctrl.dt
     data = mujoco.MjData(m)
-    low, up = lower_body_dofs(character), upper_dofs(character)
+    low, up = lower_body_dofs(character), upper_body_dofs(character)
     legs = low[6:]
     dyn = Dynamics(character)
     margin = base.config.zmp_margin_m

@@ -26,6 +26,7 @@ from .task_qp import (
     task_output,
     task_posture_weights,
     twist_bounded_qp,
+    upper_body_dofs,
     upright_with_yaw,
 )
 
@@ -196,9 +197,8 @@ def recovery_reference(
     mujoco.mj_kinematics(m, d)
     feet = character.feet
     q = np.array(qpos, float)
-    lower = lower_body_dofs(character)
+    lower, upper = lower_body_dofs(character), upper_body_dofs(character)
     qidx = np.array([m.jnt_qposadr[m.dof_jntid[i]] for i in range(m.nv)])
-    upper = [i for i in range(6, m.nv) if i not in set(lower.tolist())]
     q[qidx[upper]] = stand[qidx[upper]]
     mid = 0.5 * (d.site_xpos[feet["l"].site] + d.site_xpos[feet["r"].site])
     # Stand up as far as the stance allows: the CoM toward the standing height (low weight, so

@@ -38,8 +38,7 @@ def task_posture_weights(
     """``(upper-body hinges, w_post)`` of a task-QP controller: the posture term's
     weights are the feet-planted ``weights`` on the upper body, 0.01 on the legs (their
     motion comes from the tasks) and 1e-4 on the root."""
-    lower = lower_body_dofs(character)[6:]
-    upper = np.array([i for i in base.hinges if i not in set(lower.tolist())])
+    lower, upper = lower_body_dofs(character)[6:], upper_body_dofs(character)
     w = np.zeros(character.nv)
     w[upper] = base.weights[upper]
     w[lower] = 0.01
@@ -69,6 +68,12 @@ def lower_body_dofs(character: Character) -> np.ndarray:
     dofs, :func:`.landing.recovery_reference`)."""
     legs = sorted(leg_dofs(character, "l") + leg_dofs(character, "r"))
     return np.concatenate([np.arange(6), np.array(legs)])
+
+
+def upper_body_dofs(character: Character) -> np.ndarray:
+    """The hinges of neither leg (trunk, neck, arms), in order: the dofs after the free root
+    that :func:`lower_body_dofs` leaves out."""
+    return np.setdiff1d(np.arange(6, character.nv), lower_body_dofs(character))
 
 
 def posture_reference(
