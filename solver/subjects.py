@@ -3,17 +3,14 @@
 Each subject's mean ratio of stepping angle to lean angle at foot contact, ``alpha_c / theta_c``
 (Table 1), and mean landing-leg stiffness ``k_b`` (Fig. 4, N/m), with their standard deviations
 over the subject's pushes; ``average`` is the paper's total over all four subjects, the
-:class:`.stepping.StepConfig` defaults. The two were measured independently: a subject's pair is
+:class:`.step_config.StepConfig` defaults. The two were measured independently: a subject's pair is
 one person's, not a fitted combination.
 """
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 from .errors import InvalidInputError
-
-if TYPE_CHECKING:  # the presets are plain data: the panel reads them without loading MuJoCo
-    from .stepping import StepConfig
+from .step_config import StepConfig  # plain data too: the panel reads these without MuJoCo
 
 
 @dataclass(frozen=True)
@@ -37,11 +34,9 @@ class SubjectPreset:
             self.leg_stiffness if leg_stiffness is None else leg_stiffness,
         )
 
-    def step_config(self, base: "StepConfig | None" = None) -> "StepConfig":
+    def step_config(self, base: StepConfig | None = None) -> StepConfig:
         """``base`` (default: :class:`StepConfig`'s defaults) with this subject's ratio and
         stiffness."""
-        from .stepping import StepConfig
-
         return replace(
             base or StepConfig(), alpha_ratio=self.alpha_ratio, leg_stiffness=self.leg_stiffness
         )
