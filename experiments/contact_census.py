@@ -53,6 +53,7 @@ LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
 TWIST_TOL = 1e-3  # N m
 HUMAN_SWING_S = 0.25  # the human swing, lift-off to contact: about 0.25-0.35 s
+SHORT_SWING = f"swing<{HUMAN_SWING_S}s"  # the count of contacts that swing less
 
 
 def _tag(c: dict, r: float) -> str:
@@ -88,7 +89,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts[tag] = counts.get(tag, 0) + 1
         counts["gap>10%"] = counts.get("gap>10%", 0) + (not gap_ok)
         short = c["swing_s"] < HUMAN_SWING_S - 1e-9
-        counts[f"swing<{HUMAN_SWING_S}s"] = counts.get(f"swing<{HUMAN_SWING_S}s", 0) + short
+        counts[SHORT_SWING] = counts.get(SHORT_SWING, 0) + short
         ratio = c.get("ratio") or float("nan")
         lines.append(
             f"  c{i + 1} t={c['time_s']:.2f}s {c['swing']} ratio {ratio:.3f} {tag:<5} "
@@ -169,7 +170,7 @@ def main() -> None:
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
-    for k in ("ok", "reach", "moved", "MISS", "gap>10%", f"swing<{HUMAN_SWING_S}s"):
+    for k in ("ok", "reach", "moved", "MISS", "gap>10%", SHORT_SWING):
         print(f"  {k:<8} {total.get(k, 0):4d}")
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")

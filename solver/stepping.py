@@ -357,7 +357,7 @@ def simulate_stepping(
         # Never a crash: an unexpected error ends the motion as a fall that says what happened
         # (every frame recorded before it is complete and valid). Its first line only: Qhull's
         # errors, for one, run to a hundred lines of diagnostics.
-        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        first = (str(err).strip().splitlines() or [""])[0]
         failure = f"stepping controller error ({type(err).__name__}: {first})"
         fail_frame = k
 
