@@ -53,6 +53,7 @@ PRESET_FILES = {
     "RIGIFY_METARIG": "bonemap_rigify_metarig.json",
     "RIGIFY_GENERATED": "bonemap_rigify_generated.json",
     "MIXAMO": "bonemap_mixamo.json",
+    "AUTO_RIG_PRO": "bonemap_auto_rig_pro.json",
 }
 
 Expr = str | dict[str, Any]
@@ -140,7 +141,7 @@ def eval_landmark(
 def detect_preset(bone_names: Iterable[str]) -> str | None:
     """Key of the first preset whose required bones all exist, else ``None``."""
     names = set(bone_names)
-    for key in ("RIGIFY_GENERATED", "RIGIFY_METARIG", "MIXAMO"):
+    for key in ("RIGIFY_GENERATED", "RIGIFY_METARIG", "MIXAMO", "AUTO_RIG_PRO"):
         if not missing_bones(load_preset(key), names):
             return key
     return None

@@ -7,7 +7,8 @@ from typing import Any
 from .solver_api import InvalidInputError, subject_preset
 
 STEP_TIMINGS = ("auto", "immediate", "off")
-PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "DETECT", "CUSTOM")
+PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "AUTO_RIG_PRO", "DETECT",
+           "CUSTOM")  # fmt: skip
 
 
 @dataclass

@@ -26,6 +26,7 @@ _PRESET_ITEMS = [
     ("RIGIFY_METARIG", "Rigify metarig", "Blender's human metarig (spine, thigh.L, ...)"),
     ("RIGIFY_GENERATED", "Rigify rig (FK)", "A generated Rigify rig, baked on its FK controls"),
     ("MIXAMO", "Mixamo", "mixamorig:Hips, mixamorig:LeftUpLeg, ..."),
+    ("AUTO_RIG_PRO", "Auto-Rig Pro (FK)", "An Auto-Rig Pro rig, baked on its FK controls"),
     ("DETECT", "From bone names", "Match common names (Hips, thigh_l, UpperLeg.L, ...)"),
     ("CUSTOM", "Custom (edited)", "The map stored on the armature by Detect Bones, as edited"),
 ]

@@ -227,6 +227,112 @@ def test_genesis_names_detected_and_roundtrip():
     assert travel <= 0.002
 
 
+def build_auto_rig_pro():
+    """An armature named and wired like an Auto-Rig Pro rig (metres, facing -Y), from the
+    default character's landmarks: FK controls ``c_thigh_fk.l``, ``c_leg_fk.l``, ``c_arm_fk.l``...
+    under ``c_traj`` / ``c_root_master.x`` / ``c_root.x`` with ``c_thigh_b.l`` and
+    ``c_shoulder.l`` in between, and deforming bones (``thigh_stretch.l``, ``leg_stretch.l``,
+    ``foot.l``, ``arm_stretch.l``...) that copy either an IK chain or the FK controls, the FK
+    constraint's influence driven by ``ik_fk_switch`` on ``c_foot_ik.l`` / ``c_hand_ik.l``
+    (1 FK, 0 IK), as Auto-Rig Pro drives them. The switches start at 0 (IK), so keys on the FK
+    controls move the deforming bones only if the bake switches the limbs to FK."""
+    from solver.skeleton import default_skeleton
+
+    lm = {k: np.asarray(v) for k, v in default_skeleton().landmarks.items()}
+    to_arm = lambda p: np.array([p[1], -p[0], p[2]])  # noqa: E731  (solver -> facing -Y)
+    up = np.array([0.0, 0.0, 0.1])
+    fwd = np.array([0.1, 0.0, 0.0])
+    mid = lambda a, b: (lm[a] + lm[b]) / 2  # noqa: E731
+    chain = [("c_traj", None, np.zeros(3), fwd * 3),
+             ("c_root_master.x", "c_traj", lm["pelvis"], lm["pelvis"] + up),
+             ("c_root.x", "c_root_master.x", lm["pelvis"], lm["lumbar"]),
+             ("c_spine_01.x", "c_root_master.x", lm["lumbar"], lm["thorax"]),
+             ("c_spine_02.x", "c_spine_01.x", lm["thorax"], mid("thorax", "neck")),
+             ("c_spine_03.x", "c_spine_02.x", mid("thorax", "neck"), lm["neck"]),
+             ("c_neck.x", "c_spine_03.x", lm["neck"], lm["neck"] + up),
+             ("c_head.x", "c_neck.x", lm["neck"] + up, lm["head_top"])]  # fmt: skip
+    limbs = {}  # deforming bone -> (FK control, IK stand-in, switch bone)
+    for s in ("l", "r"):
+        ball = lm[f"ankle_{s}"] + 0.7 * (lm[f"toe_{s}"] - lm[f"ankle_{s}"])
+        ball[2] = 0.02
+        leg = [("thigh", f"hip_{s}", f"knee_{s}"), ("leg", f"knee_{s}", f"ankle_{s}")]
+        arm = [("arm", f"shoulder_{s}", f"elbow_{s}"), ("forearm", f"elbow_{s}", f"wrist_{s}")]
+        chain += [(f"c_thigh_b.{s}", "c_root.x", lm[f"hip_{s}"] + up / 2, lm[f"hip_{s}"]),
+                  (f"c_thigh_fk.{s}", f"c_thigh_b.{s}", lm[f"hip_{s}"], lm[f"knee_{s}"]),
+                  (f"c_leg_fk.{s}", f"c_thigh_fk.{s}", lm[f"knee_{s}"], lm[f"ankle_{s}"]),
+                  (f"c_foot_fk.{s}", f"c_leg_fk.{s}", lm[f"ankle_{s}"], ball),
+                  (f"c_toes_fk.{s}", f"c_foot_fk.{s}", ball, lm[f"toe_{s}"]),
+                  (f"c_shoulder.{s}", "c_spine_03.x", lm["neck"] - up / 2, lm[f"shoulder_{s}"]),
+                  (f"c_arm_fk.{s}", f"c_shoulder.{s}", lm[f"shoulder_{s}"], lm[f"elbow_{s}"]),
+                  (f"c_forearm_fk.{s}", f"c_arm_fk.{s}", lm[f"elbow_{s}"], lm[f"wrist_{s}"]),
+                  (f"c_hand_fk.{s}", f"c_forearm_fk.{s}", lm[f"wrist_{s}"], lm[f"hand_end_{s}"]),
+                  (f"c_foot_ik.{s}", "c_traj", lm[f"ankle_{s}"], lm[f"ankle_{s}"] + fwd),
+                  (f"c_hand_ik.{s}", "c_traj", lm[f"wrist_{s}"], lm[f"hand_end_{s}"])]  # fmt: skip
+        bones = [(n, a, b, f"c_foot_ik.{s}") for n, a, b in leg]
+        bones += [(n, a, b, f"c_hand_ik.{s}") for n, a, b in arm]
+        for name, a, b, switch in bones:
+            chain += [(f"{name}_stretch.{s}", None, lm[a], lm[b]),
+                      (f"{name}_ik.{s}", "c_root.x", lm[a], lm[b])]  # fmt: skip
+            limbs[f"{name}_stretch.{s}"] = (f"c_{name}_fk.{s}", f"{name}_ik.{s}", switch)
+        chain += [(f"foot.{s}", None, lm[f"ankle_{s}"], ball)]
+        limbs[f"foot.{s}"] = (f"c_foot_fk.{s}", f"c_foot_ik.{s}", f"c_foot_ik.{s}")
+    obj = armature_from_chain("ARP rig", [(n, p, to_arm(h), to_arm(t)) for n, p, h, t in chain])
+    for s in ("l", "r"):
+        for ctl in (f"c_foot_ik.{s}", f"c_hand_ik.{s}"):
+            obj.pose.bones[ctl]["ik_fk_switch"] = 0.0
+    for deform, (fk, ik, switch) in limbs.items():
+        pb = obj.pose.bones[deform]
+        for target, expr in ((ik, "1 - var"), (fk, "var")):
+            con = pb.constraints.new("COPY_TRANSFORMS")
+            con.target, con.subtarget = obj, target
+            drv = con.driver_add("influence").driver
+            drv.type, drv.expression = "SCRIPTED", expr
+            var = drv.variables.new()
+            var.name, var.type = "var", "SINGLE_PROP"
+            var.targets[0].id = obj
+            var.targets[0].data_path = f'pose.bones["{switch}"]["ik_fk_switch"]'
+    for pb in obj.pose.bones:  # Auto-Rig Pro's controls use Euler rotations
+        pb.rotation_mode = "XYZ"
+    bpy.context.view_layer.update()
+    return obj
+
+
+def test_auto_rig_pro_rig_bakes_onto_fk_controls():
+    """An Auto-Rig-Pro-named rig gets its preset; a stepping bake keys the FK controls and
+    switches the limbs to FK in the baked strip, and the deforming bones (which copy the FK
+    controls only when switched) follow the solver within 1 cm at every frame."""
+    fresh_scene(fps=24)
+    obj = build_auto_rig_pro()
+    assert bm.detect_preset([b.name for b in obj.data.bones]) == "AUTO_RIG_PRO"
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.1, total_s=1.5,
+                     step_timing="immediate")  # fmt: skip
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    m = res.motion
+    pairs = {"thigh_l": "thigh_stretch.l", "shank_l": "leg_stretch.l", "foot_r": "foot.r",
+             "shank_r": "leg_stretch.r", "upper_arm_l": "arm_stretch.l",
+             "forearm_r": "forearm_stretch.r"}  # fmt: skip
+    err = 0.0
+    for f in range(res.frame_start, res.frame_end + 1):
+        bpy.context.scene.frame_set(f)
+        got = np.array(evaluated_heads(obj, list(pairs.values())))
+        t = (f - res.frame_start) / 24.0
+        for g, body in zip(got, pairs, strict=True):
+            i = m.body_names.index(body)
+            w = [np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)]
+            err = max(err, float(np.linalg.norm(g - (res.solver_to_world @ [*w, 1.0])[:3])))
+    print(f"auto-rig pro: max joint error {1000 * err:.3f} mm over {res.frame_end} frames")
+    assert err <= 0.01
+    for ctl in ("c_foot_ik.l", "c_foot_ik.r", "c_hand_ik.l", "c_hand_ik.r"):
+        assert obj.pose.bones[ctl]["ik_fk_switch"] == pytest.approx(1.0)
+    act = res.action
+    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    assert 'pose.bones["c_foot_ik.l"]["ik_fk_switch"]' in paths
+    assert 'pose.bones["c_thigh_fk.l"].rotation_euler' in paths
+    assert 'pose.bones["c_root_master.x"].location' in paths
+    assert not any(p.startswith('pose.bones["thigh_stretch.l"]') for p in paths)
+
+
 def test_rigify_generated_rig_bakes_onto_fk_controls():
     """Generated Rigify rig: keys on the FK controls (limbs switched to FK); the deforming bones
     Blender evaluates must follow the solver within 1 cm."""
