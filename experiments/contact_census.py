@@ -12,6 +12,10 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
 * ``swing``: lift-off to contact (s; the issue's human swing is about 0.25-0.35 s, counted
   below 0.25 s);
 
+and over the stepped pushes' contacts the paper's statistics: the lean gap's mean and standard
+deviation (its Fig. 3 table) and those of alpha_c / theta_c for the steps planned to the rule
+(its Table 1);
+
 Per stepped push also the ground's twist (its moment about the vertical): the largest part of
 it that the planted soles' Coulomb friction could not give (``ValidityReport.max_twist_excess``,
 N m, counted as ``twist`` above 1e-3 N m), and the largest single-support twist as an arm
@@ -83,8 +87,12 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
     # Long enough for the settle check after a late last contact.
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.5), cfg)
     lines, counts = [], {}
+    gaps, rule_ratios = [], []  # every contact's lean gap; alpha/theta of the rule's steps
     for i, c in enumerate(res.summary.get("contacts", [])):
         tag = _tag(c, cfg.alpha_ratio)
+        gaps.append(c["lean_gap"])
+        if tag in ("ok", "MISS"):
+            rule_ratios.append(c["ratio"])
         gap_ok = c["lean_gap"] <= LEAN_GAP_MAX
         counts[tag] = counts.get(tag, 0) + 1
         counts["gap>10%"] = counts.get("gap>10%", 0) + (not gap_ok)
@@ -115,6 +123,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
         counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
         counts["leg gap"] = rep.min_leg_clearance
+        counts["gaps"], counts["rule ratios"] = gaps, rule_ratios
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
@@ -152,6 +161,8 @@ def main() -> None:
     fell_contacts: dict[str, int] = {}
     arm_speed = side_bend = head_tilt = 0.0
     leg_gap = np.inf
+    gaps: list[float] = []  # the stepped pushes' contacts
+    rule_ratios: list[float] = []
     fell_first = 0  # pushes that fell before any foot contact (no contact line to print)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
@@ -166,12 +177,22 @@ def main() -> None:
             side_bend = max(side_bend, counts.pop("side bend", 0.0))
             head_tilt = max(head_tilt, counts.pop("head tilt", 0.0))
             leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
+            gaps += counts.pop("gaps", [])
+            rule_ratios += counts.pop("rule ratios", [])
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
     for k in ("ok", "reach", "moved", "MISS", "gap>10%", SHORT_SWING):
         print(f"  {k:<8} {total.get(k, 0):4d}")
+    if gaps:  # the paper's statistics (Fig. 3: lean gap; Table 1: alpha_c / theta_c)
+        g = 100 * np.asarray(gaps)
+        print(f"  lean gap: mean {g.mean():.1f} %, std {g.std():.1f} %, largest {g.max():.1f} %"
+              " (paper Fig. 3: 'generally within 10 %')")  # fmt: skip
+    if rule_ratios:
+        r = np.asarray(rule_ratios)
+        print(f"  alpha/theta of the {len(r)} steps planned to the rule: mean {r.mean():.3f},"
+              f" std {r.std():.3f} (paper Table 1, four subjects: 1.20, std 0.256)")  # fmt: skip
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
