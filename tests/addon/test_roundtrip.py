@@ -75,10 +75,12 @@ def test_metarig_bake_moves_the_body(metarig_bake):
     assert np.max(np.linalg.norm(head - head[0], axis=1)) > 0.05
 
 
-def armature_from_chain(name: str, chain: list) -> object:
+def armature_from_chain(name: str, chain: list, roll_seed: int | None = None) -> object:
     """A new armature object ``name`` in the scene, active and selected, with one bone per
     ``(bone, parent or None, head, tail)`` of ``chain`` (armature space; parents listed first),
-    connected where the head sits on the parent's tail."""
+    connected where the head sits on the parent's tail; with ``roll_seed`` each bone gets a
+    random roll (imported rigs' bone axes point anywhere about the bone)."""
+    rng = np.random.default_rng(roll_seed) if roll_seed is not None else None
     arm = bpy.data.armatures.new(f"{name} armature")
     obj = bpy.data.objects.new(name, arm)
     bpy.context.scene.collection.objects.link(obj)
@@ -88,6 +90,8 @@ def armature_from_chain(name: str, chain: list) -> object:
     for bone, parent, head, tail in chain:
         eb = arm.edit_bones.new(bone)
         eb.head, eb.tail = head, tail
+        if rng is not None:
+            eb.roll = float(rng.uniform(-math.pi, math.pi))
         if parent:
             eb.parent = arm.edit_bones[parent]
             eb.use_connect = np.allclose(eb.parent.tail, eb.head)
@@ -97,7 +101,8 @@ def armature_from_chain(name: str, chain: list) -> object:
 
 def build_mixamo(scale: float = 0.01, rot_z_deg: float = 180.0):
     """A Mixamo-named armature from the default character's landmarks, bones in centimetres,
-    object at ``scale`` and rotated about Z (as an FBX import leaves it)."""
+    object at ``scale`` and rotated about Z, bones rolled at random (as an FBX import leaves
+    it)."""
     from solver.skeleton import default_skeleton
 
     lm = {k: np.asarray(v) for k, v in default_skeleton().landmarks.items()}
@@ -125,7 +130,7 @@ def build_mixamo(scale: float = 0.01, rot_z_deg: float = 180.0):
                   (f"{S}ToeBase", f"{S}Foot", ball, lm[f"toe_{s}"]),
                   (f"{S}Toe_End", f"{S}ToeBase", lm[f"toe_{s}"], lm[f"toe_{s}"] + [0.02, 0, 0])]  # fmt: skip
     chain = [(P + n, P + p if p else None, to_arm(h), to_arm(t)) for n, p, h, t in chain]
-    obj = armature_from_chain("Mixamo", chain)
+    obj = armature_from_chain("Mixamo", chain, roll_seed=7)
     obj.scale = (scale,) * 3
     obj.rotation_euler = (0.0, 0.0, math.radians(rot_z_deg))
     obj.location = (1.5, -2.0, 0.0)
