@@ -1,10 +1,10 @@
 """End-to-end bake time inside Blender (bpy module; Blender start-up excluded).
 
-3 s of the paper's Fig. 7 push (300 N, 0.4 s forward at the pelvis) onto the Rigify human metarig
-at 30 fps, split into measuring, solver and keyframe-writing time. While the solver has no
-stepping it stops Fig. 7 at ``needs_step`` after a few frames, so a balanced push (150 N, 0.3 s)
-that yields the full 3 s / 91 frames is timed too: that row is the keyframe-writing worst case.
-Targets: total < 1 s, keyframe writing < 50 ms.
+3 s of the paper's Fig. 7 push (300 N, 0.4 s forward at the pelvis, stepping with the default
+``auto`` timing) onto the Rigify human metarig at 30 fps, split into measuring, solver and
+keyframe-writing time, and a balanced push (150 N, 0.3 s) of the same 3 s / 91 frames.
+Inside Blender the solver runs its numpy path (numba is not bundled): ``STEPBALANCE_NUMBA=0``
+times that. Targets: total < 1 s, keyframe writing < 50 ms.
 
     .venv/bin/python bench/bench_bake.py [--repeat 3]
 """
