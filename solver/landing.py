@@ -84,9 +84,14 @@ class LandingController:
         anchors: dict,
         spring: SpringContact | None = None,
         t_contact: float = 0.0,
+        centre_xy: np.ndarray | None = None,
+        cp_gain: float | None = None,
     ):
         """``spring``: the after-contact model from the contact at ``t_contact`` (s), whose
-        height the CoM follows until it has absorbed the impact (None: the height is held)."""
+        height the CoM follows until it has absorbed the impact (None: the height is held).
+        ``centre_xy``: where the capture point is driven (m, world; None: the middle of the two
+        soles), at ``cp_gain`` (1/s; None: ``CP_GAIN``); the stand-up step drives it onto one
+        sole (:mod:`.stand_up`)."""
         self.character = character
         self.cfg = cfg
         self.spring = spring
@@ -104,7 +109,12 @@ class LandingController:
                                        balance.support_front_fraction)  # fmt: skip
         self._twist = LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
         feet = character.feet
-        self.centre = 0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
+        self.centre = (
+            0.5 * (d.site_xpos[feet["l"].site][:2] + d.site_xpos[feet["r"].site][:2])
+            if centre_xy is None
+            else np.array(centre_xy[:2], float)
+        )
+        self.cp_gain = self.CP_GAIN if cp_gain is None else float(cp_gain)
         self.com_z = stand_com_z(m, self.qpos_ref)
         pelvis = character.body_id("pelvis")
         self.pelvis_rot = upright_with_yaw(d.xmat[pelvis])
@@ -148,7 +158,7 @@ class LandingController:
         vcom = dyn.com_velocity()
         omega = np.sqrt(9.81 / max(com[2], 1e-3))
         xi = com[:2] + vcom[:2] / omega
-        p_v = xi + self.CP_GAIN / omega * (xi - self.centre)  # virtual ZMP
+        p_v = xi + self.cp_gain / omega * (xi - self.centre)  # virtual ZMP
         a_xy = omega**2 * (com[:2] - p_v)
         z_task = self._spring_height(t, float(com[2]), float(vcom[2]))
         if z_task is None:  # after the impact: hold (then raise) the recovery reference's height
