@@ -214,6 +214,17 @@ class StepConfig:
             pendulum by 14.5 % (25 %). At 10 two pushes of the census missed the ratio rule.
             Uncapped in the landing QP, the arms braked sideways 350 N x 0.2 s at 23 rad/s;
             capped, it takes a second step.
+        stand_up_step: Once the balance steps are done and the body is still, a lunge (a stance
+            whose recovery reference has its CoM below ``stand_up_below`` of the standing
+            height: a long forward or backward step leaves the trailing leg straight and the
+            CoM low between the feet) is closed by a stand-up step that brings the feet
+            together (:mod:`.stand_up`); listed apart from the balance steps (summary
+            ``stand_up_steps``). Off, the body stays in the lunge (forward 250 N x 0.2 s: the
+            feet 0.70 m apart, the CoM at 0.904 of standing height; with it 0.994).
+        stand_up_below: See ``stand_up_step`` (fraction of the standing CoM height). The
+            strategy map's lunges are at 0.90-0.94; after its sideways steps the recovery
+            reference is at 0.95 or higher, and stand-up steps from there (at 0.97) fell.
+        stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -262,11 +273,15 @@ class StepConfig:
     touchdown_catch_up_mps: float = 0.1
     final_descent_ratio: float = 0.2
     arm_max_speed: float = 15.0
+    stand_up_step: bool = True
+    stand_up_below: float = 0.95
+    stand_up_swing_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
             raise InvalidInputError(f"step timing must be auto or immediate, got {self.timing!r}")
-        for name in ("alpha_ratio", "leg_stiffness", "swing_s", "min_swing_s", "reach_fraction"):
+        for name in ("alpha_ratio", "leg_stiffness", "swing_s", "min_swing_s", "reach_fraction",
+                     "stand_up_swing_s"):  # fmt: skip
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {v}")

@@ -90,6 +90,7 @@ from .motion_file import Motion
 from .push import Push
 from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
 from .single_support import SingleSupportController
+from .stand_up import StandUpWatch, plan_stand_up_step
 from .step_config import StepConfig
 from .step_plan import StepPlan, plan_step
 from .support import support_polygon
@@ -213,9 +214,15 @@ def simulate_stepping(
             rec[key].append(val)
 
     support = (True, True)
+    # The stand-up step after a lunge (StepConfig.stand_up_step); if it goes wrong the run is
+    # made again without it (``abandoned`` says why).
+    watch = StandUpWatch(character, step, com_stand, dt) if step.stand_up_step else None
+    stand_ups: list[dict[str, Any]] = []
+    abandoned: str | None = None
     try:
-        while k < n_total and failure is None:
-            if len(contacts) >= step.max_steps:
+        while k < n_total and failure is None and abandoned is None:
+            standing_up = watch is not None and watch.state == "lift"
+            if not standing_up and len(contacts) >= step.max_steps:
                 failure, fail_frame = f"still not balanced after {step.max_steps} steps", k
                 break
             # -- plan and swing -----------------------------------------------------------------
@@ -226,7 +233,12 @@ def simulate_stepping(
             mujoco.mj_jacSubtreeCom(m, data, jc, 1)
             com, vcom = data.subtree_com[1].copy(), jc @ v
             last = contacts[-1]["swing"] if contacts else None
-            plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
+            if standing_up:
+                plan = plan_stand_up_step(character, data, com, vcom, k * dt, watch.stance,
+                                          stand, step)  # fmt: skip
+                watch.state = "swing"
+            else:
+                plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
             lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
             ss = SingleSupportController(character, q, stand, plan, bal, step, anchors)
             sup = (plan.stance == "l", plan.stance == "r")
@@ -273,20 +285,27 @@ def simulate_stepping(
                                                     len(plan.ipm.time) - 1)])  # fmt: skip
             spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
                                              step.leg_stiffness)  # fmt: skip
-            contacts.append({
-                "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
-                "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
-                "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
-                "theta_ipm": round(theta_ipm, 5),
-                "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
-                "step_length_m": round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4),
-                "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
-                "dip_profile": plan.dip_profile,
-                "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
-                "note": plan.note, "soft_ik_frames": ss.soft_frames,
-                "spring_peak_force_n": round(spring.max_force_n, 1),
-                "spring_compression_m": round(spring.max_compression_m, 4),
-            })  # fmt: skip
+            step_length = round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4)
+            if watch is not None and watch.state == "swing":
+                watch.state = "done"
+                stand_ups.append({"frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift,
+                                  "swing": plan.swing, "step_length_m": step_length,
+                                  "swing_s": round(plan.t_contact - plan.t_lift, 3)})  # fmt: skip
+            else:
+                contacts.append({
+                    "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
+                    "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
+                    "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
+                    "theta_ipm": round(theta_ipm, 5),
+                    "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
+                    "step_length_m": step_length,
+                    "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
+                    "dip_profile": plan.dip_profile,
+                    "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
+                    "note": plan.note, "soft_ik_frames": ss.soft_frames,
+                    "spring_peak_force_n": round(spring.max_force_n, 1),
+                    "spring_compression_m": round(spring.max_compression_m, 4),
+                })  # fmt: skip
             # -- double support and recovery ----------------------------------------------------
             # The stance sole stays on its anchor, the landed one is planted where it is. First
             # brake the CoM (a QP with CoM tasks), then settle with the feet-planted controller
@@ -304,7 +323,8 @@ def simulate_stepping(
             support = (True, True)
             exit_frame: int | None = None
             redo = False
-            while k < n_total:
+            lift = False  # the stand-up step's foot lifts at this frame
+            while k < n_total and not lift:
                 t0 = time.perf_counter()
                 ctrl = braking if braking is not None else ds
                 try:
@@ -315,7 +335,13 @@ def simulate_stepping(
                     break
                 step_times.append(time.perf_counter() - t0)
                 record(out, ctrl.base.dyn.data if ctrl is braking else ds.dyn.data, support)
-                if braking is not None:
+                shifting = watch is not None and watch.state == "shift"
+                if shifting:  # the weight moving onto the stand-up step's stance foot
+                    lift = watch.lift_due(braking)
+                    if not lift and watch.timed_out(k):
+                        abandoned = "the weight shift onto the stance foot stalled"
+                        break
+                elif braking is not None:
                     speed = float(np.linalg.norm(braking.base.dyn.com_velocity()))
                     off = float(np.linalg.norm(braking.base.dyn.com_world[:2] - braking.centre))
                     settled = settled + 1 if (speed < step.settle_speed_mps and
@@ -325,6 +351,10 @@ def simulate_stepping(
                         braking = None
                         ref = recovery_reference(character, q, stand, step.stand_up_weight)
                         ds = settling_controller(character, q, ref, bal_land, step, anchors)
+                if watch is not None and watch.state == "idle":
+                    dyn = braking.base.dyn if braking is not None else ds.dyn
+                    if watch.ready(dyn, out.capture_margin, ref, (n_total - k) * dt):
+                        braking = watch.start(q, ref, bal_land, anchors, k * dt, k, dyn.data)
                 if out.capture_margin < 0.0:
                     if exit_frame is None:
                         exit_frame = k
@@ -341,7 +371,11 @@ def simulate_stepping(
                     break
                 q, v = integrate(m, q, v, out.qacc, dt)
                 k += 1
-            if redo and failure is None:
+            if watch is not None and watch.state != "idle" and watch.state != "lift":
+                # Once the stand-up step has begun, nothing else may follow it.
+                if redo or failure is not None:
+                    abandoned = failure or "the capture point left the feet after it"
+            if redo and failure is None and abandoned is None:
                 # Another step, from the frame the capture point left the new support.
                 exit_frame = max(exit_frame, contacts[-1]["frame"])
                 if exit_frame < len(rec["qpos"]):
@@ -361,9 +395,21 @@ def simulate_stepping(
         failure = f"stepping controller error ({type(err).__name__}: {first})"
         fail_frame = k
 
+    if watch is not None and abandoned is None:
+        if watch.state in ("shift", "lift", "swing"):  # fell in it, or the run ended in it
+            abandoned = failure or "the simulated time ended during it"
+        elif watch.k_shift >= 0 and failure is not None:
+            abandoned = failure
+    if abandoned is not None:
+        res = simulate_stepping(character, push, config, replace(step, stand_up_step=False),
+                                initial_qpos)  # fmt: skip
+        t_up = watch.k_shift * dt if watch is not None else 0.0
+        res.summary["stand_up_note"] = f"stand-up step from {t_up:.2f} s abandoned: {abandoned}"
+        return res
     outcome = "fell" if failure is not None else "stepped"
     return _noting_step_config(
-        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts),
+        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,
+                stand_ups),
         step,
     )  # fmt: skip
 
@@ -412,6 +458,7 @@ def _result(
     failure: str | None,
     fail_frame: int | None,
     contacts: list[dict[str, Any]],
+    stand_ups: list[dict[str, Any]] | None = None,
 ) -> SimulationResult:
     n = len(rec["qpos"])
     arr = {k: np.asarray(rec[k]) for k in _KEYS}
@@ -433,6 +480,7 @@ def _result(
         "steps": len(contacts),
         "step_lengths_m": [c["step_length_m"] for c in contacts],
         "contacts": contacts,
+        "stand_up_steps": stand_ups or [],
         "qp_frames": int(np.sum(motion.phase == "qp")),
         "step_frames": int(np.sum(is_step)),
         "duration_s": round(float(motion.time[-1]), 3) if n else 0.0,

@@ -1,0 +1,210 @@
+"""The stand-up step: the feet brought together after a lunge (world frame, Z up, SI units).
+
+A long forward or backward step can leave the body in a lunge: balanced and still, but in a
+stance too long to stand up in (the recovery reference, the highest pose the two feet allow, has
+its CoM below ``StepConfig.stand_up_below`` of the standing height), the trailing leg straight.
+A person then brings the feet together, and so does :func:`.stepping.simulate_stepping`, with
+:class:`StandUpWatch` deciding when:
+
+1. Once the body is nearly still (the CoM slower than ``STILL_SPEED_MPS`` for ``STILL_FRAMES``
+   frames, the capture point inside the feet), the landing controller drives the capture point
+   onto the sole of the straighter leg, the stance (``CP_GAIN``). Toward that foot the bent leg
+   can still extend; toward the bent leg's foot the straight one would have to lengthen, so
+   bringing the trailing foot forward cannot start. The flat sole cannot roll onto its toe
+   either, so the CoM cannot get over the stance foot with both feet down (at a 0.7 m lunge it
+   stalls about 0.25 m short): the other foot lifts while the CoM is still moving, once the
+   capture point is within ``LIFT_CP_TOL_M`` of the stance sole's centre or that leg is at
+   ``LIFT_EXTENSION`` of its length.
+2. Single support follows :func:`plan_stand_up_step`: the swing foot is put down beside the
+   stance foot, where the standing pose has it, after ``StepConfig.stand_up_swing_s``, while the
+   CoM follows the linear pendulum about the fixed ZMP that brings its capture point over the
+   stance sole at that moment, rising toward the standing height.
+3. The landing and settling controllers settle the body over the two feet, as after any step.
+
+A stand-up step is not a balance step: the ratio rule and the lean criterion do not apply, and
+the summary lists it apart (``stand_up_steps``). If it goes wrong (the shift stalls, a balance
+step or a fall follows), the run is made again without it.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from .balance import BalanceConfig
+from .character import Character
+from .dynamics import Dynamics
+from .ipm import IPMTrajectory
+from .landing import LandingController, stand_com_z
+from .step_config import StepConfig
+from .step_plan import StepPlan
+
+#: The body counts as still below this CoM speed (m/s) for this many frames.
+STILL_SPEED_MPS, STILL_FRAMES = 0.1, 10
+#: Gain (1/s) of the landing controller's capture point law while the weight shifts (its own
+#: after a contact is 1.5): at 4 the CoM reached 0.48 m/s and the capture point was still
+#: 0.13 m short of the sole when the swing leg straightened (forward 250 N x 0.2 s).
+CP_GAIN = 8.0
+#: The swing foot lifts once the capture point is this close (m) to the stance sole's centre, or
+#: its leg this extended (hip-to-ankle over the leg's length).
+LIFT_CP_TOL_M, LIFT_EXTENSION = 0.03, 0.99
+#: The weight shift gives up after this long (s).
+SHIFT_TIMEOUT_S = 1.5
+#: Simulated time (s) a stand-up step needs: the weight shift, the swing and the settling.
+TIME_NEEDED_S = 2.0
+#: The CoM rises toward the standing height by at most this much (m) during the swing.
+RISE_M = 0.05
+
+
+def leg_extension(character: Character, data: mujoco.MjData, side: str) -> float:
+    """Hip-to-ankle distance in ``data`` (kinematics computed) over the leg's length (hip-knee
+    plus knee-ankle, from the landmarks): 1 for a straight leg."""
+    lm = character.skeleton.landmarks
+    length = float(np.linalg.norm(lm[f"hip_{side}"] - lm[f"knee_{side}"])
+                   + np.linalg.norm(lm[f"knee_{side}"] - lm[f"ankle_{side}"]))  # fmt: skip
+    hip = data.xpos[character.body_id(f"thigh_{side}")]
+    ankle = data.xpos[character.feet[side].body]
+    return float(np.linalg.norm(hip - ankle)) / length
+
+
+class StandUpWatch:
+    """When a run's stand-up step starts, and when its foot lifts (one per simulation).
+
+    ``state``: ``idle`` (waiting for a still lunge), ``shift`` (the weight moving onto the
+    stance foot), ``lift`` (the foot lifts this frame), ``swing`` (the step under way),
+    ``done`` (taken, or not needed).
+    """
+
+    def __init__(self, character: Character, cfg: StepConfig, com_stand: float, dt: float):
+        self.character = character
+        self.cfg = cfg
+        self.com_stand = float(com_stand)
+        self.dt = float(dt)
+        self.state = "idle"
+        self.stance = "l"
+        self.k_shift = -1
+        self._still = 0
+
+    def ready(self, dyn: Dynamics, capture_margin: float, ref: np.ndarray,
+              time_left_s: float) -> bool:  # fmt: skip
+        """Whether the weight shift starts now (the double-support controller's ``dyn`` at this
+        frame): the body nearly still over its feet in a lunge, with time left for the step. A
+        still stance that is not a lunge ends the watch (``done``)."""
+        speed = float(np.linalg.norm(dyn.com_velocity()))
+        still = speed < STILL_SPEED_MPS and capture_margin > 0.02
+        self._still = self._still + 1 if still else 0
+        if self._still < STILL_FRAMES or time_left_s < TIME_NEEDED_S:
+            return False
+        if stand_com_z(self.character.model, ref) >= self.cfg.stand_up_below * self.com_stand:
+            self.state = "done"
+            return False
+        return True
+
+    def start(self, q: np.ndarray, ref: np.ndarray, balance: BalanceConfig, anchors: dict,
+              t: float, k: int, data: mujoco.MjData) -> LandingController:  # fmt: skip
+        """The controller of the weight shift, from state ``q`` at time ``t`` (frame ``k``;
+        ``data`` holds its kinematics): the landing controller driving the capture point onto
+        the straighter leg's sole, which becomes the stance."""
+        ext = {s: leg_extension(self.character, data, s) for s in "lr"}
+        self.stance = "l" if ext["l"] >= ext["r"] else "r"
+        centre = data.site_xpos[self.character.feet[self.stance].site][:2].copy()
+        self.state, self.k_shift = "shift", k
+        return LandingController(self.character, q, ref, balance, self.cfg, anchors, None, t,
+                                 centre_xy=centre, cp_gain=CP_GAIN)  # fmt: skip
+
+    def lift_due(self, shift: LandingController) -> bool:
+        """Whether the swing foot lifts now (the shift controller's state at this frame)."""
+        dyn = shift.base.dyn
+        com, vcom = dyn.com_world, dyn.com_velocity()
+        xi = com[:2] + vcom[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+        swing = "r" if self.stance == "l" else "l"
+        near = float(np.linalg.norm(xi - shift.centre)) < LIFT_CP_TOL_M
+        if near or leg_extension(self.character, dyn.data, swing) >= LIFT_EXTENSION:
+            self.state = "lift"
+            return True
+        return False
+
+    def timed_out(self, k: int) -> bool:
+        """Whether the weight shift has gone on too long by frame ``k``."""
+        return (k - self.k_shift) * self.dt > SHIFT_TIMEOUT_S
+
+
+def plan_stand_up_step(
+    character: Character,
+    data: mujoco.MjData,
+    com: np.ndarray,
+    com_vel: np.ndarray,
+    t: float,
+    stance: str,
+    stand: np.ndarray,
+    cfg: StepConfig,
+) -> StepPlan:
+    """The stand-up step's plan from the state in ``data`` (kinematics computed; CoM ``com`` m,
+    ``com_vel`` m/s) at time ``t`` (s): the other foot put down beside the ``stance`` foot
+    where the standing pose ``stand`` has it (turned by the stance foot's heading), after
+    ``cfg.stand_up_swing_s``. The CoM's plan: horizontally the linear pendulum from its state
+    now about the fixed ZMP that puts its capture point over the stance sole at the contact
+    (and keeps it there after), vertically a quintic rise of at most ``RISE_M`` toward the
+    standing height. No ratio rule (``ratio_met`` False: the foot goes down at the planned
+    frame)."""
+    feet, model = character.feet, character.model
+    swing = "r" if stance == "l" else "l"
+    ds = mujoco.MjData(model)
+    ds.qpos[:] = stand
+    mujoco.mj_kinematics(model, ds)
+    # The swing ankle's place in the stance foot's frame when standing, turned by the stance
+    # foot's heading now (the feet are flat: yaw only).
+    R_now = data.xmat[feet[stance].body].reshape(3, 3)
+    R_stand = ds.xmat[feet[stance].body].reshape(3, 3)
+    rel = R_stand.T @ (ds.xpos[feet[swing].body] - ds.xpos[feet[stance].body])
+    yaw = math.atan2(R_now[1, 0], R_now[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    ankle_st = data.xpos[feet[stance].body].copy()
+    target = ankle_st + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], 0.0])
+    target[2] = float(ds.xpos[feet[swing].body][2])
+    site_off = R_now @ model.site_pos[feet[swing].site]
+    landing_site = np.array([*(target[:2] + site_off[:2]), 0.0])
+    # Where the capture point goes: over the stance sole, a quarter of the way to the new foot.
+    sole = data.site_xpos[feet[stance].site][:2]
+    end_xy = sole + 0.25 * (landing_site[:2] - sole)
+    z0 = float(com[2])
+    z1 = max(z0, min(stand_com_z(model, stand) - 0.01, z0 + RISE_M))
+    dt = float(model.opt.timestep)
+    T = cfg.stand_up_swing_s
+    times = t + dt * np.arange(round((T + cfg.max_late_s) / dt) + 1)
+    s_t = np.minimum(times - t, T)
+    # Horizontal: c'' = w^2 (c - p) about the fixed p with the capture point at end_xy at T.
+    w = math.sqrt(9.81 / max(z0, 1e-3))
+    c0, v0 = np.asarray(com, float)[:2], np.asarray(com_vel, float)[:2]
+    eT = math.exp(w * T)
+    p = (end_xy - (c0 + v0 / w) * eT) / (1.0 - eT)
+    ch, sh = np.cosh(w * s_t)[:, None], np.sinh(w * s_t)[:, None]
+    pos = np.empty((len(times), 3))
+    vel = np.empty((len(times), 3))
+    pos[:, :2] = p + (c0 - p) * ch + v0 / w * sh
+    vel[:, :2] = (c0 - p) * w * sh + v0 * ch
+    after = (times - t) > T + 1e-9
+    if after.any():  # a late contact: the capture point held over the sole
+        i = int(np.argmax(after)) - 1
+        xi = pos[i, :2] + vel[i, :2] / w
+        decay = np.exp(-w * (times[after] - times[i]))[:, None]
+        pos[after, :2] = xi + (pos[i, :2] - xi) * decay
+        vel[after, :2] = -w * (pos[i, :2] - xi) * decay
+    x = (s_t / T)[:, None]
+    pos[:, 2:] = z0 + (z1 - z0) * (10 * x**3 - 15 * x**4 + 6 * x**5)
+    vel[:, 2:] = (z1 - z0) * (30 * x**2 - 60 * x**3 + 30 * x**4) / T
+    return StepPlan(
+        stance=stance,
+        swing=swing,
+        t_lift=t,
+        t_contact=float(times[round(T / dt)]),
+        ipm=IPMTrajectory(times, pos, vel, ankle_st),
+        dip_m=0.0,
+        landing_ankle=target,
+        landing_site=landing_site,
+        theta_plan=0.0,
+        alpha_plan=0.0,
+        ratio_met=False,
+        note="stand-up step",
+        foot_offset=np.zeros(3),
+    )

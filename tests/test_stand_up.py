@@ -1,0 +1,113 @@
+"""The stand-up step after a lunge (``solver/stand_up.py``)."""
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+from test_stepping import check_physical_validity
+
+from solver import stand_up
+from solver.character import default_character
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.stand_up import plan_stand_up_step
+from solver.stepping import StepConfig, simulate_stepping
+from solver.validate import end_state
+
+# Forward 250 N x 0.2 s: one 0.70 m step (the ratio rule met), which leaves a lunge.
+PUSH = Push.from_heading(250.0, "forward", start_s=0.2, duration_s=0.2)
+CONFIG = SimulationConfig(total_s=4.5)
+
+
+@pytest.fixture(scope="module")
+def character():
+    return default_character()
+
+
+@pytest.fixture(scope="module")
+def runs(character):
+    """The lunge push with and without the stand-up step."""
+    return (simulate_stepping(character, PUSH, CONFIG, StepConfig()),
+            simulate_stepping(character, PUSH, CONFIG, StepConfig(stand_up_step=False)))  # fmt: skip
+
+
+def _feet_apart(character, qpos: np.ndarray) -> float:
+    """Horizontal distance (m) between the two ankles at ``qpos``."""
+    d = mujoco.MjData(character.model)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(character.model, d)
+    a = [d.xpos[character.feet[s].body][:2] for s in "lr"]
+    return float(np.linalg.norm(a[0] - a[1]))
+
+
+def test_stand_up_step_brings_the_feet_together(character, runs):
+    """After its balance step the body stands up: one stand-up step brings the front foot (on
+    the bent leg) back beside the trailing one, where the standing pose has it; the body ends
+    upright (>= 0.98 of standing height against the lunge's 0.90) and still over its feet; the
+    balance step before it is the one taken without it."""
+    up, lunge = runs
+    assert up.outcome == lunge.outcome == "stepped"
+    assert up.summary["contacts"] == lunge.summary["contacts"]
+    (s,) = up.summary["stand_up_steps"]
+    assert lunge.summary["stand_up_steps"] == []
+    standing = _feet_apart(character, up.motion.qpos[0])
+    assert _feet_apart(character, lunge.motion.qpos[-1]) > standing + 0.4  # the lunge
+    assert abs(_feet_apart(character, up.motion.qpos[-1]) - standing) < 0.03
+    speed, height, inside = end_state(up.motion, s["frame"])
+    assert speed < 0.05 and inside
+    lunge_height = end_state(lunge.motion, lunge.summary["contacts"][-1]["frame"])[1]
+    assert height >= 0.98 and lunge_height < 0.92
+    # Its swing is single support, recorded as a step.
+    k0, k1 = s["lift_frame"], s["frame"]
+    assert (up.motion.phase[k0:k1] == "step").all()
+    assert not up.motion.support[k0:k1].all(axis=1).any()
+    assert s["swing_s"] == pytest.approx(StepConfig().stand_up_swing_s)
+
+
+def test_stand_up_step_is_physically_valid(character, runs):
+    check_physical_validity(character, runs[0].motion, PUSH)
+
+
+def test_stand_up_plan_brings_the_capture_point_over_the_stance_sole(character, runs):
+    """The plan starts at the CoM's state at lift-off and its linear pendulum has the capture
+    point a quarter of the way from the stance sole's centre to the landing at the contact."""
+    up = runs[0]
+    (s,) = up.summary["stand_up_steps"]
+    k = s["lift_frame"]
+    m = character.model
+    data = mujoco.MjData(m)
+    data.qpos[:], data.qvel[:] = up.motion.qpos[k], up.motion.qvel[k]
+    mujoco.mj_fwdPosition(m, data)
+    jc = np.zeros((3, m.nv))
+    mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+    com, vcom = data.subtree_com[1].copy(), jc @ up.motion.qvel[k]
+    stance = "r" if s["swing"] == "l" else "l"
+    plan = plan_stand_up_step(character, data, com, vcom, k * m.opt.timestep, stance,
+                              up.motion.qpos[0], StepConfig())  # fmt: skip
+    c0, v0, _ = plan.targets(plan.t_lift)
+    np.testing.assert_allclose(c0, com, atol=1e-12)
+    np.testing.assert_allclose(v0[:2], vcom[:2], atol=1e-12)
+    c, v, _ = plan.targets(plan.t_contact)
+    xi = c[:2] + v[:2] / np.sqrt(9.81 / com[2])
+    sole = data.site_xpos[character.feet[stance].site][:2]
+    np.testing.assert_allclose(xi, sole + 0.25 * (plan.landing_site[:2] - sole), atol=1e-9)
+    assert plan.swing == s["swing"] and not plan.ratio_met
+
+
+def test_a_stand_up_step_that_goes_wrong_is_dropped(character, runs, monkeypatch):
+    """A weight shift that stalls (here: given no time at all) abandons the stand-up step: the
+    run is made again without it, and says so."""
+    monkeypatch.setattr(stand_up, "SHIFT_TIMEOUT_S", 0.0)
+    res = simulate_stepping(character, PUSH, CONFIG, StepConfig())
+    lunge = runs[1]
+    assert res.summary["stand_up_steps"] == []
+    assert "abandoned" in res.summary["stand_up_note"] and "stalled" in res.summary["stand_up_note"]
+    np.testing.assert_array_equal(res.motion.qpos, lunge.motion.qpos)
+
+
+def test_no_stand_up_step_without_the_time_for_it(character):
+    """A run that ends before the stand-up step could settle takes none (it needs
+    ``stand_up.TIME_NEEDED_S`` after the weight shift starts)."""
+    res = simulate_stepping(character, PUSH, replace(CONFIG, total_s=2.5), StepConfig())
+    assert res.outcome == "stepped" and res.summary["stand_up_steps"] == []
