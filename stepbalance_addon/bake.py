@@ -258,9 +258,11 @@ def _step_markers(
     place: bool = True,
 ) -> list[str]:
     """Timeline markers ``SB <armature>: step N lift-off (L)``, ``... step N contact (L)``,
-    ``... fell`` and ``... needs a step`` at the scene frames of the solver's frames (``dt`` s
-    apart, the first at scene frame ``start``, ``fps``). The armature's earlier markers go
-    first, whether or not new ones are placed (``place``): they marked a superseded bake."""
+    ``... stand-up lift-off (L)`` and ``... stand-up contact (L)`` (the feet brought together
+    after a lunge), ``... fell`` and ``... needs a step`` at the scene frames of the solver's
+    frames (``dt`` s apart, the first at scene frame ``start``, ``fps``). The armature's earlier
+    markers go first, whether or not new ones are placed (``place``): they marked a superseded
+    bake."""
     prefix = f"SB {obj.name}: "
     tm = scene.timeline_markers
     for mk in [mk for mk in tm if mk.name.startswith(prefix)]:
@@ -276,6 +278,10 @@ def _step_markers(
         side = c["swing"].upper()
         events += [(f"step {i} lift-off ({side})", c["lift_frame"]),
                    (f"step {i} contact ({side})", c["frame"])]  # fmt: skip
+    for c in summary.get("stand_up_steps", []):
+        side = c["swing"].upper()
+        events += [(f"stand-up lift-off ({side})", c["lift_frame"]),
+                   (f"stand-up contact ({side})", c["frame"])]  # fmt: skip
     if summary.get("outcome") == "fell" and summary.get("fell_frame") is not None:
         events.append(("fell", summary["fell_frame"]))
     if summary.get("outcome") == "needs_step":  # feet planted (timing off): where it would step

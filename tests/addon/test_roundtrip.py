@@ -381,6 +381,24 @@ def test_stepping_bake_roundtrip():
     assert err <= 0.01
 
 
+def test_stand_up_step_bake_roundtrip():
+    """A push that leaves a lunge (forward 250 N x 0.2 s on a 60 kg metarig) bakes its balance
+    step and then the stand-up step that brings the feet together: the baked feet end side by
+    side, the bake follows the solver within 1 cm at every frame, and both steps have markers."""
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=250.0, duration_s=0.2, total_s=4.5)
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "stepped" and res.summary["steps"] == 1
+    (up,) = res.summary["stand_up_steps"]
+    assert "SB metarig: stand-up contact (L)" in res.markers
+    err, _travel = check_roundtrip(obj, res, 30.0)
+    print(f"metarig stand-up bake: max joint error {1000 * err:.3f} mm")
+    assert err <= 0.01
+    feet = np.array(evaluated_heads(obj, ["foot.L", "foot.R"]))  # at the last baked frame
+    assert np.linalg.norm(feet[0, :2] - feet[1, :2]) < 0.3 < up["step_length_m"]
+
+
 def _bake_push_on_metarig(outcome: str, **settings):
     """Bake 300 N x 0.1 s onto a fresh 60 kg metarig with ``settings``; its result, whose
     outcome must be ``outcome``."""

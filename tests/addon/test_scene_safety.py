@@ -205,3 +205,20 @@ def test_needs_step_marker_where_the_feet_planted_bake_ends(scene):
         ("SB metarig: needs a step", frame)
     ]
     assert abs(frame - res.frame_end) <= 1
+
+
+def test_stand_up_step_gets_its_own_markers(scene):
+    """A summary with a stand-up step (the feet brought together after a lunge) gets markers
+    for its lift-off and contact besides the balance step's, at the scene frames of the
+    solver's."""
+    from stepbalance_addon.bake import _step_markers
+
+    obj = add_metarig()
+    summary = {"outcome": "stepped",
+               "contacts": [{"swing": "l", "lift_frame": 40, "frame": 70}],
+               "stand_up_steps": [{"swing": "l", "lift_frame": 140, "frame": 190}]}  # fmt: skip
+    names = _step_markers(scene, obj, summary, start=1, fps=24.0, dt=0.01)
+    assert names == ["SB metarig: step 1 lift-off (L)", "SB metarig: step 1 contact (L)",
+                     "SB metarig: stand-up lift-off (L)", "SB metarig: stand-up contact (L)"]  # fmt: skip
+    frames = {mk.name: mk.frame for mk in scene.timeline_markers}
+    assert frames["SB metarig: stand-up contact (L)"] == 1 + round(1.90 * 24)
