@@ -85,6 +85,11 @@ class StandUpWatch:
         self.k_shift = -1
         self._still = 0
 
+    def new_support(self) -> None:
+        """A new double-support phase begins (after a contact, or again from an earlier frame
+        for another step): the body has not been still in it yet."""
+        self._still = 0
+
     def ready(self, dyn: Dynamics, capture_margin: float, ref: np.ndarray,
               time_left_s: float) -> bool:  # fmt: skip
         """Whether the weight shift starts now (the double-support controller's ``dyn`` at this

@@ -222,8 +222,8 @@ class StepConfig:
             ``stand_up_steps``). Off, the body stays in the lunge (forward 250 N x 0.2 s: the
             feet 0.70 m apart, the CoM at 0.904 of standing height; with it 0.994).
         stand_up_below: See ``stand_up_step`` (fraction of the standing CoM height). The
-            strategy map's lunges are at 0.90-0.94; after its sideways steps the recovery
-            reference is at 0.95 or higher, and stand-up steps from there (at 0.97) fell.
+            census's lunges are at 0.904-0.94; at 0.97 three shorter backward steps (0.38-0.49 m)
+            stand up too.
         stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
     """
 

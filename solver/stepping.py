@@ -324,6 +324,8 @@ def simulate_stepping(
             exit_frame: int | None = None
             redo = False
             lift = False  # the stand-up step's foot lifts at this frame
+            if watch is not None:
+                watch.new_support()
             while k < n_total and not lift:
                 t0 = time.perf_counter()
                 ctrl = braking if braking is not None else ds

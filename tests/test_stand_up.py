@@ -111,3 +111,20 @@ def test_no_stand_up_step_without_the_time_for_it(character):
     ``stand_up.TIME_NEEDED_S`` after the weight shift starts)."""
     res = simulate_stepping(character, PUSH, replace(CONFIG, total_s=2.5), StepConfig())
     assert res.outcome == "stepped" and res.summary["stand_up_steps"] == []
+
+
+@pytest.mark.parametrize(
+    "heading, force, duration, body, start, timing",
+    [
+        (137.5, 160.0, 0.40, "abdomen", 0.17, "immediate"),  # backward-left
+        (330.8, 326.3, 0.17, "abdomen", 0.11, "immediate"),  # forward-right
+    ],
+)  # fmt: skip
+def test_diagonal_stand_up_steps_stay_physically_valid(character, heading, force, duration,
+                                                       body, start, timing):  # fmt: skip
+    """Two of ``experiments/random_pushes.py``'s pushes whose diagonal step leaves a lunge: the
+    stand-up step is taken and every frame stays physically valid."""
+    push = Push.from_heading(force, heading, body=body, start_s=start, duration_s=duration)
+    res = simulate_stepping(character, push, CONFIG, StepConfig(timing=timing))
+    assert res.outcome == "stepped" and len(res.summary["stand_up_steps"]) == 1
+    check_physical_validity(character, res.motion, push)
