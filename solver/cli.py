@@ -77,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--head-righting", type=_finite("head-righting"), default=1.0,
                    help="fraction of the head-levelling neck angle after the reaction delay "
                    "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
+    s.add_argument("--no-stand-up", action="store_true",
+                   help="after a long step end in the lunge (no stand-up step)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p
@@ -127,9 +129,9 @@ def _run_simulate(args: argparse.Namespace) -> dict:
     else:
         from .stepping import StepConfig, simulate_stepping
 
-        step = StepConfig(
-            timing=args.step_timing, alpha_ratio=args.alpha_ratio, leg_stiffness=args.leg_stiffness
-        )
+        step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
+                          leg_stiffness=args.leg_stiffness,
+                          stand_up_step=not args.no_stand_up)  # fmt: skip
         result = simulate_stepping(character, push, config, step)
     result.motion.save(args.out)
     if args.plot:

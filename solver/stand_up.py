@@ -50,8 +50,9 @@ CP_GAIN = 8.0
 LIFT_CP_TOL_M, LIFT_EXTENSION = 0.03, 0.99
 #: The weight shift gives up after this long (s).
 SHIFT_TIMEOUT_S = 1.5
-#: Simulated time (s) a stand-up step needs: the weight shift, the swing and the settling.
-TIME_NEEDED_S = 2.0
+#: Simulated time (s) a stand-up step needs from the start of the weight shift: the shift (up
+#: to 0.3 s), the swing (0.5 s) and half a second of settling, so a 3 s bake has room for one.
+TIME_NEEDED_S = 1.3
 #: The CoM rises toward the standing height by at most this much (m) during the swing.
 RISE_M = 0.05
 

@@ -418,10 +418,11 @@ def simulate_stepping(
 
 def _noting_step_config(result: SimulationResult, step: StepConfig) -> SimulationResult:
     """``result`` with the stepping parameters it ran with in its summary (``step_config``:
-    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m), so a motion file says how it was made
-    (the result's summary is its motion's: one dict)."""
+    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m, ``stand_up_step``), so a motion file
+    says how it was made (the result's summary is its motion's: one dict)."""
     result.summary["step_config"] = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
-                                     "leg_stiffness": step.leg_stiffness}  # fmt: skip
+                                     "leg_stiffness": step.leg_stiffness,
+                                     "stand_up_step": step.stand_up_step}  # fmt: skip
     return result
 
 

@@ -145,9 +145,8 @@ def run_solver(character: Any, push: Push, s: BakeSettings, q0: np.ndarray) -> A
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)
     stepping = stepping_module()
-    step = stepping.StepConfig(
-        timing=s.step_timing, alpha_ratio=s.alpha_ratio, leg_stiffness=s.leg_stiffness
-    )
+    step = stepping.StepConfig(timing=s.step_timing, alpha_ratio=s.alpha_ratio,
+                               leg_stiffness=s.leg_stiffness, stand_up_step=s.stand_up)  # fmt: skip
     return stepping.simulate_stepping(character, push, config, step, initial_qpos=q0)
 
 

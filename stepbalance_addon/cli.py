@@ -59,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
     b.add_argument("--no-markers", action="store_true")
+    b.add_argument("--no-stand-up", action="store_true",
+                   help="end in the lunge after a long step (no stand-up step)")  # fmt: skip
     bt = sub.add_parser("batch", help="many bakes from a JSON or TOML file")
     bt.add_argument("file", type=Path)
     return ap
@@ -176,6 +178,7 @@ def main(argv: list[str]) -> int:
             alpha_ratio=alpha_ratio, leg_stiffness=leg_stiffness,
             head_righting=args.head_righting, total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow, markers=not args.no_markers,
+            stand_up=not args.no_stand_up,
         )  # fmt: skip
         row = run_one(s, args.output)
     except (StepBalanceError, ValueError, OSError) as err:

@@ -47,6 +47,8 @@ class BakeSettings:
         markers: Also put timeline markers on each step's lift-off and foot contact (and on a
             fall's frame), named ``SB <armature>: ...``. A re-bake of the armature removes its
             earlier ones either way.
+        stand_up: After a lunge, bring the feet together (``StepConfig.stand_up_step``);
+            off, the bake ends in the lunge.
     """
 
     armature: str = ""
@@ -68,6 +70,7 @@ class BakeSettings:
     trails: bool = True
     arrow: bool = True
     markers: bool = True
+    stand_up: bool = True
 
     def validate(self) -> "BakeSettings":
         """Raise ``InvalidInputError`` naming the first bad value; returns ``self``."""

@@ -107,6 +107,9 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
     markers: BoolProperty(name="Step markers", default=True,
                           description="Timeline markers on each step's lift-off and foot "
                           "contact")  # type: ignore[valid-type]  # fmt: skip
+    stand_up: BoolProperty(name="Stand up after a lunge", default=True,
+                           description="After a long step, bring the feet together and stand "
+                           "up (off: the bake ends in the lunge)")  # type: ignore[valid-type]  # fmt: skip
     # last result
     result_outcome: StringProperty(name="Outcome")  # type: ignore[valid-type]
     result_margin_mm: FloatProperty(name="Min ZMP margin (mm)")  # type: ignore[valid-type]
@@ -138,6 +141,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         trails=sb.trails,
         arrow=sb.arrow,
         markers=sb.markers,
+        stand_up=sb.stand_up,
     )
 
 
@@ -288,6 +292,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             )
             col.prop(sb, "alpha_ratio")
             col.prop(sb, "leg_stiffness")
+            col.prop(sb, "stand_up")
         col.prop(sb, "head_righting")
         col.prop(sb, "total_s")
         col.prop(sb, "arrow")

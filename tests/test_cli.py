@@ -82,7 +82,21 @@ def test_a_subject_sets_the_ratio_and_an_explicit_flag_overrides_it(tmp_path):
         ratios.append(c["alpha_c"] / c["theta_c"])
         # The summary, and the motion file's copy of it, say what the run used.
         used = {"timing": "immediate", "alpha_ratio": 1.2 if extra else 1.07,
-                "leg_stiffness": 17.9e3}  # fmt: skip
+                "leg_stiffness": 17.9e3, "stand_up_step": True}  # fmt: skip
         assert summary["step_config"] == used
         assert load_motion(tmp_path / "s.npz").summary["step_config"] == used
     assert abs(ratios[0] - 1.07) <= 0.02 and abs(ratios[1] - 1.20) <= 0.02, ratios
+
+
+def test_no_stand_up_flag_keeps_the_lunge(tmp_path):
+    """Forward 250 N x 0.2 s leaves a lunge: by default a stand-up step follows (in the summary
+    and the motion file's copy of it), with ``--no-stand-up`` none."""
+    for extra, n in (([], 1), (["--no-stand-up"], 0)):
+        out = tmp_path / "s.npz"
+        p = _cli("--force", "250", "--duration", "0.2", "--step-timing", "auto", "--total", "3.0",
+                 *extra, "--out", str(out))  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        summary = json.loads(p.stdout.strip().splitlines()[-1])
+        assert summary["steps"] == 1 and len(summary["stand_up_steps"]) == n
+        assert summary["step_config"]["stand_up_step"] is (n == 1)
+        assert load_motion(out).summary["stand_up_steps"] == summary["stand_up_steps"]

@@ -109,7 +109,7 @@ def test_a_stand_up_step_that_goes_wrong_is_dropped(character, runs, monkeypatch
 def test_no_stand_up_step_without_the_time_for_it(character):
     """A run that ends before the stand-up step could settle takes none (it needs
     ``stand_up.TIME_NEEDED_S`` after the weight shift starts)."""
-    res = simulate_stepping(character, PUSH, replace(CONFIG, total_s=2.5), StepConfig())
+    res = simulate_stepping(character, PUSH, replace(CONFIG, total_s=2.0), StepConfig())
     assert res.outcome == "stepped" and res.summary["stand_up_steps"] == []
 
 

@@ -1,5 +1,6 @@
 """Blender's own evaluation of a bake reproduces the solver's joint positions."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -397,6 +398,15 @@ def test_stand_up_step_bake_roundtrip():
     assert err <= 0.01
     feet = np.array(evaluated_heads(obj, ["foot.L", "foot.R"]))  # at the last baked frame
     assert np.linalg.norm(feet[0, :2] - feet[1, :2]) < 0.3 < up["step_length_m"]
+    # The panel's "Stand up after a lunge" off: the bake ends in the lunge.
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    res = bake_armature(bpy.context.scene, obj, dataclasses.replace(s, stand_up=False))
+    assert res.summary["stand_up_steps"] == []
+    assert res.summary["step_config"]["stand_up_step"] is False
+    bpy.context.scene.frame_set(res.frame_end)
+    feet = np.array(evaluated_heads(obj, ["foot.L", "foot.R"]))
+    assert np.linalg.norm(feet[0, :2] - feet[1, :2]) > 0.5
 
 
 def _bake_push_on_metarig(outcome: str, **settings):
