@@ -152,6 +152,7 @@ def simulate_stepping(
             pre.summary["steps"] = 0
             pre.summary["step_lengths_m"] = []
             pre.summary["contacts"] = []
+            pre.summary["stand_up_steps"] = []
             return _noting_step_config(pre, step)
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
@@ -164,7 +165,7 @@ def simulate_stepping(
             # feet-planted motion is the whole answer.
             if step.timing != "auto":
                 pre = simulate(character, push, config, initial_qpos)
-            pre.summary.update(steps=0, step_lengths_m=[], contacts=[])
+            pre.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
             return _noting_step_config(pre, step)
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)

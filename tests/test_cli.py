@@ -64,6 +64,7 @@ def test_stepping_summary_has_the_common_keys(tmp_path):
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "stepped"
     assert summary["steps"] == len(summary["step_lengths_m"]) >= 1
+    assert summary["stand_up_steps"] == []  # a short step: no lunge to stand up from
     assert 0.0 < summary["min_zmp_margin_m"] < 0.2
     for c in summary["contacts"]:
         assert {"theta_c", "alpha_c"} <= set(c)

@@ -172,7 +172,7 @@ def test_swing_leg_follows_the_push():
 def test_fig8_no_step(character):
     res, _ = _run(character, 0.1, "auto", total_s=2.0)
     assert res.outcome == "balanced"
-    assert res.summary["steps"] == 0
+    assert res.summary["steps"] == 0 and res.summary["stand_up_steps"] == []
     assert not np.any(res.motion.phase == "step")
 
 
