@@ -50,6 +50,23 @@ def check_roundtrip(obj, res, fps: float) -> tuple[float, float]:
     return err, travel
 
 
+def deformed_error(obj, res, fps: float, pairs: dict[str, str]) -> float:
+    """Largest distance (m) over every baked frame between the head of each deforming bone of
+    ``pairs`` (body -> bone) in Blender's evaluation and the solver's joint of its body: for
+    rigs keyed on controls, whose deforming bones follow them through constraints."""
+    m = res.motion
+    err = 0.0
+    for f in range(res.frame_start, res.frame_end + 1):
+        bpy.context.scene.frame_set(f)
+        got = np.array(evaluated_heads(obj, list(pairs.values())))
+        t = (f - res.frame_start) / fps
+        for g, body in zip(got, pairs, strict=True):
+            i = m.body_names.index(body)
+            w = [np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)]
+            err = max(err, float(np.linalg.norm(g - (res.solver_to_world @ [*w, 1.0])[:3])))
+    return err
+
+
 @pytest.fixture(scope="module")
 def metarig_bake():
     fresh_scene(fps=30)
@@ -314,19 +331,10 @@ def test_auto_rig_pro_rig_bakes_onto_fk_controls():
                      step_timing="immediate")  # fmt: skip
     res = bake_armature(bpy.context.scene, obj, s)
     assert res.outcome == "stepped", res.summary.get("reason")
-    m = res.motion
-    pairs = {"thigh_l": "thigh_stretch.l", "shank_l": "leg_stretch.l", "foot_r": "foot.r",
-             "shank_r": "leg_stretch.r", "upper_arm_l": "arm_stretch.l",
-             "forearm_r": "forearm_stretch.r"}  # fmt: skip
-    err = 0.0
-    for f in range(res.frame_start, res.frame_end + 1):
-        bpy.context.scene.frame_set(f)
-        got = np.array(evaluated_heads(obj, list(pairs.values())))
-        t = (f - res.frame_start) / 24.0
-        for g, body in zip(got, pairs, strict=True):
-            i = m.body_names.index(body)
-            w = [np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)]
-            err = max(err, float(np.linalg.norm(g - (res.solver_to_world @ [*w, 1.0])[:3])))
+    err = deformed_error(obj, res, 24.0, {
+        "thigh_l": "thigh_stretch.l", "shank_l": "leg_stretch.l", "foot_r": "foot.r",
+        "shank_r": "leg_stretch.r", "upper_arm_l": "arm_stretch.l", "forearm_r": "forearm_stretch.r",
+    })  # fmt: skip
     print(f"auto-rig pro: max joint error {1000 * err:.3f} mm over {res.frame_end} frames")
     assert err <= 0.01
     for ctl in ("c_foot_ik.l", "c_foot_ik.r", "c_hand_ik.l", "c_hand_ik.r"):
@@ -347,18 +355,10 @@ def test_rigify_generated_rig_bakes_onto_fk_controls():
     bpy.ops.pose.rigify_generate()
     obj = bpy.context.object
     res = bake_armature(bpy.context.scene, obj, BakeSettings(start_frame=1, **PUSH))
-    m = res.motion
-    pairs = {"thigh_l": "DEF-thigh.L", "shank_l": "DEF-shin.L", "foot_r": "DEF-foot.R",
-             "forearm_r": "DEF-forearm.R", "upper_arm_l": "DEF-upper_arm.L"}  # fmt: skip
-    err = 0.0
-    for f in range(res.frame_start, res.frame_end + 1):
-        bpy.context.scene.frame_set(f)
-        got = np.array(evaluated_heads(obj, list(pairs.values())))
-        t = (f - res.frame_start) / 24.0
-        for g, body in zip(got, pairs, strict=True):
-            i = m.body_names.index(body)
-            w = [np.interp(t, m.time, m.body_pos[:, i, k]) for k in range(3)]
-            err = max(err, float(np.linalg.norm(g - (res.solver_to_world @ [*w, 1.0])[:3])))
+    err = deformed_error(obj, res, 24.0, {
+        "thigh_l": "DEF-thigh.L", "shank_l": "DEF-shin.L", "foot_r": "DEF-foot.R",
+        "forearm_r": "DEF-forearm.R", "upper_arm_l": "DEF-upper_arm.L",
+    })  # fmt: skip
     print(f"rigify generated: max joint error {1000 * err:.3f} mm")
     assert res.frame_end - res.frame_start >= 15
     assert err <= 0.01
