@@ -23,7 +23,8 @@ A person then brings the feet together, and so does :func:`.stepping.simulate_st
 
 A stand-up step is not a balance step: the ratio rule and the lean criterion do not apply, and
 the summary lists it apart (``stand_up_steps``). If it goes wrong (the shift stalls, a balance
-step or a fall follows), the run is made again without it.
+step or a fall follows, the body is not still after it: :func:`still_after`), the run is made
+again without it.
 """
 
 import math
@@ -55,6 +56,9 @@ SHIFT_TIMEOUT_S = 1.5
 TIME_NEEDED_S = 1.3
 #: The CoM rises toward the standing height by at most this much (m) during the swing.
 RISE_M = 0.05
+#: A stand-up step must leave the body still: the CoM slower than this (m/s) this long (s) after
+#: its contact, or at the end of the run if that comes first (the issue's "still" criterion).
+STILL_AFTER_MPS, STILL_AFTER_S = 0.05, 2.0
 
 
 def leg_extension(character: Character, data: mujoco.MjData, side: str) -> float:
@@ -133,6 +137,18 @@ class StandUpWatch:
     def timed_out(self, k: int) -> bool:
         """Whether the weight shift has gone on too long by frame ``k``."""
         return (k - self.k_shift) * self.dt > SHIFT_TIMEOUT_S
+
+
+def still_after(com: list[np.ndarray], frame: int, dt: float) -> str | None:
+    """Why a stand-up step whose contact came at ``frame`` does not end still, or None: the CoM
+    (``com``, one position per frame, m) slower than ``STILL_AFTER_MPS`` ``STILL_AFTER_S`` after
+    the contact, or at the end of a shorter run. A diagonal one lurched 0.5 s after its contact
+    (45 deg 600 N x 0.1 s: 0.56 m/s, still 0.08 m/s 2 s after)."""
+    k = min(frame + round(STILL_AFTER_S / dt), len(com) - 1)
+    speed = float(np.linalg.norm(np.asarray(com[k]) - np.asarray(com[k - 1]))) / dt
+    if speed < STILL_AFTER_MPS:
+        return None
+    return f"the body still moved at {speed:.3f} m/s {(k - frame) * dt:.2f} s after its contact"
 
 
 def plan_stand_up_step(

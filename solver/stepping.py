@@ -90,7 +90,7 @@ from .motion_file import Motion
 from .push import Push
 from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
 from .single_support import SingleSupportController
-from .stand_up import StandUpWatch, plan_stand_up_step
+from .stand_up import StandUpWatch, plan_stand_up_step, still_after
 from .step_config import StepConfig
 from .step_plan import StepPlan, plan_step
 from .support import support_polygon
@@ -403,6 +403,8 @@ def simulate_stepping(
             abandoned = failure or "the simulated time ended during it"
         elif watch.k_shift >= 0 and failure is not None:
             abandoned = failure
+        elif stand_ups:  # the body must be still after it, as the criterion reads it
+            abandoned = still_after(rec["com"], stand_ups[-1]["frame"], dt)
     if abandoned is not None:
         res = simulate_stepping(character, push, config, replace(step, stand_up_step=False),
                                 initial_qpos)  # fmt: skip

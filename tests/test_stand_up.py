@@ -128,3 +128,18 @@ def test_diagonal_stand_up_steps_stay_physically_valid(character, heading, force
     res = simulate_stepping(character, push, CONFIG, StepConfig(timing=timing))
     assert res.outcome == "stepped" and len(res.summary["stand_up_steps"]) == 1
     check_physical_validity(character, res.motion, push)
+
+
+def test_a_stand_up_step_that_leaves_the_body_moving_is_dropped(character):
+    """Forward 200 N x 0.4 s stands up in a 4.5 s run, but at the end of a 3 s one the body is
+    still moving (0.077 m/s after the stand-up step): there the step is dropped, so the run
+    ends in its still lunge rather than moving."""
+    push = Push.from_heading(200.0, "forward", start_s=0.2, duration_s=0.4)
+    long_run = simulate_stepping(character, push, CONFIG, StepConfig())
+    assert len(long_run.summary["stand_up_steps"]) == 1
+    short = simulate_stepping(character, push, replace(CONFIG, total_s=3.0), StepConfig())
+    assert short.summary["stand_up_steps"] == []
+    assert "still moved" in short.summary["stand_up_note"]
+    lunge = simulate_stepping(character, push, replace(CONFIG, total_s=3.0),
+                              StepConfig(stand_up_step=False))  # fmt: skip
+    np.testing.assert_array_equal(short.motion.qpos, lunge.motion.qpos)
