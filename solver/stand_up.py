@@ -8,13 +8,13 @@ A person then brings the feet together, and so does :func:`.stepping.simulate_st
 
 1. Once the body is nearly still (the CoM slower than ``STILL_SPEED_MPS`` for ``STILL_FRAMES``
    frames, the capture point inside the feet), the landing controller drives the capture point
-   onto the sole of the straighter leg, the stance (``CP_GAIN``). Toward that foot the bent leg
-   can still extend; toward the bent leg's foot the straight one would have to lengthen, so
-   bringing the trailing foot forward cannot start. The flat sole cannot roll onto its toe
-   either, so the CoM cannot get over the stance foot with both feet down (at a 0.7 m lunge it
-   stalls about 0.25 m short): the other foot lifts while the CoM is still moving, once the
-   capture point is within ``LIFT_CP_TOL_M`` of the stance sole's centre or that leg is at
-   ``LIFT_EXTENSION`` of its length.
+   onto the sole of the straighter leg, the stance (``CP_GAIN``; in a lunge the foot that did
+   not step). Toward that foot the bent leg can still extend; toward the bent leg's foot the
+   straight one would have to lengthen, so the foot that stepped is the one to move. The flat
+   sole cannot roll onto its toe either, so the CoM cannot get over the stance foot with both
+   feet down (at a 0.7 m lunge it stalls about 0.25 m short): the other foot lifts while the
+   CoM is still moving, once the capture point is within ``LIFT_CP_TOL_M`` of the stance
+   sole's centre or that leg is at ``LIFT_EXTENSION`` of its length.
 2. Single support follows :func:`plan_stand_up_step`: the swing foot is put down beside the
    stance foot, where the standing pose has it, after ``StepConfig.stand_up_swing_s``, while the
    CoM follows the linear pendulum about the fixed ZMP that brings its capture point over the
