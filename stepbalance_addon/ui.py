@@ -146,8 +146,12 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
 
 
 def describe(outcome: str, summary: dict[str, Any]) -> str:
-    steps = summary.get("steps") or 0
-    return f"stepped {steps}" if outcome == "stepped" else outcome.replace("_", " ")
+    """The panel's outcome line: ``balanced``, ``needs step``, ``fell`` or ``stepped N`` (the
+    balance steps), with ``, stood up`` after a stand-up step."""
+    if outcome != "stepped":
+        return outcome.replace("_", " ")
+    up = ", stood up" if summary.get("stand_up_steps") else ""
+    return f"stepped {summary.get('steps') or 0}{up}"
 
 
 def store_result(sb: Any, obj: Any, res: Any) -> None:

@@ -211,3 +211,13 @@ def test_euler_channels_reproduce_rotation():
         parts = {a: Rotation.from_euler(a.lower(), v[:, ["XYZ".index(a)]]) for a in "XYZ"}
         rec = parts[order[2]] * parts[order[1]] * parts[order[0]]
         assert np.allclose(rec.as_matrix(), R, atol=1e-9)
+
+
+def test_panel_outcome_line_says_when_the_body_stood_up():
+    from stepbalance_addon.ui import describe
+
+    assert describe("stepped", {"steps": 1, "stand_up_steps": []}) == "stepped 1"
+    assert describe("stepped", {"steps": 1, "stand_up_steps": [{"frame": 190}]}) == (
+        "stepped 1, stood up"
+    )
+    assert describe("needs_step", {}) == "needs step"
