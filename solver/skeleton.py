@@ -89,6 +89,12 @@ class Skeleton:
         if not lm["head_top"][2] > lm["neck"][2] > lm["pelvis"][2]:
             raise InvalidInputError("head_top, neck and pelvis must be in descending height")
 
+    def leg_length(self, side: str) -> float:
+        """Length (m) of the ``side`` leg, straight: hip to knee plus knee to ankle."""
+        lm = self.landmarks
+        return float(np.linalg.norm(lm[f"hip_{side}"] - lm[f"knee_{side}"])
+                     + np.linalg.norm(lm[f"knee_{side}"] - lm[f"ankle_{side}"]))  # fmt: skip
+
     @property
     def height_m(self) -> float:
         """Standing height (m): head top above the lowest sole point."""

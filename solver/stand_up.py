@@ -62,14 +62,11 @@ STILL_AFTER_MPS, STILL_AFTER_S = 0.05, 2.0
 
 
 def leg_extension(character: Character, data: mujoco.MjData, side: str) -> float:
-    """Hip-to-ankle distance in ``data`` (kinematics computed) over the leg's length (hip-knee
-    plus knee-ankle, from the landmarks): 1 for a straight leg."""
-    lm = character.skeleton.landmarks
-    length = float(np.linalg.norm(lm[f"hip_{side}"] - lm[f"knee_{side}"])
-                   + np.linalg.norm(lm[f"knee_{side}"] - lm[f"ankle_{side}"]))  # fmt: skip
+    """Hip-to-ankle distance in ``data`` (kinematics computed) over the leg's length
+    (:meth:`.skeleton.Skeleton.leg_length`): 1 for a straight leg."""
     hip = data.xpos[character.body_id(f"thigh_{side}")]
     ankle = data.xpos[character.feet[side].body]
-    return float(np.linalg.norm(hip - ankle)) / length
+    return float(np.linalg.norm(hip - ankle)) / character.skeleton.leg_length(side)
 
 
 class StandUpWatch:

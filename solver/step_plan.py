@@ -271,11 +271,7 @@ def plan_step(
     off[2] = 0.0
     left_axis = R_st[:2, 1]
     hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
-    lm = character.skeleton.landmarks
-    leg = np.linalg.norm(lm[f"hip_{swing}"] - lm[f"knee_{swing}"]) + np.linalg.norm(
-        lm[f"knee_{swing}"] - lm[f"ankle_{swing}"]
-    )
-    reach = cfg.reach_fraction * leg
+    reach = cfg.reach_fraction * character.skeleton.leg_length(swing)
     ankle_h = float(ankle[swing][2])
     v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
     # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
