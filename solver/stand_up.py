@@ -39,6 +39,7 @@ from .ipm import IPMTrajectory
 from .landing import LandingController, stand_com_z
 from .step_config import StepConfig
 from .step_plan import StepPlan
+from .validate import com_speed_after
 
 #: The body counts as still below this CoM speed (m/s) for this many frames.
 STILL_SPEED_MPS, STILL_FRAMES = 0.1, 10
@@ -141,8 +142,7 @@ def still_after(com: list[np.ndarray], frame: int, dt: float) -> str | None:
     (``com``, one position per frame, m) slower than ``STILL_AFTER_MPS`` ``STILL_AFTER_S`` after
     the contact, or at the end of a shorter run. A diagonal one lurched 0.5 s after its contact
     (45 deg 600 N x 0.1 s: 0.56 m/s, still 0.08 m/s 2 s after)."""
-    k = min(frame + round(STILL_AFTER_S / dt), len(com) - 1)
-    speed = float(np.linalg.norm(np.asarray(com[k]) - np.asarray(com[k - 1]))) / dt
+    speed, k = com_speed_after(com, frame, dt, STILL_AFTER_S)
     if speed < STILL_AFTER_MPS:
         return None
     return f"the body still moved at {speed:.3f} m/s {(k - frame) * dt:.2f} s after its contact"

@@ -163,14 +163,21 @@ def tilt_from_vertical_deg(motion: Motion, body: str) -> np.ndarray:
     return np.degrees(np.arccos(cos))
 
 
+def com_speed_after(com: np.ndarray, frame: int, dt: float, settle_s: float = 2.0) -> tuple:
+    """``(speed, k)``: the CoM speed (m/s, backward difference of ``com``, one position per
+    frame ``dt`` s apart) at frame ``k``, ``settle_s`` after ``frame`` or the last frame if that
+    comes first."""
+    k = min(frame + round(settle_s / dt), len(com) - 1)
+    return float(np.linalg.norm(np.asarray(com[k]) - np.asarray(com[k - 1])) / dt), k
+
+
 def end_state(motion: Motion, last_contact_frame: int, settle_s: float = 2.0) -> tuple:
     """How a stepping motion ends: ``(speed, height, inside)``: the CoM speed (m/s) ``settle_s``
     after the frame of the last foot contact (or at the end), the final CoM height as a
     fraction of the first frame's, and whether the final CoM is over the final support
     polygon (the issue's "upright and still" criteria: < 0.05 m/s, >= 0.9, inside)."""
     character = character_from_xml(motion.model_xml, default_skeleton())
-    k = min(last_contact_frame + round(settle_s / motion.dt), len(motion.time) - 1)
-    speed = float(np.linalg.norm(motion.com[k] - motion.com[k - 1]) / motion.dt)
+    speed, _ = com_speed_after(motion.com, last_contact_frame, motion.dt, settle_s)
     height = float(motion.com[-1, 2] / motion.com[0, 2])
     d = mujoco.MjData(character.model)
     d.qpos[:] = motion.qpos[-1]
