@@ -109,16 +109,16 @@ class StandUpWatch:
         return True
 
     def start(self, q: np.ndarray, ref: np.ndarray, balance: BalanceConfig, anchors: dict,
-              t: float, k: int, data: mujoco.MjData) -> LandingController:  # fmt: skip
-        """The controller of the weight shift, from state ``q`` at time ``t`` (frame ``k``;
-        ``data`` holds its kinematics): the landing controller driving the capture point onto
-        the straighter leg's sole, which becomes the stance."""
+              k: int, data: mujoco.MjData) -> LandingController:  # fmt: skip
+        """The controller of the weight shift, from state ``q`` at frame ``k`` (``data`` holds
+        its kinematics): the landing controller driving the capture point onto the straighter
+        leg's sole, which becomes the stance."""
         ext = {s: leg_extension(self.character, data, s) for s in "lr"}
         self.stance = "l" if ext["l"] >= ext["r"] else "r"
         centre = data.site_xpos[self.character.feet[self.stance].site][:2].copy()
         self.state, self.k_shift = "shift", k
-        return LandingController(self.character, q, ref, balance, self.cfg, anchors, None, t,
-                                 centre_xy=centre, cp_gain=CP_GAIN)  # fmt: skip
+        return LandingController(self.character, q, ref, balance, self.cfg, anchors, None,
+                                 k * self.dt, centre_xy=centre, cp_gain=CP_GAIN)  # fmt: skip
 
     def lift_due(self, shift: LandingController) -> bool:
         """Whether the swing foot lifts now (the shift controller's state at this frame)."""

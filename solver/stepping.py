@@ -357,7 +357,7 @@ def simulate_stepping(
                 if watch is not None and watch.state == "idle":
                     dyn = braking.base.dyn if braking is not None else ds.dyn
                     if watch.ready(dyn, out.capture_margin, ref, (n_total - k) * dt):
-                        braking = watch.start(q, ref, bal_land, anchors, k * dt, k, dyn.data)
+                        braking = watch.start(q, ref, bal_land, anchors, k, dyn.data)
                 if out.capture_margin < 0.0:
                     if exit_frame is None:
                         exit_frame = k
