@@ -28,6 +28,12 @@ from .dynamics import GRAVITY
 _G = np.array([0.0, 0.0, -GRAVITY])
 
 
+def capture_point(com: np.ndarray, com_vel: np.ndarray) -> np.ndarray:
+    """(2,) capture point (m, world) of the linear pendulum at the CoM's height:
+    ``c_xy + v_xy / omega``, ``omega = sqrt(g / c_z)``."""
+    return com[:2] + com_vel[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+
+
 def tilt(v: np.ndarray) -> float:
     """Angle (rad) between ``v`` and +Z."""
     v = np.asarray(v, float)

@@ -35,7 +35,7 @@ import numpy as np
 from .balance import BalanceConfig
 from .character import Character
 from .dynamics import Dynamics
-from .ipm import IPMTrajectory
+from .ipm import IPMTrajectory, capture_point
 from .landing import LandingController, stand_com_z
 from .step_config import StepConfig
 from .step_plan import StepPlan
@@ -123,8 +123,7 @@ class StandUpWatch:
     def lift_due(self, shift: LandingController) -> bool:
         """Whether the swing foot lifts now (the shift controller's state at this frame)."""
         dyn = shift.base.dyn
-        com, vcom = dyn.com_world, dyn.com_velocity()
-        xi = com[:2] + vcom[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+        xi = capture_point(dyn.com_world, dyn.com_velocity())
         swing = "r" if self.stance == "l" else "l"
         near = float(np.linalg.norm(xi - shift.centre)) < LIFT_CP_TOL_M
         if near or leg_extension(self.character, dyn.data, swing) >= LIFT_EXTENSION:

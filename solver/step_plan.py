@@ -14,6 +14,7 @@ import numpy as np
 from .character import Character
 from .ipm import (
     IPMTrajectory,
+    capture_point,
     landing_ankle,
     simulate_ipm,
     tilt,
@@ -215,7 +216,7 @@ def plan_step(
             # The foot that has just landed again: only when the capture point is beyond its
             # outer side. Past its toe or heel (a diagonal fall), the other foot steps.
             R_l = data.xmat[feet[swing].body].reshape(3, 3)
-            cp = com[:2] + com_vel[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+            cp = capture_point(com, com_vel)
             d = cp - ankle[swing][:2]
             outward = float(d @ R_l[:2, 1]) * (1.0 if swing == "l" else -1.0)
             if abs(float(d @ R_l[:2, 0])) > outward:
@@ -289,7 +290,7 @@ def plan_step(
         v = ipm.com_vel[i] + (v_off if v_off is not None else 0.0) * math.exp(
             -float(ipm.time[i] - ipm.time[0]) / cfg.offset_tau_s
         )
-        return c_d[:2] + v[:2] / math.sqrt(9.81 / max(float(c_d[2]), 1e-3))
+        return capture_point(c_d, v)
 
     def fitted(target: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """The landing narrowed to the swing ankle's roll range and kept off the stance leg's

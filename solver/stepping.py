@@ -73,7 +73,6 @@ from :mod:`.balance`: ``FeetPlantedController.contact_rows``, ``physics_rows``, 
 Fig. 6) gives the upright recovery reference.
 """
 
-import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -84,7 +83,7 @@ import numpy as np
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
-from .ipm import simulate_spring_contact
+from .ipm import capture_point, simulate_spring_contact
 from .landing import LandingController, recovery_reference, settling_controller
 from .motion_file import Motion
 from .push import Push
@@ -447,7 +446,7 @@ def _first_capture_exit(
         mujoco.mj_fwdPosition(m, d)
         mujoco.mj_jacSubtreeCom(m, d, jc, 1)
         com, vcom = d.subtree_com[1], jc @ motion.qvel[k]
-        cp = com[:2] + vcom[:2] / math.sqrt(9.81 / max(float(com[2]), 1e-3))
+        cp = capture_point(com, vcom)
         poly = support_polygon(character, d, (True, True), balance.support_front_fraction)
         if poly.signed_distance(cp) < 0.0:
             return k
