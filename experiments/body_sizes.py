@@ -15,6 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from experiments.random_pushes import physically_valid
 from solver.balance import BalanceConfig
 from solver.character import build_character
 from solver.push import Push
@@ -47,11 +48,7 @@ def run_body(args: tuple[float, float]) -> tuple[str, dict]:
                 counts["bad"] = counts.get("bad", 0) + 1
                 continue
             rep = check_motion(res.motion, mu)
-            ok = (
-                rep.min_normal_force > 0.0
-                and rep.ok(mu, cop_tol=1e-4)
-                and rep.min_leg_clearance > 0
-            )
+            ok = physically_valid(rep, mu)
             tag = {"balanced": "B", "stepped": f"S{res.summary['steps']}", "fell": "F"}.get(
                 res.outcome, res.outcome
             )

@@ -26,9 +26,16 @@ from solver.character import default_character
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stepping import StepConfig, simulate_stepping
-from solver.validate import check_motion
+from solver.validate import ValidityReport, check_motion
 
 BODIES = ("pelvis", "abdomen", "thorax", "head")
+
+
+def physically_valid(rep: ValidityReport, mu: float) -> bool:
+    """Every frame valid: ground reaction unilateral (the soles pushed, never pulled) and within
+    friction, CoP in the soles, planted soles held, qvel/qacc consistent, the soles' twist
+    within friction, the legs apart."""
+    return rep.min_normal_force > 0.0 and rep.ok(mu, cop_tol=1e-4) and rep.min_leg_clearance > 0
 
 
 def draw(n: int, seed: int) -> list[tuple]:
@@ -51,7 +58,7 @@ def run_one(args: tuple) -> tuple[str, dict]:
         return f"{label} BAD raised {traceback.format_exc(limit=1).splitlines()[-1]}", {"bad": 1}
     mu = BalanceConfig().friction
     rep = check_motion(res.motion, mu)
-    valid = rep.min_normal_force > 0.0 and rep.ok(mu, cop_tol=1e-4) and rep.min_leg_clearance > 0
+    valid = physically_valid(rep, mu)
     ups = res.summary.get("stand_up_steps", [])
     line = (f"{label} {res.outcome:>8} steps={res.summary.get('steps', 0)}"
             f"{' stand-up' if ups else ''}{' (stand-up dropped)' if res.summary.get('stand_up_note') else ''}"
