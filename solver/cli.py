@@ -63,9 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--step-timing",
         choices=("off", "auto", "immediate"),
-        default="off",
-        help="stepping: off (the default) = feet planted only (ends at needs_step); "
-        "auto = step when feet-planted balance is predicted to fail; immediate = after the delay",
+        default="auto",
+        help="stepping: auto (the default, as in the add-on) = step when feet-planted balance is "
+        "predicted to fail; immediate = after the delay; off = feet planted only (ends at "
+        "needs_step)",
     )
     s.add_argument("--subject", default="average",
                    help="the paper's subject whose alpha-ratio and leg-stiffness to use: average "

@@ -90,14 +90,25 @@ def test_a_subject_sets_the_ratio_and_an_explicit_flag_overrides_it(tmp_path):
 
 
 def test_no_stand_up_flag_keeps_the_lunge(tmp_path):
-    """Forward 250 N x 0.2 s leaves a lunge: by default a stand-up step follows (in the summary
-    and the motion file's copy of it), with ``--no-stand-up`` none."""
+    """Forward 250 N x 0.2 s leaves a lunge: by default (``--step-timing auto`` is the default)
+    a stand-up step follows (in the summary and the motion file's copy of it), with
+    ``--no-stand-up`` none."""
     for extra, n in (([], 1), (["--no-stand-up"], 0)):
         out = tmp_path / "s.npz"
-        p = _cli("--force", "250", "--duration", "0.2", "--step-timing", "auto", "--total", "3.0",
-                 *extra, "--out", str(out))  # fmt: skip
+        p = _cli("--force", "250", "--duration", "0.2", "--total", "3.0", *extra, "--out", str(out))
         assert p.returncode == 0, p.stderr
         summary = json.loads(p.stdout.strip().splitlines()[-1])
         assert summary["steps"] == 1 and len(summary["stand_up_steps"]) == n
+        assert summary["step_config"]["timing"] == "auto"
         assert summary["step_config"]["stand_up_step"] is (n == 1)
         assert load_motion(out).summary["stand_up_steps"] == summary["stand_up_steps"]
+
+
+def test_step_timing_off_keeps_the_feet_planted(tmp_path):
+    """``--step-timing off``: the same push ends at ``needs_step``, feet planted, no step."""
+    p = _cli("--force", "250", "--duration", "0.2", "--total", "1.5", "--step-timing", "off",
+             "--out", str(tmp_path / "s.npz"))  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "needs_step" and summary["steps"] == 0
+    assert load_motion(tmp_path / "s.npz").support.all()
