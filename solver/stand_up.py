@@ -21,6 +21,16 @@ A person then brings the feet together, and so does :func:`.stepping.simulate_st
    stance sole at that moment, rising toward the standing height.
 3. The landing and settling controllers settle the body over the two feet, as after any step.
 
+A side step leaves another stance a person closes: the feet wide apart sideways
+(``StepConfig.close_wider_than_m``), the CoM high between them. Once still, it cannot be closed
+here: the trailing ankle's roll is at the end of its range (the leg's sideways tilt), and the
+flat sole cannot roll onto its edge, so the weight cannot move toward the other foot. So the
+watch does not wait for stillness there: from the contact on (the landing leg absorbing the
+impact as after any step), the capture point, still moving with the body, is driven onto the
+sole nearest it (the landed foot's, as a rule) at ``CLOSE_CP_GAIN``, and the other foot lifts
+once the capture point is near that sole's centre or its own ankle's roll comes within
+``LIFT_ROLL_ROOM_RAD`` of its range; then steps 2 and 3, as a person closes a side step.
+
 A stand-up step is not a balance step: the ratio rule and the lean criterion do not apply, and
 the summary lists it apart (``stand_up_steps``). If it goes wrong (the shift stalls, a balance
 step or a fall follows, the body is not still after it: :func:`still_after`), the run is made
@@ -35,7 +45,7 @@ import numpy as np
 from .balance import BalanceConfig
 from .character import Character
 from .dynamics import Dynamics
-from .ipm import IPMTrajectory, capture_point
+from .ipm import IPMTrajectory, SpringContact, capture_point
 from .landing import LandingController, stand_com_z
 from .step_config import StepConfig
 from .step_plan import StepPlan
@@ -50,6 +60,13 @@ CP_GAIN = 8.0
 #: The swing foot lifts once the capture point is this close (m) to the stance sole's centre, or
 #: its leg this extended (hip-to-ankle over the leg's length).
 LIFT_CP_TOL_M, LIFT_EXTENSION = 0.03, 0.99
+#: The capture point law's gain (1/s) while a closing step's weight shifts. At 8 the other
+#: ankle's roll reached its range with the capture point still 8.6 cm short of the sole, and
+#: the step was dropped (45 deg 300 N x 0.2 s); at 20 it is 5 cm short, and over the censuses
+#: 40 cardinal and 30 diagonal pushes close (with 6 dropped; 40 likewise at 40).
+CLOSE_CP_GAIN = 20.0
+#: A closing step's foot also lifts once its ankle's roll is this close (rad) to its range.
+LIFT_ROLL_ROOM_RAD = 0.05
 #: The weight shift gives up after this long (s).
 SHIFT_TIMEOUT_S = 1.5
 #: Simulated time (s) a stand-up step needs from the start of the weight shift: the shift (up
@@ -70,12 +87,31 @@ def leg_extension(character: Character, data: mujoco.MjData, side: str) -> float
     return float(np.linalg.norm(hip - ankle)) / character.skeleton.leg_length(side)
 
 
+def stance_width(character: Character, data: mujoco.MjData) -> float:
+    """Distance (m) between the ankles in ``data`` (kinematics computed) along the left
+    foot's left axis: how wide the stance is sideways (0.17 standing)."""
+    feet = character.feet
+    d = data.xpos[feet["l"].body] - data.xpos[feet["r"].body]
+    return abs(float(d @ data.xmat[feet["l"].body].reshape(3, 3)[:, 1]))
+
+
+def ankle_roll_room(character: Character, data: mujoco.MjData, side: str) -> float:
+    """How far (rad) the ``side`` ankle's roll (``ankle_<side>_x``) is from the nearer end of
+    its range in ``data``."""
+    m = character.model
+    j = m.dof_jntid[character.dof_names.index(f"ankle_{side}_x")]
+    q = float(data.qpos[m.jnt_qposadr[j]])
+    lo, hi = m.jnt_range[j]
+    return min(q - float(lo), float(hi) - q)
+
+
 class StandUpWatch:
     """When a run's stand-up step starts, and when its foot lifts (one per simulation).
 
-    ``state``: ``idle`` (waiting for a still lunge), ``shift`` (the weight moving onto the
-    stance foot), ``lift`` (the foot lifts this frame), ``swing`` (the step under way),
-    ``done`` (taken, or not needed).
+    ``state``: ``idle`` (waiting for a still lunge or a wide stance), ``shift`` (the weight
+    moving onto the stance foot), ``lift`` (the foot lifts this frame), ``swing`` (the step
+    under way), ``done`` (taken, or not needed). ``closing``: the step closes a wide stance
+    (not a lunge).
     """
 
     def __init__(self, character: Character, cfg: StepConfig, com_stand: float, dt: float):
@@ -86,6 +122,7 @@ class StandUpWatch:
         self.state = "idle"
         self.stance = "l"
         self.k_shift = -1
+        self.closing = False
         self._still = 0
 
     def new_support(self) -> None:
@@ -96,8 +133,13 @@ class StandUpWatch:
     def ready(self, dyn: Dynamics, capture_margin: float, ref: np.ndarray,
               time_left_s: float) -> bool:  # fmt: skip
         """Whether the weight shift starts now (the double-support controller's ``dyn`` at this
-        frame): the body nearly still over its feet in a lunge, with time left for the step. A
-        still stance that is not a lunge ends the watch (``done``)."""
+        frame), with time left for the step: a stance wider than ``close_wider_than_m`` at
+        once, or the body nearly still over its feet in a lunge. A still stance that is
+        neither ends the watch (``done``)."""
+        if (time_left_s >= TIME_NEEDED_S
+                and stance_width(self.character, dyn.data) > self.cfg.close_wider_than_m):  # fmt: skip
+            self.closing = True
+            return True
         speed = float(np.linalg.norm(dyn.com_velocity()))
         still = speed < STILL_SPEED_MPS and capture_margin > 0.02
         self._still = self._still + 1 if still else 0
@@ -109,16 +151,29 @@ class StandUpWatch:
         return True
 
     def start(self, q: np.ndarray, ref: np.ndarray, balance: BalanceConfig, anchors: dict,
-              k: int, data: mujoco.MjData) -> LandingController:  # fmt: skip
+              k: int, data: mujoco.MjData, spring: SpringContact | None = None,
+              t_contact: float = 0.0) -> LandingController:  # fmt: skip
         """The controller of the weight shift, from state ``q`` at frame ``k`` (``data`` holds
-        its kinematics): the landing controller driving the capture point onto the straighter
-        leg's sole, which becomes the stance."""
-        ext = {s: leg_extension(self.character, data, s) for s in "lr"}
-        self.stance = "l" if ext["l"] >= ext["r"] else "r"
-        centre = data.site_xpos[self.character.feet[self.stance].site][:2].copy()
+        its kinematics and ``q``'s velocities): the landing controller driving the capture
+        point onto the sole that becomes the stance: the straighter leg's in a lunge, the one
+        nearest the capture point when closing. ``spring``: the last contact's after-contact
+        model (at ``t_contact``, s), whose height the CoM follows while the landing leg is
+        still absorbing the impact."""
+        feet = self.character.feet
+        if self.closing:
+            jc = np.zeros((3, self.character.nv))
+            mujoco.mj_jacSubtreeCom(self.character.model, data, jc, 1)
+            xi = capture_point(data.subtree_com[1], jc @ data.qvel)
+            gap = {s: float(np.linalg.norm(data.site_xpos[feet[s].site][:2] - xi)) for s in "lr"}
+            self.stance = "l" if gap["l"] <= gap["r"] else "r"
+        else:
+            ext = {s: leg_extension(self.character, data, s) for s in "lr"}
+            self.stance = "l" if ext["l"] >= ext["r"] else "r"
+        centre = data.site_xpos[feet[self.stance].site][:2].copy()
         self.state, self.k_shift = "shift", k
-        return LandingController(self.character, q, ref, balance, self.cfg, anchors, None,
-                                 k * self.dt, centre_xy=centre, cp_gain=CP_GAIN)  # fmt: skip
+        return LandingController(self.character, q, ref, balance, self.cfg, anchors, spring,
+                                 t_contact, centre_xy=centre,
+                                 cp_gain=CLOSE_CP_GAIN if self.closing else CP_GAIN)  # fmt: skip
 
     def lift_due(self, shift: LandingController) -> bool:
         """Whether the swing foot lifts now (the shift controller's state at this frame)."""
@@ -126,7 +181,11 @@ class StandUpWatch:
         xi = capture_point(dyn.com_world, dyn.com_velocity())
         swing = "r" if self.stance == "l" else "l"
         near = float(np.linalg.norm(xi - shift.centre)) < LIFT_CP_TOL_M
-        if near or leg_extension(self.character, dyn.data, swing) >= LIFT_EXTENSION:
+        if self.closing:
+            due = near or ankle_roll_room(self.character, dyn.data, swing) < LIFT_ROLL_ROOM_RAD
+        else:
+            due = near or leg_extension(self.character, dyn.data, swing) >= LIFT_EXTENSION
+        if due:
             self.state = "lift"
             return True
         return False

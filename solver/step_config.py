@@ -225,6 +225,15 @@ class StepConfig:
             census's lunges are at 0.904-0.94; at 0.97 three shorter backward steps (0.38-0.49 m)
             stand up too.
         stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
+        close_wider_than_m: With ``stand_up_step``, a stance wider than this sideways (m,
+            between the ankles along the left foot's left axis; standing: 0.17) is closed
+            from the contact on, without waiting for the body to be still (the landing leg
+            absorbing the impact meanwhile): the capture point is driven onto the sole nearest
+            it and the other foot brought beside it (a side step's closing step; ``inf``:
+            never). Once still, such
+            a stance cannot close: the trailing ankle's roll is at its range, the flat sole
+            cannot roll onto its edge. Sideways 0.2 s x 200 N: feet 0.65 m apart for good
+            without it, 0.17 m with it.
     """
 
     timing: Literal["auto", "immediate"] = "auto"
@@ -276,6 +285,7 @@ class StepConfig:
     stand_up_step: bool = True
     stand_up_below: float = 0.95
     stand_up_swing_s: float = 0.5
+    close_wider_than_m: float = 0.35
 
     def __post_init__(self) -> None:
         if self.timing not in ("auto", "immediate"):
@@ -287,5 +297,9 @@ class StepConfig:
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {v}")
         if self.min_swing_s > self.swing_s:
             raise InvalidInputError("min_swing_s must not exceed swing_s")
+        if not self.close_wider_than_m > 0.0:  # inf (never) allowed, NaN not
+            raise InvalidInputError(
+                f"close_wider_than_m must be > 0 m, got {self.close_wider_than_m}"
+            )
         if not self.arm_max_speed > 0.0:  # inf (no cap) allowed, NaN not
             raise InvalidInputError(f"arm_max_speed must be > 0 rad/s, got {self.arm_max_speed}")

@@ -290,7 +290,8 @@ def simulate_stepping(
                 watch.state = "done"
                 stand_ups.append({"frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift,
                                   "swing": plan.swing, "step_length_m": step_length,
-                                  "swing_s": round(plan.t_contact - plan.t_lift, 3)})  # fmt: skip
+                                  "swing_s": round(plan.t_contact - plan.t_lift, 3),
+                                  "closing": watch.closing})  # fmt: skip
             else:
                 contacts.append({
                     "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
@@ -356,7 +357,10 @@ def simulate_stepping(
                 if watch is not None and watch.state == "idle":
                     dyn = braking.base.dyn if braking is not None else ds.dyn
                     if watch.ready(dyn, out.capture_margin, ref, (n_total - k) * dt):
-                        braking = watch.start(q, ref, bal_land, anchors, k, dyn.data)
+                        # A closing step starts at the contact: the landing leg goes on
+                        # absorbing the impact (the spring's height) during the shift.
+                        braking = watch.start(q, ref, bal_land, anchors, k, dyn.data, spring,
+                                              k_contact * dt)  # fmt: skip
                 if out.capture_margin < 0.0:
                     if exit_frame is None:
                         exit_frame = k

@@ -147,10 +147,14 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
 
 def describe(outcome: str, summary: dict[str, Any]) -> str:
     """The panel's outcome line: ``balanced``, ``needs step``, ``fell`` or ``stepped N`` (the
-    balance steps), with ``, stood up`` after a stand-up step."""
+    balance steps), with ``, stood up`` after a stand-up step from a lunge or ``, closed the
+    stance`` after one that closed a wide side stance (``closing``)."""
     if outcome != "stepped":
         return outcome.replace("_", " ")
-    up = ", stood up" if summary.get("stand_up_steps") else ""
+    ups = summary.get("stand_up_steps") or []
+    up = ""
+    if ups:
+        up = ", closed the stance" if ups[-1].get("closing") else ", stood up"
     return f"stepped {summary.get('steps') or 0}{up}"
 
 

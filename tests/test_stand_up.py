@@ -1,4 +1,5 @@
-"""The stand-up step after a lunge (``solver/stand_up.py``)."""
+"""The stand-up step after a lunge, and the closing step after a wide side step
+(``solver/stand_up.py``)."""
 
 from dataclasses import replace
 
@@ -9,6 +10,7 @@ from test_stepping import check_physical_validity
 
 from solver import stand_up
 from solver.character import default_character
+from solver.errors import InvalidInputError
 from solver.push import Push
 from solver.simulate import SimulationConfig
 from solver.stand_up import plan_stand_up_step
@@ -143,3 +145,46 @@ def test_a_stand_up_step_that_leaves_the_body_moving_is_dropped(character):
     lunge = simulate_stepping(character, push, replace(CONFIG, total_s=3.0),
                               StepConfig(stand_up_step=False))  # fmt: skip
     np.testing.assert_array_equal(short.motion.qpos, lunge.motion.qpos)
+
+
+# Left 200 N x 0.2 s: one side step that leaves the feet 0.65 m apart.
+SIDE_PUSH = Push.from_heading(200.0, "left", start_s=0.2, duration_s=0.2)
+
+
+@pytest.fixture(scope="module")
+def side_runs(character):
+    """The side-step push with the closing step and without it (``close_wider_than_m`` inf)."""
+    config = replace(CONFIG, total_s=3.0)
+    return (simulate_stepping(character, SIDE_PUSH, config, StepConfig()),
+            simulate_stepping(character, SIDE_PUSH, config,
+                              StepConfig(close_wider_than_m=float("inf"))))  # fmt: skip
+
+
+def test_a_wide_side_step_is_closed(character, side_runs):
+    """After the side step the trailing foot is brought beside the landed one, starting from
+    the contact (the weight does not wait for stillness, when the trailing ankle would already
+    be at its roll range): the feet end at the standing width, the body upright and still over
+    them. Without it they stay 0.65 m apart. The balance step is the same either way."""
+    closed, wide = side_runs
+    assert closed.outcome == wide.outcome == "stepped"
+    (c,) = closed.summary["contacts"]
+    assert wide.summary["contacts"] == [c]
+    (s,) = closed.summary["stand_up_steps"]
+    assert s["closing"] and wide.summary["stand_up_steps"] == []
+    assert s["swing"] != c["swing"]  # the trailing foot closes onto the landed one
+    assert (s["lift_frame"] - c["frame"]) * character.model.opt.timestep < 0.3
+    standing = _feet_apart(character, closed.motion.qpos[0])
+    assert _feet_apart(character, wide.motion.qpos[-1]) > standing + 0.4
+    assert abs(_feet_apart(character, closed.motion.qpos[-1]) - standing) < 0.03
+    speed, height, inside = end_state(closed.motion, s["frame"])
+    assert speed < 0.05 and inside and height >= 0.98
+
+
+def test_closing_step_is_physically_valid(character, side_runs):
+    check_physical_validity(character, side_runs[0].motion, SIDE_PUSH)
+
+
+@pytest.mark.parametrize("width", [0.0, -0.1, float("nan")])
+def test_close_wider_than_must_be_positive(width):
+    with pytest.raises(InvalidInputError, match="close_wider_than_m"):
+        StepConfig(close_wider_than_m=width)

@@ -29,10 +29,11 @@ def character():
     return default_character()
 
 
-def _run(character, duration_s, timing, magnitude=300.0, direction="forward", total_s=3.0):
+def _run(character, duration_s, timing, magnitude=300.0, direction="forward", total_s=3.0,
+         **step):  # fmt: skip
     push = Push.from_heading(magnitude, direction, start_s=0.2, duration_s=duration_s)
     return simulate_stepping(
-        character, push, SimulationConfig(total_s=total_s), StepConfig(timing=timing)
+        character, push, SimulationConfig(total_s=total_s), StepConfig(timing=timing, **step)
     ), push
 
 
@@ -121,8 +122,11 @@ def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
 def test_arms_keep_their_speed_cap_after_landing(character):
     """Sideways 350 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
     there too, every frame after the first contact stays within ``arm_max_speed`` (the cap
-    binds), and the body, taking a second step instead, is stepped, still and valid."""
-    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
+    binds), and the body, taking a second step instead, is stepped, still and valid. (With
+    the closing step, the default, the feet are brought together from the contact on and the
+    arms stay below 11 rad/s: the landing QP's braking is what this test is about.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
+                     close_wider_than_m=float("inf"))  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     m = res.motion
     arms = character.dofs("shoulder", "elbow")
@@ -148,7 +152,8 @@ def test_the_landing_levels_the_head(character):
     for gain in (1.0, 0.0):
         cfg = SimulationConfig(total_s=3.0)
         cfg.balance = replace(cfg.balance, head_righting=gain)
-        res = simulate_stepping(character, push, cfg, StepConfig())
+        # (No closing step: its single support would hold the neck straight again.)
+        res = simulate_stepping(character, push, cfg, StepConfig(close_wider_than_m=np.inf))
         assert res.outcome == "stepped" and res.summary["steps"] == 1, res.summary.get("reason")
         m = res.motion
         k1 = res.summary["contacts"][0]["frame"]
@@ -370,8 +375,11 @@ def test_closing_step_after_a_side_step_that_did_not_capture(character):
     CoM; that push now needs one step); the right foot closes toward the landed left foot
     instead, never crossing it, and the body ends upright and still. (The push was 360 N
     while the landing's arms were uncapped and one side step captured 350 N; at 360 N the
-    landing leg's spring now leads to a third step.)"""
-    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left")
+    landing leg's spring now leads to a third step.) By default the closing step of
+    ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in from the first
+    contact on, before the capture point leaves: off here, for the balance step's logic."""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
+                     close_wider_than_m=np.inf)  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
     assert swings[:2] == ["l", "r"]
@@ -731,19 +739,23 @@ def test_landing_settles_over_the_middle_without_a_late_lurch(character):
     check_physical_validity(character, m, push)
 
 
-def test_a_mirrored_push_gives_the_mirrored_motion(character):
+@pytest.mark.parametrize("close_wider_than_m, steps, closing", [(np.inf, 2, 0), (0.35, 1, 1)])
+def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m, steps,
+                                                   closing):  # fmt: skip
     """The character is left-right symmetric, so a diagonal push and its mirror image (heading
     -h for h) must give mirror-image motions: the same outcome and steps, each step with the
     other leg, the CoM with y negated. Backward-left 350 N x 0.2 s takes two steps, so the
-    plans, both single supports and the landings all enter the comparison."""
-    runs = [_run(character, 0.2, "auto", 350.0, heading)[0] for heading in (135.0, -135.0)]
+    plans, both single supports and the landings all enter the comparison; with the closing
+    step (the default) one, and the feet are brought together after it."""
+    runs = [_run(character, 0.2, "auto", 350.0, heading, close_wider_than_m=close_wider_than_m)[0]
+            for heading in (135.0, -135.0)]  # fmt: skip
     a, b = runs
     assert a.outcome == b.outcome == "stepped"
-    assert a.summary["steps"] == b.summary["steps"] == 2
+    assert a.summary["steps"] == b.summary["steps"] == steps
     other = {"l": "r", "r": "l"}
-    assert [other[c["swing"]] for c in a.summary["contacts"]] == [
-        c["swing"] for c in b.summary["contacts"]
-    ]
+    for key in ("contacts", "stand_up_steps"):
+        assert [other[c["swing"]] for c in a.summary[key]] == [c["swing"] for c in b.summary[key]]
+    assert len(a.summary["stand_up_steps"]) == closing
     for ca, cb in zip(a.summary["contacts"], b.summary["contacts"], strict=True):
         assert ca["frame"] == cb["frame"]
         assert ca["ratio"] == pytest.approx(cb["ratio"], abs=1e-6)

@@ -220,4 +220,6 @@ def test_panel_outcome_line_says_when_the_body_stood_up():
     assert describe("stepped", {"steps": 1, "stand_up_steps": [{"frame": 190}]}) == (
         "stepped 1, stood up"
     )
+    closing = {"steps": 1, "stand_up_steps": [{"frame": 120, "closing": True}]}
+    assert describe("stepped", closing) == "stepped 1, closed the stance"
     assert describe("needs_step", {}) == "needs step"
