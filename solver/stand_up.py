@@ -136,7 +136,7 @@ class StandUpWatch:
         frame), with time left for the step: a stance wider than ``close_wider_than_m`` at
         once, or the body nearly still over its feet in a lunge. A still stance that is
         neither ends the watch (``done``)."""
-        if (time_left_s >= TIME_NEEDED_S
+        if (time_left_s >= TIME_NEEDED_S and capture_margin > 0.0
                 and stance_width(self.character, dyn.data) > self.cfg.close_wider_than_m):  # fmt: skip
             self.closing = True
             return True

@@ -73,6 +73,7 @@ from :mod:`.balance`: ``FeetPlantedController.contact_rows``, ``physics_rows``, 
 Fig. 6) gives the upright recovery reference.
 """
 
+import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -409,10 +410,17 @@ def simulate_stepping(
         elif stand_ups:  # the body must be still after it, as the issue's criterion reads it
             abandoned = still_after(rec["com"], stand_ups[-1]["frame"], dt)
     if abandoned is not None:
-        res = simulate_stepping(character, push, config, replace(step, stand_up_step=False),
-                                initial_qpos)  # fmt: skip
+        # A closing step that goes wrong is dropped alone: the run made again may still stand
+        # up from a lunge later (the paper's subjects 1 and 3, Fig. 7: a wide first stance).
+        closing = watch is not None and watch.closing
+        redo = (replace(step, close_wider_than_m=math.inf) if closing
+                else replace(step, stand_up_step=False))  # fmt: skip
+        res = simulate_stepping(character, push, config, redo, initial_qpos)
         t_up = watch.k_shift * dt if watch is not None else 0.0
-        res.summary["stand_up_note"] = f"stand-up step from {t_up:.2f} s abandoned: {abandoned}"
+        kind = "closing" if closing else "stand-up"
+        note = f"{kind} step from {t_up:.2f} s abandoned: {abandoned}"
+        earlier = res.summary.get("stand_up_note")
+        res.summary["stand_up_note"] = f"{note}; {earlier}" if earlier else note
         return res
     outcome = "fell" if failure is not None else "stepped"
     return _noting_step_config(

@@ -188,3 +188,19 @@ def test_closing_step_is_physically_valid(character, side_runs):
 def test_close_wider_than_must_be_positive(width):
     with pytest.raises(InvalidInputError, match="close_wider_than_m"):
         StepConfig(close_wider_than_m=width)
+
+
+def test_a_closing_step_that_goes_wrong_is_dropped_alone(character):
+    """The paper's subject 1 in Fig. 7: after its second step the stance is wide, but the
+    closing step tried there goes wrong. Only the closing step is dropped: the run made again
+    still stands up from the lunge its third step leaves, and ends upright."""
+    from solver.subjects import subject_preset
+
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, CONFIG,
+                            subject_preset("1").step_config(StepConfig()))  # fmt: skip
+    assert res.summary["stand_up_note"].startswith("closing step from")
+    (s,) = res.summary["stand_up_steps"]
+    assert not s["closing"]
+    speed, height, inside = end_state(res.motion, s["frame"])
+    assert speed < 0.05 and inside and height >= 0.98
