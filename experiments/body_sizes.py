@@ -2,8 +2,9 @@
 
 The default skeleton scaled by 0.85-1.1 at 45-100 kg; each body pushed forward, left, backward
 and right at the pelvis, 300 N x 0.1 s and 150 N x 0.4 s, with stepping (``auto``, 4.5 s, long
-enough for a stand-up step). One line per body (the outcome of each push), then the counts; a
-motion that fails :func:`solver.validate.check_motion` or a push that raises is marked ``BAD``.
+enough for a stand-up step). One line per body (the outcome of each push; ``+u`` a stand-up
+step, ``+c`` a closing step), then the counts; a motion that fails
+:func:`solver.validate.check_motion` or a push that raises is marked ``BAD``.
 
 Usage: ``PYTHONPATH=. python experiments/body_sizes.py [--jobs 2]``.
 """
@@ -52,9 +53,12 @@ def run_body(args: tuple[float, float]) -> tuple[str, dict]:
             tag = {"balanced": "B", "stepped": f"S{res.summary['steps']}", "fell": "F"}.get(
                 res.outcome, res.outcome
             )
-            tag += "+u" if res.summary.get("stand_up_steps") else ""
+            ups = res.summary.get("stand_up_steps") or []
+            closing = bool(ups) and bool(ups[-1].get("closing"))
+            tag += ("+c" if closing else "+u") if ups else ""
             cells.append(tag if ok else f"{tag} BAD {rep}")
-            for k in (res.outcome, "stand-up" if "+u" in tag else None, None if ok else "bad"):
+            for k in (res.outcome, "stand-up" if ups else None, "closing" if closing else None,
+                      None if ok else "bad"):  # fmt: skip
                 if k:
                     counts[k] = counts.get(k, 0) + 1
     head = f"scale {scale:.2f} ({character.skeleton.height_m:.2f} m) {mass:5.1f} kg:"
@@ -75,7 +79,8 @@ def main() -> None:
                 total[k] = total.get(k, 0) + v
     n = len(bodies) * len(HEADINGS) * len(PUSHES)
     print(f"\n{len(bodies)} bodies, {n} pushes: " + ", ".join(
-        f"{k} {total.get(k, 0)}" for k in ("balanced", "stepped", "fell", "stand-up", "bad")))  # fmt: skip
+        f"{k} {total.get(k, 0)}" for k in ("balanced", "stepped", "fell", "stand-up", "closing",
+                                           "bad")))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -23,8 +23,9 @@ N m, counted as ``twist`` above 1e-3 N m), and the largest single-support twist 
 measures the motions without that bound.
 
 Per stepped push: its stand-up step if it takes one (``StepConfig.stand_up_step``: the feet
-brought together after a lunge; not a balance step, so none of the criteria above), still (CoM
-slower than 0.05 m/s 2 s after the last contact, the stand-up step's included), final height
+brought together after a lunge, or ``closing`` a wide side stance; not a balance step, so none
+of the criteria above), still (CoM slower than 0.05 m/s 2 s after the last contact, the
+stand-up step's included), final height
 >= 90 % of standing, CoM over the final support, the motion's physical validity
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
@@ -112,9 +113,10 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         ups = res.summary.get("stand_up_steps", [])
         last = max(c["frame"] for c in res.summary["contacts"] + ups)
         speed, h, inside = end_state(res.motion, last, SETTLE_S)
-        lines += [f"  stand-up step t={u['time_s']:.2f}s {u['swing']} {u['step_length_m']:.2f} m"
-                  for u in ups]  # fmt: skip
+        lines += [f"  {'closing' if u.get('closing') else 'stand-up'} step t={u['time_s']:.2f}s "
+                  f"{u['swing']} {u['step_length_m']:.2f} m" for u in ups]  # fmt: skip
         counts["stand-up"] = len(ups)
+        counts["closing"] = sum(bool(u.get("closing")) for u in ups)
         if res.summary.get("stand_up_note"):  # tried, and the run made again without it
             lines.append(f"  {res.summary['stand_up_note']}")
             counts["stand-up dropped"] = 1
@@ -205,7 +207,8 @@ def main() -> None:
         print(f"  alpha/theta of the {len(r)} steps planned to the rule: mean {r.mean():.3f},"
               f" std {r.std():.3f} (paper Table 1, four subjects: 1.20, std 0.256)")  # fmt: skip
     print(f"  pushes with a stand-up step {total.get('stand-up', 0):4d}"
-          f" (tried and dropped: {total.get('stand-up dropped', 0)})")  # fmt: skip
+          f" (closing a wide stance: {total.get('closing', 0)};"
+          f" tried and dropped: {total.get('stand-up dropped', 0)})")  # fmt: skip
     for k in ("not still", "low", "outside", "invalid", "twist"):
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")

@@ -61,9 +61,12 @@ def run_one(args: tuple) -> tuple[str, dict]:
     valid = physically_valid(rep, mu)
     ups = res.summary.get("stand_up_steps", [])
     line = (f"{label} {res.outcome:>8} steps={res.summary.get('steps', 0)}"
-            f"{' stand-up' if ups else ''}{' (stand-up dropped)' if res.summary.get('stand_up_note') else ''}"
+            f"{(' closing' if ups[-1].get('closing') else ' stand-up') if ups else ''}"
+            f"{' (stand-up dropped)' if res.summary.get('stand_up_note') else ''}"
             f" legs {1000 * rep.min_leg_clearance:.1f} mm{'' if valid else ' BAD ' + str(rep)}")  # fmt: skip
-    return line, {res.outcome: 1, "stand-up": len(ups), "dropped": int("stand_up_note" in res.summary),
+    closing = sum(bool(u.get("closing")) for u in ups)
+    return line, {res.outcome: 1, "stand-up": len(ups), "closing": closing,
+                  "dropped": int("stand_up_note" in res.summary),
                   "bad": int(not valid), "clearance": rep.min_leg_clearance}  # fmt: skip
 
 
@@ -83,7 +86,7 @@ def main() -> None:
                 total[k] = total.get(k, 0) + v
     print(f"\n{args.n} pushes: " + ", ".join(
         f"{k} {int(total.get(k, 0))}" for k in ("balanced", "stepped", "fell", "stand-up",
-                                                "dropped", "bad")))  # fmt: skip
+                                                "closing", "dropped", "bad")))  # fmt: skip
     print(f"closest the legs came: {1000 * clearance:.1f} mm")
 
 
