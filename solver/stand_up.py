@@ -26,7 +26,7 @@ A side step leaves another stance a person closes: the feet wide apart sideways
 here: the trailing ankle's roll is at the end of its range (the leg's sideways tilt), and the
 flat sole cannot roll onto its edge, so the weight cannot move toward the other foot. So the
 watch does not wait for stillness there: from the contact on (the landing leg absorbing the
-impact as after any step), the capture point, still moving with the body, is driven onto the
+impact as after any step), once the capture point is inside the feet, it is driven onto the
 sole nearest it (the landed foot's, as a rule) at ``CLOSE_CP_GAIN``, and the other foot lifts
 once the capture point is near that sole's centre or its own ankle's roll comes within
 ``LIFT_ROLL_ROOM_RAD`` of its range; then steps 2 and 3, as a person closes a side step.
@@ -63,7 +63,7 @@ LIFT_CP_TOL_M, LIFT_EXTENSION = 0.03, 0.99
 #: The capture point law's gain (1/s) while a closing step's weight shifts. At 8 the other
 #: ankle's roll reached its range with the capture point still 8.6 cm short of the sole, and
 #: the step was dropped (45 deg 300 N x 0.2 s); at 20 it is 5 cm short, and over the censuses
-#: 40 cardinal and 30 diagonal pushes close (with 6 dropped; 40 likewise at 40).
+#: 27 cardinal and 32 diagonal pushes close (4 dropped; at 40 the same counts).
 CLOSE_CP_GAIN = 20.0
 #: A closing step's foot also lifts once its ankle's roll is this close (rad) to its range.
 LIFT_ROLL_ROOM_RAD = 0.05

@@ -227,10 +227,11 @@ class StepConfig:
         stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
         close_wider_than_m: With ``stand_up_step``, a stance wider than this sideways (m,
             between the ankles along the left foot's left axis; standing: 0.17) is closed
-            from the contact on, without waiting for the body to be still (the landing leg
-            absorbing the impact meanwhile): the capture point is driven onto the sole nearest
-            it and the other foot brought beside it (a side step's closing step; ``inf``:
-            never). Once still, such
+            from the contact on, once the capture point is inside the feet, without waiting
+            for the body to be still (the landing leg absorbing the impact meanwhile): the
+            capture point is driven onto the sole nearest it and the other foot brought beside
+            it (a side step's closing step; ``inf``: never; one that goes wrong is dropped
+            alone, the stand-up step after a lunge kept). Once still, such
             a stance cannot close: the trailing ankle's roll is at its range, the flat sole
             cannot roll onto its edge. Sideways 0.2 s x 200 N: feet 0.65 m apart for good
             without it, 0.17 m with it.
