@@ -79,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fraction of the head-levelling neck angle after the reaction delay "
                    "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
     s.add_argument("--no-stand-up", action="store_true",
-                   help="after a long step end in the lunge (no stand-up step)")  # fmt: skip
+                   help="after a long step end in the lunge, after a side step in the wide "
+                   "stance (no stand-up or closing step)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p

@@ -60,7 +60,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-arrow", action="store_true")
     b.add_argument("--no-markers", action="store_true")
     b.add_argument("--no-stand-up", action="store_true",
-                   help="end in the lunge after a long step (no stand-up step)")  # fmt: skip
+                   help="end in the lunge after a long step, in the wide stance after a side "
+                   "step (no stand-up or closing step)")  # fmt: skip
     bt = sub.add_parser("batch", help="many bakes from a JSON or TOML file")
     bt.add_argument("file", type=Path)
     return ap

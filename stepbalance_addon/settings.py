@@ -47,8 +47,8 @@ class BakeSettings:
         markers: Also put timeline markers on each step's lift-off and foot contact (and on a
             fall's frame), named ``SB <armature>: ...``. A re-bake of the armature removes its
             earlier ones either way.
-        stand_up: After a lunge, bring the feet together (``StepConfig.stand_up_step``);
-            off, the bake ends in the lunge.
+        stand_up: After a lunge or a wide side step, bring the feet together
+            (``StepConfig.stand_up_step``); off, the bake ends in the lunge or the wide stance.
     """
 
     armature: str = ""

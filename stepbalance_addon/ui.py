@@ -107,9 +107,10 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
     markers: BoolProperty(name="Step markers", default=True,
                           description="Timeline markers on each step's lift-off and foot "
                           "contact")  # type: ignore[valid-type]  # fmt: skip
-    stand_up: BoolProperty(name="Stand up after a lunge", default=True,
-                           description="After a long step, bring the feet together and stand "
-                           "up (off: the bake ends in the lunge)")  # type: ignore[valid-type]  # fmt: skip
+    stand_up: BoolProperty(name="Bring the feet together", default=True,
+                           description="After a long step stand up out of the lunge, after a "
+                           "wide side step close the stance (off: the bake ends in the lunge or "
+                           "the wide stance)")  # type: ignore[valid-type]  # fmt: skip
     # last result
     result_outcome: StringProperty(name="Outcome")  # type: ignore[valid-type]
     result_margin_mm: FloatProperty(name="Min ZMP margin (mm)")  # type: ignore[valid-type]

@@ -124,12 +124,16 @@ def test_no_stand_up_step_without_the_time_for_it(character):
 )  # fmt: skip
 def test_diagonal_stand_up_steps_stay_physically_valid(character, heading, force, duration,
                                                        body, start, timing):  # fmt: skip
-    """Two of ``experiments/random_pushes.py``'s pushes whose diagonal step leaves a lunge: the
-    stand-up step is taken and every frame stays physically valid."""
+    """Two of ``experiments/random_pushes.py``'s pushes whose diagonal step leaves the feet
+    wide apart: the closing step is taken (without it, a stand-up step from the lunge) and
+    every frame stays physically valid either way."""
     push = Push.from_heading(force, heading, body=body, start_s=start, duration_s=duration)
-    res = simulate_stepping(character, push, CONFIG, StepConfig(timing=timing))
-    assert res.outcome == "stepped" and len(res.summary["stand_up_steps"]) == 1
-    check_physical_validity(character, res.motion, push)
+    for close, closing in ((StepConfig().close_wider_than_m, True), (np.inf, False)):
+        step = StepConfig(timing=timing, close_wider_than_m=close)
+        res = simulate_stepping(character, push, CONFIG, step)
+        assert res.outcome == "stepped"
+        assert [u["closing"] for u in res.summary["stand_up_steps"]] == [closing]
+        check_physical_validity(character, res.motion, push)
 
 
 def test_a_stand_up_step_that_leaves_the_body_moving_is_dropped(character):

@@ -398,7 +398,7 @@ def test_stand_up_step_bake_roundtrip():
     assert err <= 0.01
     feet = np.array(evaluated_heads(obj, ["foot.L", "foot.R"]))  # at the last baked frame
     assert np.linalg.norm(feet[0, :2] - feet[1, :2]) < 0.3 < up["step_length_m"]
-    # The panel's "Stand up after a lunge" off: the bake ends in the lunge.
+    # The panel's "Bring the feet together" off: the bake ends in the lunge.
     fresh_scene(fps=30)
     obj = add_metarig()
     res = bake_armature(bpy.context.scene, obj, dataclasses.replace(s, stand_up=False))
