@@ -222,8 +222,10 @@ class StepConfig:
             ``stand_up_steps``). Off, the body stays in the lunge (forward 250 N x 0.2 s: the
             feet 0.70 m apart, the CoM at 0.904 of standing height; with it 0.994).
         stand_up_below: See ``stand_up_step`` (fraction of the standing CoM height). The
-            census's lunges are at 0.904-0.94; at 0.97 three shorter backward steps (0.38-0.49 m)
-            stand up too.
+            census's deep lunges are at 0.904-0.94, and at 0.95 only they stand up; at 0.99
+            every backward step's stance but one stands up too (0.12-0.49 m steps, ending at
+            0.984-0.995 against 0.950-0.989), as a person brings the feet together after a
+            recovery step.
         stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
         close_wider_than_m: With ``stand_up_step``, a stance wider than this sideways (m,
             between the ankles along the left foot's left axis; standing: 0.17) is closed
@@ -284,7 +286,7 @@ class StepConfig:
     final_descent_ratio: float = 0.2
     arm_max_speed: float = 15.0
     stand_up_step: bool = True
-    stand_up_below: float = 0.95
+    stand_up_below: float = 0.99
     stand_up_swing_s: float = 0.5
     close_wider_than_m: float = 0.35
 

@@ -727,8 +727,10 @@ def test_landing_settles_over_the_middle_without_a_late_lurch(character):
     midpoint, slow there. Handed over to the feet-planted controller at that point, its PD
     moved the CoM the rest of the way late, at up to 0.18 m/s 1.8 s after the contact (0.10 m/s
     2 s after it). The landing controller now brings the CoM over the midpoint first
-    (``settle_offset_m``): one recoil, then still."""
-    res, push = _run(character, 0.2, "auto", magnitude=250.0, direction="backward", total_s=3.5)
+    (``settle_offset_m``): one recoil, then still. (Without the stand-up step, which would
+    bring the feet together 1.3 s after the contact: the landing's settling is tested here.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=250.0, direction="backward", total_s=3.5,
+                     stand_up_step=False)  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     m = res.motion
     k = res.summary["contacts"][-1]["frame"]
