@@ -358,8 +358,8 @@ def simulate_stepping(
                 if watch is not None and watch.state == "idle":
                     dyn = braking.base.dyn if braking is not None else ds.dyn
                     if watch.ready(dyn, out.capture_margin, ref, (n_total - k) * dt):
-                        # A closing step starts at the contact: the landing leg goes on
-                        # absorbing the impact (the spring's height) during the shift.
+                        # A closing step can start right after the contact: the landing leg
+                        # goes on absorbing the impact (the spring's height) during the shift.
                         braking = watch.start(q, ref, bal_land, anchors, k, dyn.data, spring,
                                               k_contact * dt)  # fmt: skip
                 if out.capture_margin < 0.0:
