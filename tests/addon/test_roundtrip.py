@@ -409,6 +409,28 @@ def test_stand_up_step_bake_roundtrip():
     assert np.linalg.norm(feet[0, :2] - feet[1, :2]) > 0.5
 
 
+def test_closing_step_bake_roundtrip():
+    """A side push (left 200 N x 0.2 s on a 60 kg metarig) bakes its side step and then the
+    closing step that brings the trailing foot beside the landed one: the baked feet end at
+    about the standing width, the bake follows the solver within 1 cm, and the closing step
+    has its markers."""
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=200.0, direction_deg=90.0,
+                     duration_s=0.2, total_s=3.0)  # fmt: skip
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "stepped" and res.summary["steps"] == 1
+    (up,) = res.summary["stand_up_steps"]
+    assert up["closing"]
+    assert "SB metarig: stand-up lift-off (R)" in res.markers
+    err, _travel = check_roundtrip(obj, res, 30.0)
+    print(f"metarig closing-step bake: max joint error {1000 * err:.3f} mm")
+    assert err <= 0.01
+    bpy.context.scene.frame_set(res.frame_end)
+    feet = np.array(evaluated_heads(obj, ["foot.L", "foot.R"]))
+    assert np.linalg.norm(feet[0, :2] - feet[1, :2]) < 0.3 < up["step_length_m"]
+
+
 def _bake_push_on_metarig(outcome: str, **settings):
     """Bake 300 N x 0.1 s onto a fresh 60 kg metarig with ``settings``; its result, whose
     outcome must be ``outcome``."""
