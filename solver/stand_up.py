@@ -114,7 +114,11 @@ class StandUpWatch:
     (not a lunge).
     """
 
-    def __init__(self, character: Character, cfg: StepConfig, com_stand: float, dt: float):
+    def __init__(self, character: Character, cfg: StepConfig, com_stand: float, dt: float,
+                 close_from: int = 0):  # fmt: skip
+        """``close_from``: the first double-support phase (counted from 1, after the first
+        contact) in which a closing step may start: a run made again after a closing step
+        went wrong in phase ``i`` tries again from phase ``i + 1``."""
         self.character = character
         self.cfg = cfg
         self.com_stand = float(com_stand)
@@ -123,12 +127,15 @@ class StandUpWatch:
         self.stance = "l"
         self.k_shift = -1
         self.closing = False
+        self.close_from = int(close_from)
+        self.supports = 0  # double-support phases begun
         self._still = 0
 
     def new_support(self) -> None:
         """A new double-support phase begins (after a contact, or again from an earlier frame
         for another step): the body has not been still in it yet."""
         self._still = 0
+        self.supports += 1
 
     def ready(self, dyn: Dynamics, capture_margin: float, ref: np.ndarray,
               time_left_s: float) -> bool:  # fmt: skip
@@ -137,6 +144,7 @@ class StandUpWatch:
         once, or the body nearly still over its feet in a lunge. A still stance that is
         neither ends the watch (``done``)."""
         if (time_left_s >= TIME_NEEDED_S and capture_margin > 0.0
+                and self.supports >= self.close_from
                 and stance_width(self.character, dyn.data) > self.cfg.close_wider_than_m):  # fmt: skip
             self.closing = True
             return True

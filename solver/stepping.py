@@ -73,7 +73,6 @@ from :mod:`.balance`: ``FeetPlantedController.contact_rows``, ``physics_rows``, 
 Fig. 6) gives the upright recovery reference.
 """
 
-import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -139,8 +138,20 @@ def simulate_stepping(
     initial_qpos: np.ndarray | None = None,
 ) -> SimulationResult:
     """Simulate a push with stepping allowed; outcome ``balanced``, ``stepped`` or ``fell``."""
-    config = config or SimulationConfig()
-    step = step or StepConfig()
+    return _simulate_stepping(character, push, config or SimulationConfig(), step or StepConfig(),
+                              initial_qpos, 0)  # fmt: skip
+
+
+def _simulate_stepping(
+    character: Character,
+    push: Push,
+    config: SimulationConfig,
+    step: StepConfig,
+    initial_qpos: np.ndarray | None,
+    close_from: int,
+) -> SimulationResult:
+    """:func:`simulate_stepping`, with closing steps allowed from the double-support phase
+    ``close_from`` on (:class:`.stand_up.StandUpWatch`)."""
     character.body_id(push.body)
     m = character.model
     dt = float(m.opt.timestep)
@@ -217,7 +228,7 @@ def simulate_stepping(
     support = (True, True)
     # The stand-up step after a lunge (StepConfig.stand_up_step); if it goes wrong the run is
     # made again without it (``abandoned`` says why).
-    watch = StandUpWatch(character, step, com_stand, dt) if step.stand_up_step else None
+    watch = StandUpWatch(character, step, com_stand, dt, close_from) if step.stand_up_step else None
     stand_ups: list[dict[str, Any]] = []
     abandoned: str | None = None
     try:
@@ -410,12 +421,16 @@ def simulate_stepping(
         elif stand_ups:  # the body must be still after it, as the issue's criterion reads it
             abandoned = still_after(rec["com"], stand_ups[-1]["frame"], dt)
     if abandoned is not None:
-        # A closing step that goes wrong is dropped alone: the run made again may still stand
-        # up from a lunge later (the paper's subjects 1 and 3, Fig. 7: a wide first stance).
+        # A closing step that goes wrong is dropped alone: the run made again may close the
+        # stance after a later contact, or stand up from a lunge (the paper's subjects 1 and
+        # 3, Fig. 7: a wide first stance, a lunge after the third step).
         closing = watch is not None and watch.closing
-        redo = (replace(step, close_wider_than_m=math.inf) if closing
-                else replace(step, stand_up_step=False))  # fmt: skip
-        res = simulate_stepping(character, push, config, redo, initial_qpos)
+        if closing:
+            res = _simulate_stepping(character, push, config, step, initial_qpos,
+                                     watch.supports + 1)  # fmt: skip
+        else:
+            res = _simulate_stepping(character, push, config, replace(step, stand_up_step=False),
+                                     initial_qpos, close_from)  # fmt: skip
         t_up = watch.k_shift * dt if watch is not None else 0.0
         kind = "closing" if closing else "stand-up"
         note = f"{kind} step from {t_up:.2f} s abandoned: {abandoned}"

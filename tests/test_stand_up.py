@@ -208,3 +208,21 @@ def test_a_closing_step_that_goes_wrong_is_dropped_alone(character):
     assert not s["closing"]
     speed, height, inside = end_state(res.motion, s["frame"])
     assert speed < 0.05 and inside and height >= 0.98
+
+
+def test_a_closing_step_dropped_early_is_tried_again_after_a_later_contact(character):
+    """Backward-left 200 N x 0.4 s takes three steps. The closing step tried after the first
+    contact goes wrong (the capture point leaves the feet: another step was needed); the run
+    made again takes the other two balance steps as before and closes the stance after the
+    third, ending still over its feet."""
+    push = Push.from_heading(200.0, 135.0, start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, CONFIG, StepConfig())
+    assert res.summary["steps"] == 3
+    assert res.summary["stand_up_note"].startswith("closing step from 0.76 s abandoned")
+    (s,) = res.summary["stand_up_steps"]
+    assert s["closing"] and s["lift_frame"] > res.summary["contacts"][-1]["frame"]
+    without = simulate_stepping(character, push, CONFIG,
+                                StepConfig(close_wider_than_m=np.inf))  # fmt: skip
+    assert without.summary["contacts"] == res.summary["contacts"]
+    speed, height, inside = end_state(res.motion, s["frame"])
+    assert speed < 0.05 and inside and height >= 0.98
