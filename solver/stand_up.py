@@ -34,7 +34,8 @@ once the capture point is near that sole's centre or its own ankle's roll comes 
 A stand-up step is not a balance step: the ratio rule and the lean criterion do not apply, and
 the summary lists it apart (``stand_up_steps``). If it goes wrong (the shift stalls, a balance
 step or a fall follows, the body is not still after it: :func:`still_after`), the run is made
-again without it.
+again without it (after a closing step: with closing allowed only from a later contact on,
+``StandUpWatch.close_from``).
 """
 
 import math
@@ -63,7 +64,7 @@ LIFT_CP_TOL_M, LIFT_EXTENSION = 0.03, 0.99
 #: The capture point law's gain (1/s) while a closing step's weight shifts. At 8 the other
 #: ankle's roll reached its range with the capture point still 8.6 cm short of the sole, and
 #: the step was dropped (45 deg 300 N x 0.2 s); at 20 it is 5 cm short, and over the censuses
-#: 27 cardinal and 32 diagonal pushes close (4 dropped; at 40 the same counts).
+#: 27 cardinal and 32 diagonal pushes closed at the first try (at 40 the same counts).
 CLOSE_CP_GAIN = 20.0
 #: A closing step's foot also lifts once its ankle's roll is this close (rad) to its range.
 LIFT_ROLL_ROOM_RAD = 0.05
