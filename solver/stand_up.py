@@ -160,19 +160,17 @@ class StandUpWatch:
         return True
 
     def start(self, q: np.ndarray, ref: np.ndarray, balance: BalanceConfig, anchors: dict,
-              k: int, data: mujoco.MjData, spring: SpringContact | None = None,
+              k: int, dyn: Dynamics, spring: SpringContact | None = None,
               t_contact: float = 0.0) -> LandingController:  # fmt: skip
-        """The controller of the weight shift, from state ``q`` at frame ``k`` (``data`` holds
-        its kinematics and ``q``'s velocities): the landing controller driving the capture
-        point onto the sole that becomes the stance: the straighter leg's in a lunge, the one
-        nearest the capture point when closing. ``spring``: the last contact's after-contact
-        model (at ``t_contact``, s), whose height the CoM follows while the landing leg is
-        still absorbing the impact."""
-        feet = self.character.feet
+        """The controller of the weight shift, from state ``q`` at frame ``k`` (``dyn``, the
+        double-support controller's, updated to it): the landing controller driving the
+        capture point onto the sole that becomes the stance: the straighter leg's in a lunge,
+        the one nearest the capture point when closing. ``spring``: the last contact's
+        after-contact model (at ``t_contact``, s), whose height the CoM follows while the
+        landing leg is still absorbing the impact."""
+        feet, data = self.character.feet, dyn.data
         if self.closing:
-            jc = np.zeros((3, self.character.nv))
-            mujoco.mj_jacSubtreeCom(self.character.model, data, jc, 1)
-            xi = capture_point(data.subtree_com[1], jc @ data.qvel)
+            xi = capture_point(dyn.com_world, dyn.com_velocity())
             gap = {s: float(np.linalg.norm(data.site_xpos[feet[s].site][:2] - xi)) for s in "lr"}
             self.stance = "l" if gap["l"] <= gap["r"] else "r"
         else:

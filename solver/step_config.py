@@ -234,10 +234,9 @@ class StepConfig:
             capture point is driven onto the sole nearest it and the other foot brought beside
             it (a side step's closing step; ``inf``: never; one that goes wrong is dropped
             alone and may be tried again after a later contact, the stand-up step after a
-            lunge kept). Once still, such a stance cannot
-            close: the trailing ankle's roll is at its range, the flat sole cannot roll onto
-            its edge. Sideways 0.2 s x 200 N: feet 0.65 m apart for good without it, 0.17 m
-            with it.
+            lunge kept). Once still, such a stance cannot close: the trailing ankle's roll is
+            at its range, the flat sole cannot roll onto its edge. Sideways 0.2 s x 200 N:
+            feet 0.65 m apart for good without it, 0.17 m with it.
     """
 
     timing: Literal["auto", "immediate"] = "auto"

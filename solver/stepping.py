@@ -371,7 +371,7 @@ def _simulate_stepping(
                     if watch.ready(dyn, out.capture_margin, ref, (n_total - k) * dt):
                         # A closing step can start right after the contact: the landing leg
                         # goes on absorbing the impact (the spring's height) during the shift.
-                        braking = watch.start(q, ref, bal_land, anchors, k, dyn.data, spring,
+                        braking = watch.start(q, ref, bal_land, anchors, k, dyn, spring,
                                               k_contact * dt)  # fmt: skip
                 if out.capture_margin < 0.0:
                     if exit_frame is None:
