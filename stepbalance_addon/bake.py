@@ -258,10 +258,10 @@ def _step_markers(
 ) -> list[str]:
     """Timeline markers ``SB <armature>: step N lift-off (L)``, ``... step N contact (L)``,
     ``... stand-up lift-off (L)`` and ``... stand-up contact (L)`` (the feet brought together
-    after a lunge or a wide side step), ``... fell`` and ``... needs a step`` at the scene frames of the solver's
-    frames (``dt`` s apart, the first at scene frame ``start``, ``fps``). The armature's earlier
-    markers go first, whether or not new ones are placed (``place``): they marked a superseded
-    bake."""
+    after a lunge or a wide side step), ``... fell`` and ``... needs a step`` at the scene
+    frames of the solver's frames (``dt`` s apart, the first at scene frame ``start``,
+    ``fps``). The armature's earlier markers go first, whether or not new ones are placed
+    (``place``): they marked a superseded bake."""
     prefix = f"SB {obj.name}: "
     tm = scene.timeline_markers
     for mk in [mk for mk in tm if mk.name.startswith(prefix)]:
