@@ -100,10 +100,10 @@ def ankle_roll_room(character: Character, data: mujoco.MjData, side: str) -> flo
     """How far (rad) the ``side`` ankle's roll (``ankle_<side>_x``) is from the nearer end of
     its range in ``data``."""
     m = character.model
-    j = m.dof_jntid[character.dof_names.index(f"ankle_{side}_x")]
-    q = float(data.qpos[m.jnt_qposadr[j]])
-    lo, hi = m.jnt_range[j]
-    return min(q - float(lo), float(hi) - q)
+    jid = m.joint(f"ankle_{side}_x").id
+    q = float(data.qpos[m.jnt_qposadr[jid]])
+    lo, hi = (float(x) for x in m.jnt_range[jid])
+    return min(q - lo, hi - q)
 
 
 class StandUpWatch:
