@@ -9,6 +9,11 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
   was narrowed for the ankle's roll or moved off the stance leg; ``MISS`` otherwise (a planned
   rule step whose body did not meet it);
 * ``gap``: the lean at contact against the free IPM's (paper Fig. 3 criterion: <= 10 %);
+* ``edge``: the share of the swing's frames whose ZMP is on the stance sole's edge (the
+  controller's polygon, shrunk by ``BalanceConfig.zmp_margin_m``): there the foot gives no
+  more moment, and the CoM leaves its pendulum (the totals compare the lean gaps of the
+  contacts with the ZMP on the edge for 90 % of their swing or more with the others, and
+  give the correlation of the two);
 * ``swing``: lift-off to contact (s; the issue's human swing is about 0.25-0.35 s, counted
   below 0.25 s);
 
@@ -59,6 +64,8 @@ RATIO_TOL = 0.02
 LEAN_GAP_MAX = 0.10
 SETTLE_S = 2.0
 TWIST_TOL = 1e-3  # N m
+EDGE_TOL = 1e-4  # m: a ZMP this close to the shrunk polygon's edge is on it
+EDGE_SWING = 0.9  # the share of a swing on the edge that the totals split the lean gaps at
 HUMAN_SWING_S = 0.25  # the issue's human swing, lift-off to contact: about 0.25-0.35 s
 SHORT_SWING = f"swing<{HUMAN_SWING_S}s"  # the count of contacts that swing less
 
@@ -91,6 +98,8 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.5), cfg)
     lines, counts = [], {}
     gaps, rule_ratios = [], []  # every contact's lean gap; alpha/theta of the rule's steps
+    edges = []  # every contact's share of swing frames with the ZMP on the sole's edge
+    on_edge = BalanceConfig().zmp_margin_m + EDGE_TOL
     for i, c in enumerate(res.summary.get("contacts", [])):
         tag = _tag(c, cfg.alpha_ratio)
         gaps.append(c["lean_gap"])
@@ -102,9 +111,11 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         short = c["swing_s"] < HUMAN_SWING_S - 1e-9
         counts[SHORT_SWING] = counts.get(SHORT_SWING, 0) + short
         ratio = c.get("ratio") or float("nan")
+        edge = float(np.mean(res.zmp_margin_m[c["lift_frame"] : c["frame"]] <= on_edge))
+        edges.append(edge)
         lines.append(
             f"  c{i + 1} t={c['time_s']:.2f}s {c['swing']} ratio {ratio:.3f} {tag:<5} "
-            f"gap {100 * c['lean_gap']:5.1f}%{'' if gap_ok else ' >10%'} "
+            f"gap {100 * c['lean_gap']:5.1f}%{'' if gap_ok else ' >10%'} edge {100 * edge:3.0f}% "
             f"swing {c['swing_s']:.2f}s dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
         )
     head = f"{direction:>8} {dur:.1f}s {f:5.0f}N {res.outcome:>8} steps={res.summary['steps']}"
@@ -136,7 +147,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
         counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
         counts["leg gap"] = rep.min_leg_clearance
-        counts["gaps"], counts["rule ratios"] = gaps, rule_ratios
+        counts["gaps"], counts["rule ratios"], counts["edges"] = gaps, rule_ratios, edges
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
             f"{'' if h >= 0.9 else ' LOW'}{'' if inside else ' OUTSIDE'}"
@@ -176,6 +187,7 @@ def main() -> None:
     leg_gap = np.inf
     gaps: list[float] = []  # the stepped pushes' contacts
     rule_ratios: list[float] = []
+    edges: list[float] = []
     fell_first = 0  # pushes that fell before any foot contact (no contact line to print)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for _, head, lines, counts in pool.map(run_one, tasks):
@@ -192,6 +204,7 @@ def main() -> None:
             leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
             gaps += counts.pop("gaps", [])
             rule_ratios += counts.pop("rule ratios", [])
+            edges += counts.pop("edges", [])
             for k, v in counts.items():
                 into[k] = into.get(k, 0) + v
     n = sum(total.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
@@ -202,6 +215,15 @@ def main() -> None:
         g = 100 * np.asarray(gaps)
         print(f"  lean gap: mean {g.mean():.1f} %, std {g.std():.1f} %, largest {g.max():.1f} %"
               " (paper Fig. 3: 'generally within 10 %')")  # fmt: skip
+        e = np.asarray(edges)
+        held = e >= EDGE_SWING
+        print(f"  correlation of the lean gap with the share of the swing on the sole's edge:"
+              f" {np.corrcoef(g, e)[0, 1]:.2f}")  # fmt: skip
+        for name, sel in ((f">= {EDGE_SWING:.0%}", held), (f"< {EDGE_SWING:.0%}", ~held)):
+            if sel.any():
+                print(f"  lean gap of the {sel.sum()} contacts with the ZMP on the sole's edge"
+                      f" for {name} of the swing: mean {g[sel].mean():.1f} %,"
+                      f" largest {g[sel].max():.1f} %")  # fmt: skip
     if rule_ratios:
         r = np.asarray(rule_ratios)
         print(f"  alpha/theta of the {len(r)} steps planned to the rule: mean {r.mean():.3f},"
