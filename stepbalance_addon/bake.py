@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import bonemap as bm
-from . import frames, keys, rig
+from . import frames, keys, rig, verdict
 from .settings import BakeSettings
 from .solver_api import (
     InvalidInputError,
@@ -47,6 +47,9 @@ class BakeResult:
         keys: Number of keyframes written on the armature.
         helpers: Names of the helper objects made (push arrow, trails).
         markers: Names of the timeline markers put down (``BakeSettings.markers``).
+        reason: Why the push fell or needs a step, in the scene's terms (its frames, the rig's
+            bones: :func:`.verdict.explain`), or None.
+        fps: The scene's frame rate the bake was written at.
     """
 
     action: Any
@@ -60,6 +63,12 @@ class BakeResult:
     keys: int = 0
     helpers: list[str] = field(default_factory=list)
     markers: list[str] = field(default_factory=list)
+    reason: str | None = None
+    fps: float = 24.0
+
+    def scene_frame(self, k: int) -> int:
+        """The scene frame of the solver's frame ``k``."""
+        return verdict.scene_frame(k, self.frame_start, self.motion.dt, self.fps)
 
 
 def _scene_fps(scene: Any) -> float:
@@ -243,8 +252,11 @@ def write_bake(
             pts = frames.resample_linear(m.time, getattr(m, key), t)
             helpers.append(_trail(scene, obj, label_, pts, to_world))
     marks = _step_markers(scene, obj, summary, s.start_frame, fps, m.dt, place=s.markers)
+    reason = summary.get("reason")
+    if reason:
+        reason = verdict.explain(str(reason), model.bonemap.get("bodies", {}), s.start_frame, fps)
     return BakeResult(act, outcome, summary, int(fr[0]), int(fr[-1]), m, to_world,
-                      {"keys": keys_s}, nkeys, helpers, marks)  # fmt: skip
+                      {"keys": keys_s}, nkeys, helpers, marks, reason, fps)  # fmt: skip
 
 
 def _step_markers(
@@ -270,7 +282,7 @@ def _step_markers(
         return []
 
     def frame(k: int) -> int:
-        return start + round(k * dt * fps)
+        return verdict.scene_frame(k, start, dt, fps)
 
     events = []
     for i, c in enumerate(summary.get("contacts", []), 1):

@@ -19,6 +19,7 @@ from typing import Any
 
 import bpy
 
+from . import verdict
 from .bake import bake_armature
 from .settings import PRESETS, STEP_TIMINGS, BakeSettings
 from .solver_api import StepBalanceError, subject_preset
@@ -88,6 +89,7 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         raise StepBalanceError(f"no object named {s.armature!r} in scene {scene.name!r}")
     res = bake_armature(scene, obj, s)
     _save(output)
+    k = verdict.event_frame(res.summary)
     return {
         "armature": obj.name,
         "outcome": res.outcome,
@@ -98,8 +100,11 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         "solver_s": round(res.timings["solver"], 4),
         "keys_s": round(res.timings["keys"], 4),
         "output": str(output) if output else None,
-        # Why it fell or needs a step; whether the simulated time was too short to tell.
+        # Why it fell or needs a step (the solver's words, and in scene frames and the rig's
+        # bones), and the scene frame it did; whether the simulated time was too short to tell.
         "reason": res.summary.get("reason"),
+        "explanation": res.reason,
+        "event_frame": None if k is None else res.scene_frame(k),
         "warning": res.summary.get("warning"),
     }
 
@@ -148,6 +153,9 @@ def run_batch(path: Path) -> int:
             print(f"[{i}/{len(entries)}] {name}: {row['outcome']}, min ZMP margin "
                   f"{'n/a' if m is None else f'{1000 * m:.1f} mm'}, frames {row['frames']}, "
                   f"{time.perf_counter() - t0:.2f} s -> {row['output']}", flush=True)  # fmt: skip
+            if row["explanation"]:
+                print(f"[{i}/{len(entries)}] {name}: {row['outcome']} at frame "
+                      f"{row['event_frame']}: {row['explanation']}", flush=True)  # fmt: skip
             if row["warning"]:
                 print(f"[{i}/{len(entries)}] {name}: warning: {row['warning']}", flush=True)
         except (StepBalanceError, ValueError, OSError, RuntimeError) as err:

@@ -1,6 +1,7 @@
 """Properties, the sidebar panel (3D View > N > StepBalance) and the operators."""
 
 import json
+import textwrap
 from typing import Any
 
 import bpy
@@ -16,10 +17,13 @@ from bpy.props import (
 )
 
 from . import bonemap as bm
-from . import rig
+from . import rig, verdict
 from .bake import bake_armature
 from .settings import BakeSettings
 from .solver_api import PAPER_SUBJECTS, StepBalanceError
+
+#: Characters a line of the panel's reason holds at its default width.
+REASON_WIDTH = 44
 
 _PRESET_ITEMS = [
     ("AUTO", "Auto-detect", "Stored/edited map, else the preset the bone names fit, else names"),
@@ -116,6 +120,7 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
     result_margin_mm: FloatProperty(name="Min ZMP margin (mm)")  # type: ignore[valid-type]
     result_frames: StringProperty(name="Frames")  # type: ignore[valid-type]
     result_armature: StringProperty(name="Baked armature")  # type: ignore[valid-type]
+    result_reason: StringProperty(name="Why")  # type: ignore[valid-type]
 
 
 def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
@@ -146,21 +151,14 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
     )
 
 
-def describe(outcome: str, summary: dict[str, Any]) -> str:
-    """The panel's outcome line: ``balanced``, ``needs step``, ``fell`` or ``stepped N`` (the
-    balance steps), with ``, stood up`` after a stand-up step from a lunge or ``, closed the
-    stance`` after one that closed a wide side stance (``closing``)."""
-    if outcome != "stepped":
-        return outcome.replace("_", " ")
-    ups = summary.get("stand_up_steps") or []
-    up = ""
-    if ups:
-        up = ", closed the stance" if ups[-1].get("closing") else ", stood up"
-    return f"stepped {summary.get('steps') or 0}{up}"
+def describe(outcome: str, summary: dict[str, Any], frame_of: Any = None) -> str:
+    """The panel's outcome line (:func:`.verdict.outcome_line`)."""
+    return verdict.outcome_line(outcome, summary, frame_of)
 
 
 def store_result(sb: Any, obj: Any, res: Any) -> None:
-    sb.result_outcome = describe(res.outcome, res.summary)
+    sb.result_outcome = describe(res.outcome, res.summary, res.scene_frame)
+    sb.result_reason = res.reason or ""
     m = res.summary.get("min_zmp_margin_m")
     sb.result_margin_mm = float("nan") if m is None else 1000.0 * float(m)
     sb.result_frames = f"{res.frame_start}-{res.frame_end}"
@@ -196,6 +194,10 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
                f"{1000 * t['keys']:.0f} ms)")  # fmt: skip
         print(msg)  # background runs have no status bar
         self.report({"INFO"}, msg)
+        if res.reason:  # why it fell or needs a step, in scene frames and the rig's bones
+            why = f"StepBalance: {sb.result_outcome}: {res.reason}"
+            print(why)
+            self.report({"WARNING"}, why)
         warning = res.summary.get("warning")
         if warning:  # e.g. the simulated time ended during a step
             print(f"StepBalance warning: {warning}")
@@ -313,6 +315,9 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             box.label(text=f"{sb.result_armature}: {sb.result_outcome}", icon="INFO")
             box.label(text=f"Min ZMP margin: {sb.result_margin_mm:.1f} mm")
             box.label(text=f"Frames {sb.result_frames}")
+            # Labels do not wrap: the reason in lines of a panel's width.
+            for line in textwrap.wrap(sb.result_reason, REASON_WIDTH):
+                box.label(text=line)
 
 
 CLASSES = (

@@ -223,3 +223,47 @@ def test_panel_outcome_line_says_when_the_body_stood_up():
     closing = {"steps": 1, "stand_up_steps": [{"frame": 120, "closing": True}]}
     assert describe("stepped", closing) == "stepped 1, closed the stance"
     assert describe("needs_step", {}) == "needs step"
+
+
+def test_the_solvers_reason_in_scene_frames_and_the_rigs_bones():
+    """The reason names the scene frame for the solver's time and, after each joint, the rig's
+    bone it moves; a joint whose body has no bone stays as the solver named it."""
+    from stepbalance_addon.verdict import explain, outcome_line, scene_frame
+
+    bones = {"foot_r": "foot.R", "shank_l": "shin.L", "abdomen": "spine.001"}
+    reason = ("no physically valid single-support motion (single-support QP at t=0.32 s "
+              "infeasible; braking before a range limit: ankle_r_x, knee_l, lumbar_z, neck_y)")  # fmt: skip
+    assert explain(reason, bones, start=1, fps=30.0) == (
+        "no physically valid single-support motion (single-support QP at frame 11 infeasible; "
+        "braking before a range limit: ankle_r_x (foot.R), knee_l (shin.L), "
+        "lumbar_z (spine.001), neck_y)"
+    )
+    assert explain("still not balanced after 4 steps", bones, 1, 30.0) == (
+        "still not balanced after 4 steps"
+    )
+    frame_of = lambda k: scene_frame(k, 1, 0.01, 30.0)  # noqa: E731
+    assert outcome_line("fell", {"fell_frame": 32}, frame_of) == "fell at frame 11"
+    assert outcome_line("needs_step", {"needs_step_frame": 60}, frame_of) == (
+        "needs step at frame 19"
+    )
+    assert outcome_line("fell", {}, frame_of) == "fell"  # no frame: none invented
+
+
+def test_a_fall_is_reported_with_its_frame_and_the_rigs_bones():
+    """A push the metarig cannot catch: the panel's outcome line says at which scene frame it
+    fell (the frame of the fell marker), the reason names the rig's own bones, and the
+    operator reports it as a warning, not an error (the bake up to the fall is kept)."""
+    import re
+
+    fresh_scene(fps=30)
+    obj = add_metarig()
+    sb = bpy.context.scene.stepbalance
+    for k, v in {"force_n": 600.0, "duration_s": 0.4, "direction_deg": 90.0, "total_s": 2.0,
+                 "start_frame": 1, "step_timing": "auto"}.items():  # fmt: skip
+        setattr(sb, k, v)
+    assert bpy.ops.stepbalance.bake() == {"FINISHED"}
+    marker = bpy.context.scene.timeline_markers["SB metarig: fell"]
+    assert sb.result_outcome == f"fell at frame {marker.frame}"
+    named = re.findall(r"\(([^()]+)\)", sb.result_reason)  # the innermost brackets: bones
+    assert named and all(b in obj.data.bones for b in named), sb.result_reason
+    assert "t=" not in sb.result_reason and "frame" in sb.result_reason

@@ -1,6 +1,7 @@
 """Bad input is refused with a message and changes nothing; the animator's work survives; undo."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -107,7 +108,8 @@ def test_animators_action_survives_and_plays_before_the_push(scene):
     fb = obj.pose.bones["f_index.01.L"]
     scene.frame_set(20)
     assert fb.rotation_quaternion[2] == pytest.approx(math.sin(-0.3), abs=1e-4)
-    assert scene.stepbalance.result_outcome in ("balanced", "needs step", "stepped 1", "fell")
+    assert re.fullmatch(r"balanced|stepped 1|(needs step|fell) at frame \d+",
+                        scene.stepbalance.result_outcome)  # fmt: skip
 
 
 def test_one_undo_step_restores_the_scene(scene):
