@@ -2,6 +2,9 @@
 
 Directions forward, backward, left, right; 50-600 N; 0.1, 0.2 and 0.4 s; ``auto`` timing. Prints
 one line per push (outcome, steps, step lengths) and writes a PNG grid when ``--png`` is given.
+Each push runs 4.5 s (``--total``), as in ``contact_census.py``: long enough for a stagger of
+backward steps to end. A run that ends before its outcome is clear (the summary's ``warning``:
+during a step, or with the capture point outside the support) is marked ``?``.
 ``--directions`` also takes headings in degrees (0 forward, 90 left), e.g. ``45 135`` for the
 diagonals.
 
@@ -45,24 +48,26 @@ def run(magnitudes, total_s: float, directions=DIRECTIONS, durations=DURATIONS, 
                 lengths = ",".join(f"{x:.2f}" for x in s.get("step_lengths_m", []))
                 print(
                     f"{direction:>8} {dur:.1f}s {f:5.0f}N {f * dur:6.1f}Ns {oc:>8} "
-                    f"steps={s.get('steps', 0)} [{lengths}] {s.get('reason', '')}",
+                    f"steps={s.get('steps', 0)} [{lengths}] {s.get('reason', '')}"
+                    f"{' UNDECIDED: ' + s['warning'] if s.get('warning') else ''}",
                     flush=True,
                 )
-                out[(direction, dur, f)] = (oc, s.get("steps", 0))
+                out[(direction, dur, f)] = (oc, s.get("steps", 0), bool(s.get("warning")))
     return out
 
 
 def print_grid(results: dict, magnitudes, directions, durations) -> None:
-    """One row per direction and duration: B balanced, S<n> stepped n times, F fell, E error."""
+    """One row per direction and duration: B balanced, S<n> stepped n times, F fell, E error;
+    ``?`` after a run that ended before its outcome was clear."""
     letter = {"balanced": "B", "stepped": "S", "fell": "F"}
     print("force (N):      " + " ".join(f"{f:>3.0f}" for f in magnitudes))
     for direction in directions:
         for d in durations:
             cells = []
             for f in magnitudes:
-                oc, n = results[(direction, d, f)]
+                oc, n, undecided = results[(direction, d, f)]
                 c = letter.get(oc, "E")
-                cells.append(f"{c + (str(n) if c == 'S' else ''):>3}")
+                cells.append(f"{c + (str(n) if c == 'S' else '') + ('?' if undecided else ''):>3}")
             print(f"{direction:>8} {d:.1f}s: " + " ".join(cells))
 
 
@@ -83,15 +88,18 @@ def plot(results: dict, magnitudes, path: Path, directions=DIRECTIONS, durations
         ax.imshow(grid, cmap=cmap, vmin=0, vmax=3, aspect="auto", origin="lower")
         for i, d in enumerate(durations):
             for j, f in enumerate(magnitudes):
-                n = results[(direction, d, f)][1]
-                if n:
-                    ax.text(j, i, str(n), ha="center", va="center", fontsize=7)
+                _, n, undecided = results[(direction, d, f)]
+                if n or undecided:
+                    label = (str(n) if n else "") + ("?" if undecided else "")
+                    ax.text(j, i, label, ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(magnitudes)), [str(int(f)) for f in magnitudes], fontsize=6)
         ax.set_yticks(range(len(durations)), [f"{d} s" for d in durations])
         ax.set_title(direction if direction.isalpha() else f"{direction}°")
         ax.set_xlabel("force (N)")
     fig.suptitle(
-        "green balanced, orange stepped, red fell (number = steps taken), grey error", y=1.06
+        "green balanced, orange stepped, red fell (number = steps taken), grey error;"
+        " ? undecided at the end of the run",
+        y=1.06,
     )
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -122,7 +130,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--step", type=float, default=50.0, help="force increment (N)")
-    ap.add_argument("--total", type=float, default=3.0, help="simulated time per push (s)")
+    ap.add_argument("--total", type=float, default=4.5, help="simulated time per push (s)")
     ap.add_argument("--directions", nargs="+", default=list(DIRECTIONS), type=direction,
                     help="words or headings in degrees (0 forward, 90 left)")  # fmt: skip
     ap.add_argument("--durations", nargs="+", type=float, default=list(DURATIONS))

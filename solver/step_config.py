@@ -60,7 +60,10 @@ class StepConfig:
         clearance_m: Swing-foot lift at mid-swing (m).
         min_width_m: The swing ankle stays this far to its own side of the stance ankle (m):
             along the swing path, at the planned landing and after the late landing correction.
-        max_steps: Steps allowed before the outcome is ``fell``.
+        max_steps: Steps allowed before the outcome is ``fell``. A hard backward push is
+            caught in a stagger of short steps (the heel's lever is short): at 4, backward
+            0.2 s x 400-500 N and 0.4 s x 250 N fell still stepping; at 8 they stand after
+            5-8 steps (backward 0.4 s x 300 N needs a 9th and still moves at the end of 4.5 s).
         swing_max_joint_acc: Acceleration bound of the swing leg's hinges (rad/s^2); a fast
             swing's knee reaches a few hundred (the feet-planted bound is for the loaded body).
         landing_max_joint_acc: The same bound in double support after a contact (rad/s^2).
@@ -249,7 +252,7 @@ class StepConfig:
     max_dip_acc: float = 2.5
     clearance_m: float = 0.05
     min_width_m: float = 0.10
-    max_steps: int = 4
+    max_steps: int = 8
     swing_max_joint_acc: float = 250.0
     landing_max_joint_acc: float = 250.0
     path_fraction: float = 1.0

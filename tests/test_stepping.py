@@ -528,6 +528,23 @@ def test_compiled_rotation_error_matches(character):
             assert np.allclose(out, want, atol=1e-6), (angle, out, want)
 
 
+def test_a_hard_backward_push_is_caught_in_a_stagger_of_steps(character):
+    """Backward 400 N x 0.2 s: short backward steps (the heel's lever is short) until the body
+    stands, more than four of them, still, upright and over its feet at the end, every frame
+    valid. Allowed only four steps, the same push ends as a fall while still stepping."""
+    res, push = _run(character, 0.2, "auto", magnitude=400.0, direction="backward", total_s=4.5)
+    assert res.outcome == "stepped", res.summary.get("reason")
+    assert res.summary["steps"] > 4
+    last = max(c["frame"] for c in res.summary["contacts"] + res.summary["stand_up_steps"])
+    speed, height, inside = end_state(res.motion, last)
+    assert speed < 0.05 and height >= 0.9 and inside
+    check_physical_validity(character, res.motion, push)
+    capped, _ = _run(character, 0.2, "auto", magnitude=400.0, direction="backward",
+                     total_s=4.5, max_steps=4)  # fmt: skip
+    assert capped.outcome == "fell"
+    assert capped.summary["reason"] == "still not balanced after 4 steps"
+
+
 def test_controller_error_is_a_reported_fall(character, monkeypatch):
     """An unexpected error inside the stepping controller ends the motion as ``fell`` with the
     error in the reason and the frame, never as an exception; the frames before it are valid."""
@@ -769,20 +786,20 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m
 
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
-    """Forward-left 450 N x 0.2 s, beyond what stepping recovers. Before the fourth step the
-    body still falls mostly sideways by its velocity, which gives the step to the left foot
-    that has just landed again, but the capture point is past that foot's toe, not its outer
-    side: the right foot steps instead, a running step (``run_past_landed_foot``); without the
-    rule the landed left foot lifts again, with the far right foot as the stance. Either way
-    the motion is physically valid. (Backward-left 400 N x 0.2 s showed it first: the running
-    step made that body stand. With the landing leg following its spring, that push now stands
-    after three steps either way, and no push of the strategy map's grid ends differently
-    with or without the rule.)"""
+    """Forward-left 450 N x 0.2 s. Before the fourth step the body still falls mostly sideways
+    by its velocity, which gives the step to the left foot that has just landed again, but the
+    capture point is past that foot's toe, not its outer side: the right foot steps instead, a
+    running step (``run_past_landed_foot``), and the body stands after a fifth. Without the
+    rule the landed left foot lifts again, with the far right foot as the stance, and the body
+    falls in the fifth swing. Either way the motion is physically valid. (Backward-left 400 N
+    x 0.2 s showed it first: the running step made that body stand. With the landing leg
+    following its spring, that push stands after three steps either way.)"""
     push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
-    assert legs == (["l", "r", "l", "r"] if run_past else ["l", "r", "l", "l"])
+    assert legs[:4] == (["l", "r", "l", "r"] if run_past else ["l", "r", "l", "l"])
+    assert res.outcome == ("stepped" if run_past else "fell"), res.summary.get("reason")
     check_physical_validity(character, res.motion, push)
 
 
