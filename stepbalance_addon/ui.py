@@ -2,6 +2,7 @@
 
 import json
 import textwrap
+from collections.abc import Callable
 from typing import Any
 
 import bpy
@@ -151,7 +152,9 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
     )
 
 
-def describe(outcome: str, summary: dict[str, Any], frame_of: Any = None) -> str:
+def describe(
+    outcome: str, summary: dict[str, Any], frame_of: Callable[[int], int] | None = None
+) -> str:
     """The panel's outcome line (:func:`.verdict.outcome_line`)."""
     return verdict.outcome_line(outcome, summary, frame_of)
 

@@ -7,7 +7,7 @@ reason that names both (``... at frame 49 ...: ankle_r_x (foot.R)``).
 """
 
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from .bonemap import BODY_JOINT
@@ -35,7 +35,9 @@ def event_frame(summary: Mapping[str, Any]) -> int | None:
     return None if k is None else int(k)
 
 
-def outcome_line(outcome: str, summary: Mapping[str, Any], frame_of: Any = None) -> str:
+def outcome_line(
+    outcome: str, summary: Mapping[str, Any], frame_of: Callable[[int], int] | None = None
+) -> str:
     """``balanced``, ``needs step``, ``fell`` or ``stepped N`` (the balance steps), with
     ``, stood up`` after a stand-up step from a lunge or ``, closed the stance`` after one that
     closed a wide side stance (``closing``); ``fell`` and ``needs step`` get ``at frame N`` when
