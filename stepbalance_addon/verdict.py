@@ -41,18 +41,22 @@ def outcome_line(
     """``balanced``, ``needs step``, ``fell`` or ``stepped N`` (the balance steps), with
     ``, stood up`` after a stand-up step from a lunge or ``, closed the stance`` after one that
     closed a wide side stance (``closing``); ``fell`` and ``needs step`` get ``at frame N`` when
-    ``frame_of`` (solver frame -> scene frame) is given and the summary has the frame."""
+    ``frame_of`` (solver frame -> scene frame) is given and the summary has the frame; and
+    ``, undecided`` when the run ended before its outcome was clear (the summary's
+    ``warning``: during a step, or with the capture point outside the support), so a
+    ``stepped 8`` that is still staggering is not read as a recovery."""
+    undecided = ", undecided" if summary.get("warning") else ""
     if outcome != "stepped":
         line = outcome.replace("_", " ")
         k = event_frame({**summary, "outcome": outcome})
         if frame_of is not None and k is not None:
             line += f" at frame {frame_of(k)}"
-        return line
+        return line + undecided
     ups = summary.get("stand_up_steps") or []
     up = ""
     if ups:
         up = ", closed the stance" if ups[-1].get("closing") else ", stood up"
-    return f"stepped {summary.get('steps') or 0}{up}"
+    return f"stepped {summary.get('steps') or 0}{up}{undecided}"
 
 
 def explain(reason: str, bones: Mapping[str, str], start: int, fps: float) -> str:

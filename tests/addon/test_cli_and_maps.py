@@ -247,6 +247,10 @@ def test_the_solvers_reason_in_scene_frames_and_the_rigs_bones():
         "needs step at frame 19"
     )
     assert outcome_line("fell", {}, frame_of) == "fell"  # no frame: none invented
+    # A run that ended still staggering (the summary's warning) is not read as a recovery.
+    ended = {"steps": 8, "warning": "the simulation ended during a step"}
+    assert outcome_line("stepped", ended, frame_of) == "stepped 8, undecided"
+    assert outcome_line("balanced", {"warning": "capture point outside"}) == "balanced, undecided"
 
 
 def test_a_fall_is_reported_with_its_frame_and_the_rigs_bones():

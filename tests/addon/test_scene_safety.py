@@ -108,7 +108,7 @@ def test_animators_action_survives_and_plays_before_the_push(scene):
     fb = obj.pose.bones["f_index.01.L"]
     scene.frame_set(20)
     assert fb.rotation_quaternion[2] == pytest.approx(math.sin(-0.3), abs=1e-4)
-    assert re.fullmatch(r"balanced|stepped 1|(needs step|fell) at frame \d+",
+    assert re.fullmatch(r"(balanced|stepped 1|(needs step|fell) at frame \d+)(, undecided)?",
                         scene.stepbalance.result_outcome)  # fmt: skip
 
 
