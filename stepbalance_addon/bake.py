@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from . import bonemap as bm
 from . import frames, keys, rig, verdict
-from .settings import BakeSettings
+from .settings import RUN_ON_MAX_S, RUN_ON_STEP_S, BakeSettings
 from .solver_api import (
     InvalidInputError,
     Motion,
@@ -147,9 +147,22 @@ def prepare(scene: Any, obj: Any, s: BakeSettings) -> tuple[rig.RigModel, Any, P
 
 
 def run_solver(character: Any, push: Push, s: BakeSettings, q0: np.ndarray) -> Any:
-    """Run the solver: feet-planted balance, or balance with stepping per ``s.step_timing``."""
+    """Run the solver: feet-planted balance, or balance with stepping per ``s.step_timing``;
+    with ``s.run_on``, run again longer while the motion ends undecided (the summary's
+    ``warning``), each time ``RUN_ON_STEP_S`` more up to ``RUN_ON_MAX_S``. A run made longer
+    says so in its summary (``run_on_s``: the simulated time it took)."""
+    total = s.total_s
+    res = _solve(character, push, s, q0, total)
+    while s.run_on and res.summary.get("warning") and total < RUN_ON_MAX_S - 1e-9:
+        total = min(total + RUN_ON_STEP_S, RUN_ON_MAX_S)
+        res = _solve(character, push, s, q0, total)
+        res.summary["run_on_s"] = total
+    return res
+
+
+def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s: float) -> Any:
     sim = simulate_module()
-    config = sim.SimulationConfig(total_s=s.total_s, delay_s=s.delay_s)
+    config = sim.SimulationConfig(total_s=total_s, delay_s=s.delay_s)
     config.balance.head_righting = s.head_righting
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)

@@ -21,7 +21,7 @@ import bpy
 
 from . import verdict
 from .bake import bake_armature
-from .settings import PRESETS, STEP_TIMINGS, BakeSettings
+from .settings import PRESETS, RUN_ON_MAX_S, RUN_ON_STEP_S, STEP_TIMINGS, BakeSettings
 from .solver_api import StepBalanceError, subject_preset
 
 
@@ -63,6 +63,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-stand-up", action="store_true",
                    help="end in the lunge after a long step, in the wide stance after a side "
                    "step (no stand-up or closing step)")  # fmt: skip
+    b.add_argument("--no-run-on", action="store_true",
+                   help="bake exactly --total seconds, even if the motion ends mid-step or "
+                   f"still falling (default: simulate longer, {RUN_ON_STEP_S:g} s at a time up "
+                   f"to {RUN_ON_MAX_S:g} s, until the outcome is clear)")  # fmt: skip
     bt = sub.add_parser("batch", help="many bakes from a JSON or TOML file")
     bt.add_argument("file", type=Path)
     return ap
@@ -106,6 +110,8 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         "explanation": res.reason,
         "event_frame": None if k is None else res.scene_frame(k),
         "warning": res.summary.get("warning"),
+        # The simulated time "run on" took to decide (s), or None: --total was enough.
+        "run_on_s": res.summary.get("run_on_s"),
     }
 
 
@@ -187,7 +193,7 @@ def main(argv: list[str]) -> int:
             alpha_ratio=alpha_ratio, leg_stiffness=leg_stiffness,
             head_righting=args.head_righting, total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow, markers=not args.no_markers,
-            stand_up=not args.no_stand_up,
+            stand_up=not args.no_stand_up, run_on=not args.no_run_on,
         )  # fmt: skip
         row = run_one(s, args.output)
     except (StepBalanceError, ValueError, OSError) as err:

@@ -9,6 +9,10 @@ from .solver_api import InvalidInputError, subject_preset
 STEP_TIMINGS = ("auto", "immediate", "off")
 PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "AUTO_RIG_PRO", "DETECT",
            "CUSTOM")  # fmt: skip
+#: ``BakeSettings.run_on``: simulated time added per try (s), and the longest run (s). A stagger
+#: of eight backward steps takes ~2.7 s to its last contact and ~2 s more to settle.
+RUN_ON_STEP_S = 1.5
+RUN_ON_MAX_S = 10.0
 
 
 @dataclass
@@ -49,6 +53,10 @@ class BakeSettings:
             earlier ones either way.
         stand_up: After a lunge or a wide side step, bring the feet together
             (``StepConfig.stand_up_step``); off, the bake ends in the lunge or the wide stance.
+        run_on: When the motion ends before the push's outcome is clear (during a step, or
+            with the capture point outside the feet: the summary's ``warning``), simulate
+            longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S``, and bake that; off,
+            the bake is ``total_s`` long whatever the motion does then.
     """
 
     armature: str = ""
@@ -71,6 +79,7 @@ class BakeSettings:
     arrow: bool = True
     markers: bool = True
     stand_up: bool = True
+    run_on: bool = True
 
     def validate(self) -> "BakeSettings":
         """Raise ``InvalidInputError`` naming the first bad value; returns ``self``."""

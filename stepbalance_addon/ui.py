@@ -20,7 +20,7 @@ from bpy.props import (
 from . import bonemap as bm
 from . import rig, verdict
 from .bake import bake_armature
-from .settings import BakeSettings
+from .settings import RUN_ON_MAX_S, RUN_ON_STEP_S, BakeSettings
 from .solver_api import PAPER_SUBJECTS, StepBalanceError
 
 #: Characters a line of the panel's reason holds at its default width.
@@ -107,6 +107,10 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                                  "goes with the trunk)")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
+    run_on: BoolProperty(name="Run on until decided", default=True,
+                         description="If the motion ends mid-step or still falling, simulate "
+                         f"longer ({RUN_ON_STEP_S:g} s at a time, up to {RUN_ON_MAX_S:g} s) "
+                         "and bake that")  # type: ignore[valid-type]  # fmt: skip
     trails: BoolProperty(name="CoM/ZMP trails", default=True)  # type: ignore[valid-type]
     arrow: BoolProperty(name="Push arrow", default=True)  # type: ignore[valid-type]
     markers: BoolProperty(name="Step markers", default=True,
@@ -149,6 +153,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         arrow=sb.arrow,
         markers=sb.markers,
         stand_up=sb.stand_up,
+        run_on=sb.run_on,
     )
 
 
@@ -197,6 +202,12 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
                f"{1000 * t['keys']:.0f} ms)")  # fmt: skip
         print(msg)  # background runs have no status bar
         self.report({"INFO"}, msg)
+        if res.summary.get("run_on_s"):  # "Run on until decided" made the run longer
+            longer = (
+                f"StepBalance: simulated {res.summary['run_on_s']:g} s to see how the push ends"
+            )
+            print(longer)
+            self.report({"INFO"}, longer)
         if res.reason:  # why it fell or needs a step, in scene frames and the rig's bones
             why = f"StepBalance: {sb.result_outcome}: {res.reason}"
             print(why)
@@ -309,6 +320,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             col.prop(sb, "stand_up")
         col.prop(sb, "head_righting")
         col.prop(sb, "total_s")
+        col.prop(sb, "run_on")
         col.prop(sb, "arrow")
         col.prop(sb, "trails")
         col.prop(sb, "markers")

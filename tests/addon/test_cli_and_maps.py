@@ -36,13 +36,34 @@ def test_cli_bake_writes_output(scene_file, capsys):
 
 
 def test_cli_warns_when_the_bake_ends_during_a_step(scene_file, capsys):
-    """A total time too short for the step to land: the row's warning says so."""
+    """A total time too short for the step to land, baked as it is (``--no-run-on``): the
+    row's warning says so."""
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
+                            "--force", "300", "--duration", "0.1", "--step-timing",
+                            "immediate", "--delay", "0.2", "--total", "0.35",
+                            "--no-run-on"])  # fmt: skip
+    assert code == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "during a step" in (row["warning"] or ""), row
+    assert row["run_on_s"] is None and row["frames"][1] - row["frames"][0] <= round(0.35 * 30)
+
+
+def test_a_bake_that_ends_undecided_runs_on(scene_file, capsys):
+    """The same bake by default: the solver runs on, 1.5 s at a time, until the step has
+    landed and the body is over its feet, and the bake is that long, with no warning."""
+    from stepbalance_addon.settings import RUN_ON_STEP_S
+
     code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
                             "--force", "300", "--duration", "0.1", "--step-timing",
                             "immediate", "--delay", "0.2", "--total", "0.35"])  # fmt: skip
     assert code == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert "during a step" in (row["warning"] or ""), row
+    assert row["warning"] is None, row
+    assert row["outcome"] == "stepped" and row["steps"] >= 1
+    assert row["run_on_s"] == pytest.approx(0.35 + RUN_ON_STEP_S * round(
+        (row["run_on_s"] - 0.35) / RUN_ON_STEP_S))  # fmt: skip
+    assert row["run_on_s"] > 0.35
+    assert row["frames"][1] - row["frames"][0] >= round((row["run_on_s"] - 0.05) * 30)
 
 
 def test_cli_refuses_bad_force(scene_file, capsys):
