@@ -50,6 +50,8 @@ class BakeResult:
         reason: Why the push fell or needs a step, in the scene's terms (its frames, the rig's
             bones: :func:`.verdict.explain`), or None.
         fps: The scene's frame rate the bake was written at.
+        sole_source: Where the feet's soles were measured (``RigModel.sole_source``: ``bones``
+            or the skinned mesh's name).
     """
 
     action: Any
@@ -65,6 +67,7 @@ class BakeResult:
     markers: list[str] = field(default_factory=list)
     reason: str | None = None
     fps: float = 24.0
+    sole_source: str = "bones"
 
     def scene_frame(self, k: int) -> int:
         """The scene frame of the solver's frame ``k``."""
@@ -269,7 +272,8 @@ def write_bake(
     if reason:
         reason = verdict.explain(str(reason), model.bonemap.get("bodies", {}), s.start_frame, fps)
     return BakeResult(act, outcome, summary, int(fr[0]), int(fr[-1]), m, to_world,
-                      {"keys": keys_s}, nkeys, helpers, marks, reason, fps)  # fmt: skip
+                      {"keys": keys_s}, nkeys, helpers, marks, reason, fps,
+                      model.sole_source)  # fmt: skip
 
 
 def _step_markers(

@@ -112,6 +112,8 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         "warning": res.summary.get("warning"),
         # The simulated time "run on" took to decide (s), or None: --total was enough.
         "run_on_s": res.summary.get("run_on_s"),
+        # Where the soles were measured: "bones", or the mesh skinned to the feet.
+        "sole_source": res.sole_source,
     }
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import bonemap as bm
 from . import frames
+from .sole import measure_sole
 from .solver_api import REQUIRED_LANDMARKS, InvalidInputError, Skeleton
 
 STORED_MAP = "stepbalance_bonemap"  # object custom property: the bone map as JSON
@@ -30,6 +31,8 @@ class RigModel:
             ``body`` indexing ``body_names``.
         body_names: Solver bodies, in the order of the solver's ``body_names``.
         root_bone: The bone mapped to ``pelvis`` (gets the root motion).
+        sole_source: Where the soles (heel, toe, width) were measured: ``"bones"``, or the
+            name of the mesh skinned to the feet (:mod:`.sole`).
     """
 
     obj: Any
@@ -39,6 +42,7 @@ class RigModel:
     bones: list[frames.BoneInfo]
     body_names: list[str]
     root_bone: str
+    sole_source: str = "bones"
 
     @property
     def height_m(self) -> float:
@@ -101,9 +105,12 @@ def measure(
     mass_kg: float,
     body_names: list[str],
     unit_scale: float = 1.0,
+    skin: bool = True,
 ) -> RigModel:
     """Measure ``obj``'s rest pose with ``bonemap``; raises ``InvalidInputError`` naming any bone
-    the map needs that the armature lacks."""
+    the map needs that the armature lacks. With ``skin``, the soles come from a mesh skinned to
+    the feet where there is one (``RigModel.sole_source``); the panel's quick measure of the
+    height leaves that out."""
     as_armature(obj)
     names = [b.name for b in obj.data.bones]
     missing = bm.missing_bones(bonemap, names)
@@ -145,7 +152,18 @@ def measure(
                                unit_scale)  # fmt: skip
     lm = {n: (S @ np.append(p, 1.0))[:3] for n, p in lm_world.items()}
     foot_len = np.linalg.norm(lm["toe_l"] - lm["heel_l"])
-    skeleton = Skeleton(lm, mass_kg=mass_kg, foot_width_m=0.35 * foot_len, name=obj.name)
+    foot_width = 0.35 * foot_len
+    sole_source = "bones"
+    if skin:
+        soles = _skinned_soles(obj, bonemap, S @ A, lm)
+        if soles is not None:
+            sole_source, widths = soles[0], []
+            for s, (heel_x, toe_x, mid_y, width) in soles[1].items():
+                lm[f"heel_{s}"] = np.array([heel_x, mid_y, 0.0])
+                lm[f"toe_{s}"] = np.array([toe_x, mid_y, 0.0])
+                widths.append(width)
+            foot_width = float(np.mean(widths))
+    skeleton = Skeleton(lm, mass_kg=mass_kg, foot_width_m=foot_width, name=obj.name)
     X = S @ A
     body_of = {bone: body_names.index(body) for body, bone in bonemap["bodies"].items() if bone}
     order = _hierarchy_order(obj)
@@ -163,7 +181,53 @@ def measure(
                 connected=bool(b.use_connect),
             )
         )
-    return RigModel(obj, bonemap, skeleton, X, infos, list(body_names), bonemap["bodies"]["pelvis"])
+    return RigModel(obj, bonemap, skeleton, X, infos, list(body_names), bonemap["bodies"]["pelvis"],
+                    sole_source)  # fmt: skip
+
+
+def _skinned_soles(
+    obj: Any, bonemap: dict[str, Any], to_solver: np.ndarray, lm: dict[str, np.ndarray]
+) -> tuple[str, dict[str, tuple[float, float, float, float]]] | None:
+    """``(mesh name, {side: (heel_x, toe_x, mid_y, width)})`` from the first mesh skinned to
+    ``obj`` (an Armature modifier on it) whose vertices weighted to each foot bone or the bones
+    below it (toes) measure a sole for both feet (:func:`.sole.measure_sole`; solver frame via
+    ``to_solver``, armature space -> solver), or None. The mesh's own data is read, the bind
+    pose, never its evaluated (posed) copy; nothing is changed."""
+    import bpy
+
+    foot_bones = {}
+    for s in "lr":
+        bone = obj.data.bones.get(bonemap["bodies"].get(f"foot_{s}") or "")
+        if bone is None:
+            return None
+        foot_bones[s] = {bone.name, *(c.name for c in bone.children_recursive)}
+    skins = [o for o in bpy.data.objects if o.type == "MESH" and any(
+        md.type == "ARMATURE" and md.object == obj for md in o.modifiers)]  # fmt: skip
+    arm_inv = np.linalg.inv(np.array(obj.matrix_world))
+    for mesh in skins:
+        groups = {g.index: g.name for g in mesh.vertex_groups}
+        to_arm = arm_inv @ np.array(mesh.matrix_world)
+        pts: dict[str, list] = {"l": [], "r": []}
+        for v in mesh.data.vertices:
+            for g in v.groups:
+                if g.weight < 0.5:
+                    continue
+                name = groups.get(g.group)
+                for s in "lr":
+                    if name in foot_bones[s]:
+                        pts[s].append(v.co[:])
+        soles = {}
+        for s in "lr":
+            if not pts[s]:
+                break
+            p = np.c_[np.array(pts[s]), np.ones(len(pts[s]))] @ (to_solver @ to_arm).T
+            sole = measure_sole(p[:, :3], lm[f"ankle_{s}"])
+            if sole is None:
+                break
+            soles[s] = sole
+        if len(soles) == 2:
+            return mesh.name, soles
+    return None
 
 
 def _hierarchy_order(obj: Any) -> list[Any]:

@@ -199,7 +199,7 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
         t = res.timings
         msg = (f"StepBalance: {sb.result_outcome}, min ZMP margin {sb.result_margin_mm:.1f} mm, "
                f"frames {sb.result_frames} (solver {t['solver']:.2f} s, keys "
-               f"{1000 * t['keys']:.0f} ms)")  # fmt: skip
+               f"{1000 * t['keys']:.0f} ms; soles from {res.sole_source})")  # fmt: skip
         print(msg)  # background runs have no status bar
         self.report({"INFO"}, msg)
         if res.summary.get("run_on_s"):  # "Run on until decided" made the run longer
@@ -288,7 +288,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
         col.prop(sb, "mass_kg")
         try:
             h = rig.measure(obj, rig.bonemap_for(obj, sb.preset), sb.mass_kg,
-                            list(bm.BODIES)).height_m  # fmt: skip
+                            list(bm.BODIES), skin=False).height_m  # fmt: skip
             col.label(text=f"Height from rig: {h:.2f} m")
         except (StepBalanceError, ValueError) as err:
             col.label(text=str(err)[:90], icon="ERROR")

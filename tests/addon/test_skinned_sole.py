@@ -1,0 +1,93 @@
+"""The soles measured from a mesh skinned to the feet, where the bones say too little."""
+
+import numpy as np
+import pytest
+from conftest import add_metarig, bpy, fresh_scene
+
+from stepbalance_addon import bonemap as bm
+from stepbalance_addon import rig
+from stepbalance_addon.sole import measure_sole
+
+HEEL_Y, TOE_Y, HALF_WIDTH, X_L = 0.07, -0.17, 0.05, 0.098  # metres, Blender world (faces -Y)
+
+
+def add_feet_mesh(arm) -> "bpy.types.Object":
+    """A vertices-only mesh of two foot blocks (a 5 x 5 grid on the ground and one 8 cm up,
+    per foot) under the metarig's feet, weighted fully to ``foot.L`` / ``foot.R`` and deformed
+    by the metarig: the heel 5.4 cm behind the ankle, where the metarig's heel bone is 3.0."""
+    me = bpy.data.meshes.new("feet")
+    verts, side = [], []
+    for s, x0 in (("L", X_L), ("R", -X_L)):
+        for z in (0.0, 0.08):
+            for x in np.linspace(x0 - HALF_WIDTH, x0 + HALF_WIDTH, 5):
+                for y in np.linspace(TOE_Y, HEEL_Y, 5):
+                    verts.append((float(x), float(y), z))
+                    side.append(s)
+    me.from_pydata(verts, [], [])
+    ob = bpy.data.objects.new("feet", me)
+    bpy.context.scene.collection.objects.link(ob)
+    for s in "LR":
+        vg = ob.vertex_groups.new(name=f"foot.{s}")
+        vg.add([i for i, si in enumerate(side) if si == s], 1.0, "REPLACE")
+    md = ob.modifiers.new("Armature", "ARMATURE")
+    md.object = arm
+    return ob
+
+
+def test_a_skinned_foot_gives_the_sole():
+    """With the mesh, the heel is where the mesh's sole ends (5.4 cm behind the ankle), the toe
+    where it begins, the foot as wide as the mesh; without it (or ``skin=False``) the bones'
+    measure (the heel bone 3.0 cm behind). Nothing in the scene changes."""
+    fresh_scene()
+    arm = add_metarig()
+    m = rig.bonemap_for(arm)
+    bones_only = rig.measure(arm, m, 70.0, list(bm.BODIES))
+    assert bones_only.sole_source == "bones"
+    add_feet_mesh(arm)
+    before = [tuple(v.co) for v in bpy.data.objects["feet"].data.vertices]
+    skinned = rig.measure(arm, m, 70.0, list(bm.BODIES))
+    assert skinned.sole_source == "feet"
+    assert rig.measure(arm, m, 70.0, list(bm.BODIES), skin=False).sole_source == "bones"
+    ankle_y = arm.data.bones["foot.L"].head_local[1]
+    for s in "lr":
+        b, k = bones_only.skeleton.landmarks, skinned.skeleton.landmarks
+        assert b[f"ankle_{s}"][0] - b[f"heel_{s}"][0] == pytest.approx(0.030, abs=1e-3)
+        assert k[f"ankle_{s}"][0] - k[f"heel_{s}"][0] == pytest.approx(HEEL_Y - ankle_y, abs=1e-6)
+        assert k[f"toe_{s}"][0] - k[f"ankle_{s}"][0] == pytest.approx(ankle_y - TOE_Y, abs=1e-6)
+        assert abs(k[f"heel_{s}"][1]) == pytest.approx(X_L, abs=1e-6)
+    assert skinned.skeleton.foot_width_m == pytest.approx(2 * HALF_WIDTH, abs=1e-6)
+    assert [tuple(v.co) for v in bpy.data.objects["feet"].data.vertices] == before
+
+
+def test_a_sole_that_does_not_fit_the_ankle_is_not_used():
+    """Too few vertices, a sole entirely in front of the ankle, or one too narrow: the
+    bones' measure stands (None)."""
+    ankle = np.array([0.0, 0.1, 0.08])
+    grid = np.array([[x, y, 0.0] for x in np.linspace(-0.05, 0.2, 4)
+                     for y in np.linspace(0.06, 0.14, 3)])  # fmt: skip
+    assert measure_sole(grid, ankle) == pytest.approx((-0.05, 0.2, 0.1, 0.08))
+    assert measure_sole(grid[:5], ankle) is None
+    assert measure_sole(grid + np.array([0.1, 0.0, 0.0]), ankle) is None  # heel ahead of the ankle
+    assert measure_sole(grid * np.array([1.0, 0.2, 1.0]), ankle) is None  # 1.6 cm wide
+
+
+def test_the_skinned_heel_catches_a_backward_push_the_heel_bone_does_not():
+    """Backward 400 N x 0.2 s on the metarig (70 kg): measured from its heel bone (3.0 cm behind
+    the ankle, the sole 7.2 cm wide) it runs back eight steps and falls; with the feet mesh
+    (5.4 cm, 10 cm) it stands after a few steps."""
+    from stepbalance_addon.bake import bake_armature
+    from stepbalance_addon.settings import BakeSettings
+
+    outcomes = {}
+    for skin in (False, True):
+        fresh_scene(fps=30)
+        arm = add_metarig()
+        if skin:
+            add_feet_mesh(arm)
+        s = BakeSettings(force_n=400.0, duration_s=0.2, direction_deg=180.0, total_s=5.0,
+                         start_frame=1, mass_kg=70.0, trails=False, arrow=False)  # fmt: skip
+        res = bake_armature(bpy.context.scene, arm, s)
+        assert res.sole_source == ("feet" if skin else "bones")
+        outcomes[skin] = (res.outcome, res.summary["steps"])
+    assert outcomes[False] == ("fell", 8)
+    assert outcomes[True][0] == "stepped" and outcomes[True][1] < 8
