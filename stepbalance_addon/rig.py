@@ -189,18 +189,25 @@ def _skinned_soles(
     obj: Any, bonemap: dict[str, Any], to_solver: np.ndarray, lm: dict[str, np.ndarray]
 ) -> tuple[str, dict[str, tuple[float, float, float, float]]] | None:
     """``(mesh name, {side: (heel_x, toe_x, mid_y, width)})`` from the first mesh skinned to
-    ``obj`` (an Armature modifier on it) whose vertices weighted to each foot bone or the bones
-    below it (toes) measure a sole for both feet (:func:`.sole.measure_sole`; solver frame via
+    ``obj`` (an Armature modifier on it) whose vertices weighted to each foot bone, a deform bone
+    at the same joint, or the bones below them (toes) measure a sole for both feet (:func:`.sole.measure_sole`; solver frame via
     ``to_solver``, armature space -> solver), or None. The mesh's own data is read, the bind
     pose, never its evaluated (posed) copy; nothing is changed."""
     import bpy
 
     foot_bones = {}
+    bones = obj.data.bones
     for s in "lr":
-        bone = obj.data.bones.get(bonemap["bodies"].get(f"foot_{s}") or "")
+        bone = bones.get(bonemap["bodies"].get(f"foot_{s}") or "")
         if bone is None:
             return None
-        foot_bones[s] = {bone.name, *(c.name for c in bone.children_recursive)}
+        # The mapped bone may be a control (Rigify's foot_fk.L) while the skin is weighted to a
+        # deform bone at the same joint (DEF-foot.L): every deform bone whose head is within 5 %
+        # of the foot's length of the mapped one's, and the bones below them (toes).
+        head, tol = np.array(bone.head_local), 0.05 * bone.length
+        feet = [bone, *(b for b in bones if b.use_deform
+                        and np.linalg.norm(np.array(b.head_local) - head) <= tol)]  # fmt: skip
+        foot_bones[s] = {n for f in feet for n in (f.name, *(c.name for c in f.children_recursive))}
     skins = [o for o in bpy.data.objects if o.type == "MESH" and any(
         md.type == "ARMATURE" and md.object == obj for md in o.modifiers)]  # fmt: skip
     arm_inv = np.linalg.inv(np.array(obj.matrix_world))

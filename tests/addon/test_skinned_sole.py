@@ -11,10 +11,12 @@ from stepbalance_addon.sole import measure_sole
 HEEL_Y, TOE_Y, HALF_WIDTH, X_L = 0.07, -0.17, 0.05, 0.098  # metres, Blender world (faces -Y)
 
 
-def add_feet_mesh(arm) -> "bpy.types.Object":
+def add_feet_mesh(arm, group: str = "foot.{}") -> "bpy.types.Object":
     """A vertices-only mesh of two foot blocks (a 5 x 5 grid on the ground and one 8 cm up,
     per foot) under the metarig's feet, weighted fully to ``foot.L`` / ``foot.R`` and deformed
-    by the metarig: the heel 5.4 cm behind the ankle, where the metarig's heel bone is 3.0."""
+    by the metarig: the heel 5.4 cm behind the ankle, where the metarig's heel bone is 3.0.
+    ``group``: the vertex groups' names, ``{}`` the side (a generated Rigify rig's skin is
+    weighted to ``DEF-foot.L``)."""
     me = bpy.data.meshes.new("feet")
     verts, side = [], []
     for s, x0 in (("L", X_L), ("R", -X_L)):
@@ -27,7 +29,7 @@ def add_feet_mesh(arm) -> "bpy.types.Object":
     ob = bpy.data.objects.new("feet", me)
     bpy.context.scene.collection.objects.link(ob)
     for s in "LR":
-        vg = ob.vertex_groups.new(name=f"foot.{s}")
+        vg = ob.vertex_groups.new(name=group.format(s))
         vg.add([i for i, si in enumerate(side) if si == s], 1.0, "REPLACE")
     md = ob.modifiers.new("Armature", "ARMATURE")
     md.object = arm
@@ -91,3 +93,21 @@ def test_the_skinned_heel_catches_a_backward_push_the_heel_bone_does_not():
         outcomes[skin] = (res.outcome, res.summary["steps"])
     assert outcomes[False] == ("fell", 8)
     assert outcomes[True][0] == "stepped" and outcomes[True][1] < 8
+
+
+def test_a_generated_rigify_rig_reads_the_sole_from_its_deform_foot():
+    """A generated Rigify rig is baked onto its FK controls (``foot_fk.L``), but its skin is
+    weighted to the deform bones (``DEF-foot.L``) at the same joint: the sole comes from the
+    mesh all the same."""
+    fresh_scene()
+    add_metarig()
+    bpy.ops.pose.rigify_generate()
+    arm = bpy.context.object
+    m = rig.bonemap_for(arm)
+    assert m["bodies"]["foot_l"] == "foot_fk.L"
+    add_feet_mesh(arm, "DEF-foot.{}")
+    model = rig.measure(arm, m, 70.0, list(bm.BODIES))
+    assert model.sole_source == "feet"
+    lm = model.skeleton.landmarks
+    assert lm["ankle_l"][0] - lm["heel_l"][0] > 0.05
+    assert model.skeleton.foot_width_m == pytest.approx(2 * HALF_WIDTH, abs=1e-6)
