@@ -155,7 +155,7 @@ def measure(
     foot_width = 0.35 * foot_len
     sole_source = "bones"
     if skin:
-        soles = _skinned_soles(obj, bonemap, S @ A, lm)
+        soles = _skinned_soles(obj, bonemap, S, lm)
         if soles is not None:
             sole_source, widths = soles[0], []
             for s, (heel_x, toe_x, mid_y, width) in soles[1].items():
@@ -186,12 +186,12 @@ def measure(
 
 
 def _skinned_soles(
-    obj: Any, bonemap: dict[str, Any], to_solver: np.ndarray, lm: dict[str, np.ndarray]
+    obj: Any, bonemap: dict[str, Any], world_to_solver: np.ndarray, lm: dict[str, np.ndarray]
 ) -> tuple[str, dict[str, tuple[float, float, float, float]]] | None:
-    """``(mesh name, {side: (heel_x, toe_x, mid_y, width)})`` from the first mesh skinned to
-    ``obj`` (an Armature modifier on it) whose vertices weighted to each foot bone, a deform bone
-    at the same joint, or the bones below them (toes) measure a sole for both feet (:func:`.sole.measure_sole`; solver frame via
-    ``to_solver``, armature space -> solver), or None. The mesh's own data is read, the bind
+    """``(mesh name, {side: (heel_x, toe_x, mid_y, width)})`` (solver frame, m) from the first
+    mesh skinned to ``obj`` (an Armature modifier on it) whose vertices weighted to each foot
+    bone, to a deform bone at the same joint, or to the bones below them (toes) measure a sole
+    for both feet (:func:`.sole.measure_sole`), or None. The mesh's own data is read, its bind
     pose, never its evaluated (posed) copy; nothing is changed."""
     import bpy
 
@@ -210,10 +210,9 @@ def _skinned_soles(
         foot_bones[s] = {n for f in feet for n in (f.name, *(c.name for c in f.children_recursive))}
     skins = [o for o in bpy.data.objects if o.type == "MESH" and any(
         md.type == "ARMATURE" and md.object == obj for md in o.modifiers)]  # fmt: skip
-    arm_inv = np.linalg.inv(np.array(obj.matrix_world))
     for mesh in skins:
         groups = {g.index: g.name for g in mesh.vertex_groups}
-        to_arm = arm_inv @ np.array(mesh.matrix_world)
+        to_solver = world_to_solver @ np.array(mesh.matrix_world)
         pts: dict[str, list] = {"l": [], "r": []}
         for v in mesh.data.vertices:
             for g in v.groups:
@@ -227,7 +226,7 @@ def _skinned_soles(
         for s in "lr":
             if not pts[s]:
                 break
-            p = np.c_[np.array(pts[s]), np.ones(len(pts[s]))] @ (to_solver @ to_arm).T
+            p = np.c_[np.array(pts[s]), np.ones(len(pts[s]))] @ to_solver.T
             sole = measure_sole(p[:, :3], lm[f"ankle_{s}"])
             if sole is None:
                 break

@@ -59,6 +59,16 @@ def test_a_skinned_foot_gives_the_sole():
         assert abs(k[f"heel_{s}"][1]) == pytest.approx(X_L, abs=1e-6)
     assert skinned.skeleton.foot_width_m == pytest.approx(2 * HALF_WIDTH, abs=1e-6)
     assert [tuple(v.co) for v in bpy.data.objects["feet"].data.vertices] == before
+    # Turned and moved with its skin (the mesh parented to the rig): the same sole.
+    feet = bpy.data.objects["feet"]
+    feet.parent = arm
+    arm.rotation_euler = (0.0, 0.0, 1.1)
+    arm.location = (0.4, -2.0, 0.0)
+    bpy.context.view_layer.update()
+    turned = rig.measure(arm, m, 70.0, list(bm.BODIES)).skeleton
+    for name in ("heel_l", "toe_r", "ankle_l"):
+        assert np.allclose(turned.landmarks[name], skinned.skeleton.landmarks[name], atol=1e-6)
+    assert turned.foot_width_m == pytest.approx(skinned.skeleton.foot_width_m, abs=1e-6)
 
 
 def test_a_sole_that_does_not_fit_the_ankle_is_not_used():
