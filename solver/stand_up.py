@@ -49,7 +49,7 @@ from .dynamics import Dynamics
 from .ipm import IPMTrajectory, SpringContact, capture_point
 from .landing import LandingController, stand_com_z
 from .step_config import StepConfig
-from .step_plan import StepPlan
+from .step_plan import StepPlan, ankle_roll
 from .validate import com_speed_after
 
 #: The body counts as still below this CoM speed (m/s) for this many frames.
@@ -99,10 +99,7 @@ def stance_width(character: Character, data: mujoco.MjData) -> float:
 def ankle_roll_room(character: Character, data: mujoco.MjData, side: str) -> float:
     """How far (rad) the ``side`` ankle's roll (``ankle_<side>_x``) is from the nearer end of
     its range in ``data``."""
-    m = character.model
-    jid = m.joint(f"ankle_{side}_x").id
-    q = float(data.qpos[m.jnt_qposadr[jid]])
-    lo, hi = (float(x) for x in m.jnt_range[jid])
+    _, q, lo, hi = ankle_roll(character, data, side)
     return min(q - lo, hi - q)
 
 

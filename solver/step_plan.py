@@ -421,6 +421,17 @@ def plan_step(
     )
 
 
+def ankle_roll(
+    character: Character, data: mujoco.MjData, side: str
+) -> tuple[int, float, float, float]:
+    """``(joint id, angle, lower, upper)`` (rad) of the ``side`` ankle's roll joint
+    (``ankle_<side>_x``) in ``data``."""
+    m = character.model
+    jid = m.joint(f"ankle_{side}_x").id
+    lo, hi = (float(x) for x in m.jnt_range[jid])
+    return jid, float(data.qpos[m.jnt_qposadr[jid]]), lo, hi
+
+
 class _SwingRoll:
     """The swing ankle's roll (rad) when the swing foot lands flat at a point.
 
@@ -432,15 +443,12 @@ class _SwingRoll:
 
     def __init__(self, character: Character, data: mujoco.MjData, swing: str, R_st: np.ndarray,
                  hip: np.ndarray, margin: float):  # fmt: skip
-        m = character.model
-        jid = m.joint(f"ankle_{swing}_x").id
+        jid, self.q0, lo, hi = ankle_roll(character, data, swing)
         foot = character.feet[swing].body
         R_sw = data.xmat[foot].reshape(3, 3)
         self.sgn = 1.0 if float(data.xaxis[jid] @ R_sw[:, 0]) >= 0.0 else -1.0
         self.y, self.z = R_st[:, 1].copy(), R_st[:, 2].copy()
-        self.q0 = float(data.qpos[m.jnt_qposadr[jid]])
         self.tilt0 = self._tilt(np.asarray(hip, float) - data.xpos[foot])
-        lo, hi = (float(x) for x in m.jnt_range[jid])
         self.lo, self.hi = lo + margin, hi - margin
 
     def _tilt(self, leg: np.ndarray) -> float:
@@ -483,12 +491,9 @@ def _last_contact_within_roll(
     hip follows the CoM at the offset it has now, so the leg's tilt toward the stance foot's +Y
     at CoM ``c`` is ``atan2((c - o - ankle) . y, (c - o - ankle) . z)``, ``o = com - hip``; the
     roll joint (axis along the foot's +X, in the foot body) turns by that tilt's change."""
-    m = character.model
-    jid = m.joint(f"ankle_{stance}_x").id
+    jid, q0, lo, hi = ankle_roll(character, data, stance)
     axis = data.xaxis[jid]
     sgn = 1.0 if float(axis @ R_st[:, 0]) >= 0.0 else -1.0
-    q0 = float(data.qpos[m.jnt_qposadr[jid]])
-    lo, hi = (float(x) for x in m.jnt_range[jid])
     hip = data.xpos[character.body_id(f"thigh_{stance}")]
     leg = ipm.com - (com - hip) - data.xpos[character.feet[stance].body]
     y = R_st[:, 1]
