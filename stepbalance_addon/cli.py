@@ -93,7 +93,7 @@ def run_one(s: BakeSettings, output: Path | None) -> dict[str, Any]:
         raise StepBalanceError(f"no object named {s.armature!r} in scene {scene.name!r}")
     res = bake_armature(scene, obj, s)
     _save(output)
-    k = verdict.event_frame(res.summary)
+    k = verdict.event_frame(res.outcome, res.summary)
     return {
         "armature": obj.name,
         "outcome": res.outcome,

@@ -2,7 +2,6 @@
 
 import json
 import textwrap
-from collections.abc import Callable
 from typing import Any
 
 import bpy
@@ -157,15 +156,8 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
     )
 
 
-def describe(
-    outcome: str, summary: dict[str, Any], frame_of: Callable[[int], int] | None = None
-) -> str:
-    """The panel's outcome line (:func:`.verdict.outcome_line`)."""
-    return verdict.outcome_line(outcome, summary, frame_of)
-
-
 def store_result(sb: Any, obj: Any, res: Any) -> None:
-    sb.result_outcome = describe(res.outcome, res.summary, res.scene_frame)
+    sb.result_outcome = verdict.outcome_line(res.outcome, res.summary, res.scene_frame)
     sb.result_reason = res.reason or ""
     m = res.summary.get("min_zmp_margin_m")
     sb.result_margin_mm = float("nan") if m is None else 1000.0 * float(m)
@@ -197,26 +189,25 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
             return {"CANCELLED"}
         store_result(sb, obj, res)
         t = res.timings
-        msg = (f"StepBalance: {sb.result_outcome}, min ZMP margin {sb.result_margin_mm:.1f} mm, "
-               f"frames {sb.result_frames} (solver {t['solver']:.2f} s, keys "
-               f"{1000 * t['keys']:.0f} ms; soles from {res.sole_source})")  # fmt: skip
-        print(msg)  # background runs have no status bar
-        self.report({"INFO"}, msg)
+        self._say("INFO", f"StepBalance: {sb.result_outcome}, min ZMP margin "
+                  f"{sb.result_margin_mm:.1f} mm, frames {sb.result_frames} (solver "
+                  f"{t['solver']:.2f} s, keys {1000 * t['keys']:.0f} ms; soles from "
+                  f"{res.sole_source})")  # fmt: skip
         if res.summary.get("run_on_s"):  # "Run on until decided" made the run longer
-            longer = (
-                f"StepBalance: simulated {res.summary['run_on_s']:g} s to see how the push ends"
-            )
-            print(longer)
-            self.report({"INFO"}, longer)
+            self._say("INFO", f"StepBalance: simulated {res.summary['run_on_s']:g} s to see how "
+                      "the push ends")  # fmt: skip
         if res.reason:  # why it fell or needs a step, in scene frames and the rig's bones
-            why = f"StepBalance: {sb.result_outcome}: {res.reason}"
-            print(why)
-            self.report({"WARNING"}, why)
+            self._say("WARNING", f"StepBalance: {sb.result_outcome}: {res.reason}")
         warning = res.summary.get("warning")
         if warning:  # e.g. the simulated time ended during a step
             print(f"StepBalance warning: {warning}")
             self.report({"WARNING"}, f"StepBalance: {warning}")
         return {"FINISHED"}
+
+    def _say(self, level: str, text: str) -> None:
+        """Print ``text`` (background runs have no status bar) and report it at ``level``."""
+        print(text)
+        self.report({level}, text)
 
 
 class STEPBALANCE_OT_detect_bones(bpy.types.Operator):  # noqa: N801 (Blender's naming convention)

@@ -28,9 +28,10 @@ def scene_frame(k: int, start: int, dt: float, fps: float) -> int:
     return start + round(k * dt * fps)
 
 
-def event_frame(summary: Mapping[str, Any]) -> int | None:
-    """The solver frame where the push fell or needs a step, or None (no such event)."""
-    key = {"fell": "fell_frame", "needs_step": "needs_step_frame"}.get(summary.get("outcome", ""))
+def event_frame(outcome: str, summary: Mapping[str, Any]) -> int | None:
+    """The solver frame where the push fell or needs a step (``outcome``), or None (no such
+    event, or the summary lacks its frame)."""
+    key = {"fell": "fell_frame", "needs_step": "needs_step_frame"}.get(outcome)
     k = summary.get(key) if key else None
     return None if k is None else int(k)
 
@@ -48,7 +49,7 @@ def outcome_line(
     undecided = ", undecided" if summary.get("warning") else ""
     if outcome != "stepped":
         line = outcome.replace("_", " ")
-        k = event_frame({**summary, "outcome": outcome})
+        k = event_frame(outcome, summary)
         if frame_of is not None and k is not None:
             line += f" at frame {frame_of(k)}"
         return line + undecided

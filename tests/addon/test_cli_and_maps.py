@@ -235,15 +235,15 @@ def test_euler_channels_reproduce_rotation():
 
 
 def test_panel_outcome_line_says_when_the_body_stood_up():
-    from stepbalance_addon.ui import describe
+    from stepbalance_addon.verdict import outcome_line
 
-    assert describe("stepped", {"steps": 1, "stand_up_steps": []}) == "stepped 1"
-    assert describe("stepped", {"steps": 1, "stand_up_steps": [{"frame": 190}]}) == (
+    assert outcome_line("stepped", {"steps": 1, "stand_up_steps": []}) == "stepped 1"
+    assert outcome_line("stepped", {"steps": 1, "stand_up_steps": [{"frame": 190}]}) == (
         "stepped 1, stood up"
     )
     closing = {"steps": 1, "stand_up_steps": [{"frame": 120, "closing": True}]}
-    assert describe("stepped", closing) == "stepped 1, closed the stance"
-    assert describe("needs_step", {}) == "needs step"
+    assert outcome_line("stepped", closing) == "stepped 1, closed the stance"
+    assert outcome_line("needs_step", {}) == "needs step"
 
 
 def test_the_solvers_reason_in_scene_frames_and_the_rigs_bones():
