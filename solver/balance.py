@@ -180,8 +180,7 @@ class BalanceConfig:
             is over, as people keep the head level while the trunk bends. 0 holds the neck
             straight on the thorax, where the soft neck let the head whip past the trunk
             (forward 300 N x 0.1 s: the head 34 deg from the vertical with the thorax at 23;
-            levelled, 15 deg). In a step, single support holds the neck straight and the
-            landing levels the head again (README).
+            levelled, 15 deg). Stepping levels it too, single support included (README).
     """
 
     delay_s: float = 0.2

@@ -42,7 +42,8 @@ class SingleSupportController:
     the joint-range/acceleration bounds (eq. 14). Tasks, highest weight first: the swing sole
     follows its B-spline (position and flat attitude), the CoM follows the (dipped) IPM, the
     pelvis stays upright; the upper body returns to the reference posture at low weight, so it
-    is what the QP bends first to keep the ZMP in the foot (paper Section 5).
+    is what the QP bends first to keep the ZMP in the foot (paper Section 5). The reference's
+    neck levels the head each frame (:mod:`.head_righting`), as in double support.
 
     Why tasks and not a joint-space IK target held exactly (the paper's scheme: the lower body
     on an IK pose each frame, the upper body by the QP): ``experiments/ik_choice.py`` runs that
@@ -97,7 +98,8 @@ class SingleSupportController:
         m = character.model
         self.model = m
         self.dt = self.base.dt
-        self.qpos_ref = np.asarray(qpos_ref, float)
+        self.qpos_ref = np.array(qpos_ref, float)  # its neck entries level the head
+        self._head = self.base._head  # None when BalanceConfig.head_righting is 0
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
         self._twist = LazyTwistRows.of_soles(character, d, plan.stance, balance, cfg.bound_twist)
         feet = character.feet
@@ -372,6 +374,8 @@ class SingleSupportController:
         com = dyn.com_world_view  # read only this frame (no copy)
         vcom = dyn.com_velocity()
         tg = self.plan.targets(t)  # (CoM, velocity, acceleration) of the plan now
+        if self._head is not None:
+            self._head.write(d.xmat, self.qpos_ref)
         if self.plan.ratio_met:
             self._retarget(t, com, vcom, tg)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()

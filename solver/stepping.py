@@ -59,10 +59,12 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    still mostly along the previous step is caught by the other foot (running steps), and a further
    sideways step whose stance ankle has no roll left is made by the far foot, closing toward the
    landed one (``closing_steps``). The recovery reference also raises the CoM toward the standing
-   height as far as the stance allows. From the landing on the neck levels the head
-   (``BalanceConfig.head_righting``, :mod:`.head_righting`); single support holds it straight on
-   the thorax, as the head's motion would move the CoM by a few mm, about a frame's worth of
-   alpha/theta at contact.
+   height as far as the stance allows. Throughout, single support included, the neck levels
+   the head (``BalanceConfig.head_righting``, :mod:`.head_righting`). Holding it straight on the
+   thorax in single support, as before, let the head go with a bending trunk: up to 62 deg from
+   the vertical over the strategy map's stepped pushes (77 deg at the diagonals), 42 (54)
+   levelled; the census's pushes with at most four steps keep every contact's ratio and lean
+   gap verdict (README, *The head*).
 
 Modules, one idea each: :mod:`.step_config` (the parameters), :mod:`.step_plan` (step 2),
 :mod:`.single_support` (step 3), :mod:`.landing` (step 4), :mod:`.task_qp` (the QP those two
@@ -199,14 +201,10 @@ def _simulate_stepping(
     step_times = list(pre.step_times_s[:k_start])
     q, v = mot.qpos[k_start].copy(), mot.qvel[k_start].copy()
     k = k_start
-    # Single support holds the neck straight on the thorax: a head-levelling neck moves the CoM
-    # by a few mm, a frame's worth (~0.05) of alpha/theta at contact. From the landing on the
-    # neck levels the head again (the landing and settling controllers).
-    bal = replace(config.balance, delay_s=config.delay_s, head_righting=0.0)
+    bal = replace(config.balance, delay_s=config.delay_s)
     # After foot contact the legs absorb the landing: joint accelerations of a few hundred rad/s^2
     # (the knee flexing under the impact), more than the feet-planted bound for quiet standing.
-    bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc),
-                       head_righting=config.balance.head_righting)  # fmt: skip
+    bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc))
     contacts: list[dict[str, Any]] = []
     failure: str | None = None
     fail_frame: int | None = None

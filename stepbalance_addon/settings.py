@@ -42,7 +42,7 @@ class BakeSettings:
         leg_stiffness: The landing leg's spring constant ``k_b`` (N/m, paper Fig. 4: 18 500 on
             average, 12 700-25 100 per subject): a softer leg sinks deeper as it lands.
         head_righting: Fraction (0 to 1) of the head-levelling neck angle the neck takes
-            after the delay, feet planted and from a step's landing on
+            after the delay, feet planted and stepping
             (``solver.balance.BalanceConfig.head_righting``): 1 keeps the head nearly level
             while the trunk bends, 0 holds the neck straight.
         total_s: Simulated time after the push start (s).

@@ -101,9 +101,9 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                                  "18 500 N/m); softer sinks deeper on landing")  # type: ignore[valid-type]  # fmt: skip
     head_righting: FloatProperty(name="Head levelling", default=1.0, min=0.0, max=1.0,
                                  subtype="FACTOR", description="How much the neck levels the "
-                                 "head while the trunk bends, feet planted and from a step's "
-                                 "landing on (1: level; 0: the neck held straight, the head "
-                                 "goes with the trunk)")  # type: ignore[valid-type]  # fmt: skip
+                                 "head while the trunk bends, feet planted and stepping (1: "
+                                 "level; 0: the neck held straight, the head goes with the "
+                                 "trunk)")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     run_on: BoolProperty(name="Run on until decided", default=True,

@@ -120,12 +120,13 @@ def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
 
 
 def test_arms_keep_their_speed_cap_after_landing(character):
-    """Sideways 350 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
+    """Sideways 360 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
     there too, every frame after the first contact stays within ``arm_max_speed`` (the cap
     binds), and the body, taking a second step instead, is stepped, still and valid. (With
     the closing step, the default, the feet are brought together from the contact on and the
-    arms stay below 11 rad/s: the landing QP's braking is what this test is about.)"""
-    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
+    arms stay below 11 rad/s: the landing QP's braking is what this test is about. At 350 N,
+    with the head levelled in single support too, the one side step captures, settling slowly.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left",
                      close_wider_than_m=float("inf"))  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     m = res.motion
@@ -140,29 +141,30 @@ def test_arms_keep_their_speed_cap_after_landing(character):
     check_physical_validity(character, m, push)
 
 
-def test_the_landing_levels_the_head(character):
-    """Sideways 600 N x 0.1 s, one side step: from the landing on the neck levels the head
-    (``BalanceConfig.head_righting``), and the head's largest tilt from the vertical after the
-    contact is well below the straight neck's (47 against 66 deg, the trunk bent to its
-    range), with the body still and every frame valid."""
+def test_stepping_levels_the_head(character):
+    """Forward 400 N x 0.2 s, a first step and a running step: the neck levels the head
+    (``BalanceConfig.head_righting``) in single support as well as from each landing on. In the
+    running step's swing, where the trunk folds forward, the head's largest tilt from the
+    vertical is well below the straight neck's (42 against 69 deg), the body still ends still
+    and every frame is valid."""
     from dataclasses import replace
 
-    push = Push.from_heading(600.0, "left", start_s=0.2, duration_s=0.1)
-    tilts = {}
+    push = Push.from_heading(400.0, "forward", start_s=0.2, duration_s=0.2)
+    swing_tilt = {}
     for gain in (1.0, 0.0):
         cfg = SimulationConfig(total_s=3.0)
         cfg.balance = replace(cfg.balance, head_righting=gain)
-        # (No closing step: its single support would hold the neck straight again.)
-        res = simulate_stepping(character, push, cfg, StepConfig(close_wider_than_m=np.inf))
-        assert res.outcome == "stepped" and res.summary["steps"] == 1, res.summary.get("reason")
+        res = simulate_stepping(character, push, cfg, StepConfig())
+        assert res.outcome == "stepped" and res.summary["steps"] == 2, res.summary.get("reason")
         m = res.motion
-        k1 = res.summary["contacts"][0]["frame"]
-        tilts[gain] = float(tilt_from_vertical_deg(m, "head")[k1:].max())
+        c2 = res.summary["contacts"][1]
+        swing_tilt[gain] = float(
+            tilt_from_vertical_deg(m, "head")[c2["lift_frame"] : c2["frame"]].max()
+        )
         if gain == 1.0:
-            speed, height, inside = end_state(m, k1)
-            assert speed < 0.05 and height >= 0.9 and inside
+            assert_upright_and_still(character, res)
             check_physical_validity(character, m, push)
-    assert tilts[1.0] < tilts[0.0] - 10.0, tilts
+    assert swing_tilt[1.0] < swing_tilt[0.0] - 15.0, swing_tilt
 
 
 def test_swing_leg_follows_the_push():
@@ -368,17 +370,18 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 350 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
+    """Left 360 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
     limits, and the capture point later leaves the two feet to the left. Lifting the left foot
     again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
     0.1 s fell there with no valid single-support motion before the sideways pivot under the
     CoM; that push now needs one step); the right foot closes toward the landed left foot
     instead, never crossing it, and the body ends upright and still. (The push was 360 N
     while the landing's arms were uncapped and one side step captured 350 N; at 360 N the
-    landing leg's spring now leads to a third step.) By default the closing step of
-    ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in from the first
-    contact on, before the capture point leaves: off here, for the balance step's logic."""
-    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
+    landing leg's spring now leads to a third step; with the head levelled in single support
+    350 N is captured by the side step and 360 N needs the closing step.) By default the closing
+    step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in from the
+    first contact on, before the capture point leaves: off here, for the balance step's logic."""
+    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left",
                      close_wider_than_m=np.inf)  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
