@@ -34,8 +34,8 @@ stand-up step's included), final height
 >= 90 % of standing, CoM over the final support, the motion's physical validity
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
-lumbar plus thoracic, whose ranges allow 52), the largest head tilt (degrees from the
-vertical) and the closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table
+lumbar plus thoracic, whose ranges allow 52), the thorax's and the head's largest tilt
+(degrees from the vertical: how far the trunk leans or folds, and the head with it) and the closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table
 of counts closes the print-out, with the number of pushes that fell before their first contact
 (they have no contact line).
 
@@ -145,6 +145,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         arms = character.dofs("shoulder", "elbow")
         counts["arm speed"] = float(np.abs(res.motion.qvel[:, arms]).max())
         counts["side bend"] = _trunk_side_bend_deg(character, res.motion.qpos)
+        counts["thorax tilt"] = float(tilt_from_vertical_deg(res.motion, "thorax").max())
         counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
         counts["leg gap"] = rep.min_leg_clearance
         counts["gaps"], counts["rule ratios"], counts["edges"] = gaps, rule_ratios, edges
@@ -156,6 +157,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
             f" {rep.max_twist_excess:.1f} N m{' TWIST' if counts['twist'] else ''},"
             f" arms at most {counts['arm speed']:.1f} rad/s,"
             f" trunk side bend at most {counts['side bend']:.0f} deg,"
+            f" thorax tilt at most {counts['thorax tilt']:.0f} deg,"
             f" head tilt at most {counts['head tilt']:.0f} deg,"
             f" legs at least {1000 * counts['leg gap']:.0f} mm apart"
         )
@@ -183,7 +185,7 @@ def main() -> None:
     ]
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
-    arm_speed = side_bend = head_tilt = 0.0
+    arm_speed = side_bend = thorax_tilt = head_tilt = 0.0
     leg_gap = np.inf
     gaps: list[float] = []  # the stepped pushes' contacts
     rule_ratios: list[float] = []
@@ -200,6 +202,7 @@ def main() -> None:
             into = total if counts.get("stepped") else fell_contacts
             arm_speed = max(arm_speed, counts.pop("arm speed", 0.0))
             side_bend = max(side_bend, counts.pop("side bend", 0.0))
+            thorax_tilt = max(thorax_tilt, counts.pop("thorax tilt", 0.0))
             head_tilt = max(head_tilt, counts.pop("head tilt", 0.0))
             leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
             gaps += counts.pop("gaps", [])
@@ -235,6 +238,7 @@ def main() -> None:
         print(f"  pushes {k:<10} {total.get(k, 0):4d}")
     print(f"  fastest arm joint of a stepped push: {arm_speed:.1f} rad/s")
     print(f"  largest trunk side bend of a stepped push: {side_bend:.0f} deg")
+    print(f"  largest thorax tilt (from the vertical) of a stepped push: {thorax_tilt:.0f} deg")
     print(f"  largest head tilt (from the vertical) of a stepped push: {head_tilt:.0f} deg")
     print(
         f"  closest the legs came (left to right geoms) in a stepped push: {1000 * leg_gap:.1f} mm"
