@@ -62,3 +62,31 @@ class HeadRighting:
         qpos_ref[self.qadr_x], qpos_ref[self.qadr_y] = self.angles(
             *self.up_in_thorax(xmat).tolist()
         )
+
+
+class NeckRate:
+    """The levelling reference's rate (rad/s), for a posture PD that should track it rather
+    than lag it: a critically damped ``a = w0^2 (q_ref - q) - 2 w0 v`` trails a reference
+    moving at ``r`` by ``2 r / w0`` (at the task QPs' ``w0 = 6``, a third of a second: the
+    head of a trunk straightening at 2 rad/s pitched 20 deg back). Adding ``2 w0 r`` makes the
+    damping act on ``v - r``. The rate is the reference's change since the last frame."""
+
+    def __init__(self, head: HeadRighting, dt: float):
+        self.head = head
+        self.dt = float(dt)
+        self._prev: tuple[float, float] | None = None
+        self.rate = (0.0, 0.0)
+
+    def update(self, qpos_ref: np.ndarray) -> None:
+        """Read the reference :meth:`HeadRighting.write` has just set in ``qpos_ref``."""
+        h = self.head
+        now = (float(qpos_ref[h.qadr_x]), float(qpos_ref[h.qadr_y]))
+        if self._prev is not None:
+            self.rate = ((now[0] - self._prev[0]) / self.dt, (now[1] - self._prev[1]) / self.dt)
+        self._prev = now
+
+    def feed_forward(self, a_ref: np.ndarray, w0: float) -> None:
+        """Add ``2 w0 r`` to the neck's entries of the posture accelerations ``a_ref``
+        (nv-sized, rad/s^2), in place."""
+        a_ref[self.head.dof_x] += 2.0 * w0 * self.rate[0]
+        a_ref[self.head.dof_y] += 2.0 * w0 * self.rate[1]

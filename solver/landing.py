@@ -11,6 +11,7 @@ import numpy as np
 
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
+from .head_righting import NeckRate
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import SpringContact
 from .lazy_twist import LazyTwistRows
@@ -105,6 +106,7 @@ class LandingController:
         self.dt = self.base.dt
         self.qpos_ref = np.array(qpos_ref, float)  # its neck entries level the head
         self._head = self.base._head  # the settling base's (same balance config)
+        self._neck_rate = NeckRate(self._head, self.base.dt) if self._head is not None else None
         self.polygon = support_polygon(character, d, (True, True),
                                        balance.support_front_fraction)  # fmt: skip
         self._twist = LazyTwistRows.of_soles(character, d, "lr", balance, cfg.bound_twist)
@@ -150,6 +152,7 @@ class LandingController:
         f_push, p_push, Jc, bc, wmap, qfrc_push = frame_rows(base, q, v, t, push)
         if self._head is not None:
             self._head.write(d.xmat, self.qpos_ref)
+            self._neck_rate.update(self.qpos_ref)
         twist = self._twist
         G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
         lo, hi = base.acc_bounds(q, v)
@@ -180,6 +183,8 @@ class LandingController:
         wts.append(np.full(3, self.PELVIS_W))
         a_ref = posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                   self.qpos_ref)  # fmt: skip
+        if self._head is not None:
+            self._neck_rate.feed_forward(a_ref, self.POSTURE_W0)
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))

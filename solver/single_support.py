@@ -13,6 +13,7 @@ from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
 from .dynamics import GroundWrenchMap
+from .head_righting import NeckRate
 from .ik import rotation_error
 from .lazy_twist import LazyTwistRows
 from .position_contact import PositionContactController, braking_bounds, speed_bounds
@@ -43,7 +44,9 @@ class SingleSupportController:
     follows its B-spline (position and flat attitude), the CoM follows the (dipped) IPM, the
     pelvis stays upright; the upper body returns to the reference posture at low weight, so it
     is what the QP bends first to keep the ZMP in the foot (paper Section 5). The reference's
-    neck levels the head each frame (:mod:`.head_righting`), as in double support.
+    neck levels the head each frame (:mod:`.head_righting`), as in double support; with
+    ``neck_feed_forward`` (the stand-up step) the neck tracks that reference's rate too
+    (:class:`.head_righting.NeckRate`).
 
     Why tasks and not a joint-space IK target held exactly (the paper's scheme: the lower body
     on an IK pose each frame, the upper body by the QP): ``experiments/ik_choice.py`` runs that
@@ -82,6 +85,7 @@ class SingleSupportController:
         balance: BalanceConfig,
         cfg: StepConfig,
         anchors: dict | None = None,
+        neck_feed_forward: bool = False,
     ):
         self.character = character
         self.plan = plan
@@ -100,6 +104,12 @@ class SingleSupportController:
         self.dt = self.base.dt
         self.qpos_ref = np.array(qpos_ref, float)  # its neck entries level the head
         self._head = self.base._head  # None when BalanceConfig.head_righting is 0
+        # The neck's reference rate fed forward (see NeckRate) only where asked: in a balance
+        # step's swing the faster head moves the CoM by the few mm that shift a contact by a
+        # frame (Fig. 7's second contact 1.218 -> 1.223, two more census contacts off the
+        # ratio's +-0.02).
+        self._neck_rate = (NeckRate(self._head, self.dt)
+                           if self._head is not None and neck_feed_forward else None)  # fmt: skip
         self.polygon = support_polygon(character, d, planted, balance.support_front_fraction)
         self._twist = LazyTwistRows.of_soles(character, d, plan.stance, balance, cfg.bound_twist)
         feet = character.feet
@@ -376,6 +386,8 @@ class SingleSupportController:
         tg = self.plan.targets(t)  # (CoM, velocity, acceleration) of the plan now
         if self._head is not None:
             self._head.write(d.xmat, self.qpos_ref)
+            if self._neck_rate is not None:
+                self._neck_rate.update(self.qpos_ref)
         if self.plan.ratio_met:
             self._retarget(t, com, vcom, tg)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()
@@ -449,6 +461,8 @@ class SingleSupportController:
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
         speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
+        if self._neck_rate is not None:
+            self._neck_rate.feed_forward(a_ref, w0)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, ("single-support QP", t))
         cx, cy, cz = com.tolist()

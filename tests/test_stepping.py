@@ -120,13 +120,15 @@ def test_arms_keep_their_speed_cap_in_single_support(character, fig7):
 
 
 def test_arms_keep_their_speed_cap_after_landing(character):
-    """Sideways 360 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
+    """Sideways 350 N x 0.2 s: the landing QP braked the body with the arms at 23 rad/s. Capped
     there too, every frame after the first contact stays within ``arm_max_speed`` (the cap
     binds), and the body, taking a second step instead, is stepped, still and valid. (With
     the closing step, the default, the feet are brought together from the contact on and the
-    arms stay below 11 rad/s: the landing QP's braking is what this test is about. At 350 N,
-    with the head levelled in single support too, the one side step captures, settling slowly.)"""
-    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left",
+    arms stay below 11 rad/s: the landing QP's braking is what this test is about. Near 350 N
+    the step count turns on small changes: with the head levelled in the balance swing, 350 N
+    captured in one side step and 360 N took two; with the neck also tracking the levelling
+    rate from the landing on, 350 and 355 N take two, 360 N three.)"""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
                      close_wider_than_m=float("inf"))  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     m = res.motion
@@ -146,7 +148,11 @@ def test_stepping_levels_the_head(character):
     (``BalanceConfig.head_righting``) in single support as well as from each landing on. In the
     running step's swing, where the trunk folds forward, the head's largest tilt from the
     vertical is well below the straight neck's (42 against 69 deg), the body still ends still
-    and every frame is valid."""
+    and every frame is valid. From the last balance contact on (the landing, the closing step)
+    the neck also tracks the levelling reference's rate (``head_righting.NeckRate``), so as
+    the trunk straightens the head does not lag into a backward tilt: it never leans more
+    than 2 deg beyond the thorax (11 deg without the rate, the head thrown back while the
+    thorax came up through 15 deg)."""
     from dataclasses import replace
 
     push = Push.from_heading(400.0, "forward", start_s=0.2, duration_s=0.2)
@@ -164,6 +170,9 @@ def test_stepping_levels_the_head(character):
         if gain == 1.0:
             assert_upright_and_still(character, res)
             check_physical_validity(character, m, push)
+            head = tilt_from_vertical_deg(m, "head")[c2["frame"] :]
+            thorax = tilt_from_vertical_deg(m, "thorax")[c2["frame"] :]
+            assert (head - thorax).max() < 2.0
     assert swing_tilt[1.0] < swing_tilt[0.0] - 15.0, swing_tilt
 
 
@@ -370,18 +379,18 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 360 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
+    """Left 350 N x 0.2 s (auto): the side step with the left leg lands at its reach and roll
     limits, and the capture point later leaves the two feet to the left. Lifting the left foot
     again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
     0.1 s fell there with no valid single-support motion before the sideways pivot under the
     CoM; that push now needs one step); the right foot closes toward the landed left foot
     instead, never crossing it, and the body ends upright and still. (The push was 360 N
     while the landing's arms were uncapped and one side step captured 350 N; at 360 N the
-    landing leg's spring now leads to a third step; with the head levelled in single support
-    350 N is captured by the side step and 360 N needs the closing step.) By default the closing
-    step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in from the
-    first contact on, before the capture point leaves: off here, for the balance step's logic."""
-    res, push = _run(character, 0.2, "auto", magnitude=360.0, direction="left",
+    landing leg's spring now leads to a third step; the count near 350 N moves with small
+    changes, see the test above.) By default the closing step of ``close_wider_than_m``
+    (:mod:`solver.stand_up`) brings the right foot in from the first contact on, before the
+    capture point leaves: off here, for the balance step's logic."""
+    res, push = _run(character, 0.2, "auto", magnitude=350.0, direction="left",
                      close_wider_than_m=np.inf)  # fmt: skip
     assert res.outcome == "stepped", res.summary.get("reason")
     swings = [c["swing"] for c in res.summary["contacts"]]
