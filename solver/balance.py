@@ -52,7 +52,7 @@ from . import kernels
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
 from .errors import InvalidInputError, QPInfeasibleError
-from .head_righting import HeadRighting
+from .head_righting import HeadRighting, NeckRate
 from .lazy_twist import LazyTwistRows
 from .posture import hinge_qpos_index, holding_torque, pd_gains
 from .push import Push
@@ -180,7 +180,9 @@ class BalanceConfig:
             is over, as people keep the head level while the trunk bends. 0 holds the neck
             straight on the thorax, where the soft neck let the head whip past the trunk
             (forward 300 N x 0.1 s: the head 34 deg from the vertical with the thorax at 23;
-            levelled, 15 deg). Stepping levels it too, single support included (README).
+            levelled, 11 deg; the neck's damping tracks the levelling angle's rate,
+            :class:`.head_righting.NeckRate`). Stepping levels it too, single support
+            included (README).
     """
 
     delay_s: float = 0.2
@@ -277,6 +279,7 @@ class FeetPlantedController:
         self.weights = self._weight_vector(self.config.weights)
         gain = self.config.head_righting
         self._head = HeadRighting(character, gain) if gain > 0.0 else None
+        self._neck_rate = NeckRate(self._head, self.dt) if self._head is not None else None
         if self._head is not None:  # a view: MjData arrays never move
             self._thorax_up = self._head.up_in_thorax(self.dyn.data.xmat)
         self.planted = planted
@@ -358,9 +361,11 @@ class FeetPlantedController:
         rhs_const = self._kp * self.qpos_ref[self._hinge_qadr] + self.tau_hold[6:]
         self._pd_const = np.vstack([self._kp, self._kv, rhs_const])
         self._rhs_const = self._pd_const[2]  # a view: the head's levelling writes both at once
-        if self._head is not None:  # (hinge index, Kp, holding torque) of neck_x and neck_y
+        if self._head is not None:  # (hinge index, Kp, Kd, holding torque) of neck_x and neck_y
             hinges = (self._head.dof_x - 6, self._head.dof_y - 6)
-            self._neck_pd = [(i, float(self._kp[i]), float(self.tau_hold[6 + i])) for i in hinges]
+            kd = self.gains.kd[6:]
+            self._neck_pd = [(i, float(self._kp[i]), float(kd[i]), float(self.tau_hold[6 + i]))
+                             for i in hinges]  # fmt: skip
         # Rank cut of the Schur complement J M_e^-1 J^T: relative to its size at the planted pose.
         Mi_J = np.empty_like(Jc)
         self.dyn.solve_mass(Mi_J, Jc)
@@ -487,13 +492,17 @@ class FeetPlantedController:
 
     def _level_head(self) -> None:
         """Point the neck's PD reference at the head-levelling angle for the thorax's
-        orientation now (the PD torque's constant part, ``Kp q_ref + tau_hold``, of the two
-        neck hinges). Needs :meth:`Dynamics.update`."""
-        (ix, kx, hx), (iy, ky, hy) = self._neck_pd
+        orientation now, and its damping at that angle's rate (:class:`.head_righting.NeckRate`):
+        the PD torque's constant part, ``Kp q_ref + Kd q_ref' + tau_hold``, of the two neck
+        hinges. Needs :meth:`Dynamics.update`."""
+        (ix, kx, dx, hx), (iy, ky, dy, hy) = self._neck_pd
         qx, qy = self._head.angles(*self._thorax_up.tolist())
+        rate = self._neck_rate
+        rate.update(qx, qy)
+        rx, ry = rate.rate
         rhs = self._rhs_const
-        rhs[ix] = kx * qx + hx
-        rhs[iy] = ky * qy + hy
+        rhs[ix] = kx * qx + dx * rx + hx
+        rhs[iy] = ky * qy + dy * ry + hy
 
     # -- the step -----------------------------------------------------------------------------
 

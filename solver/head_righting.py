@@ -56,20 +56,21 @@ class HeadRighting:
         return (x_lo if qx < x_lo else x_hi if qx > x_hi else qx,
                 y_lo if qy < y_lo else y_hi if qy > y_hi else qy)  # fmt: skip
 
-    def write(self, xmat: np.ndarray, qpos_ref: np.ndarray) -> None:
+    def write(self, xmat: np.ndarray, qpos_ref: np.ndarray) -> tuple[float, float]:
         """Set the neck's ``x``/``y`` entries of the posture reference ``qpos_ref`` (qpos-sized)
-        in place, for the bodies' world rotations ``xmat``."""
-        qpos_ref[self.qadr_x], qpos_ref[self.qadr_y] = self.angles(
-            *self.up_in_thorax(xmat).tolist()
-        )
+        in place, for the bodies' world rotations ``xmat``; returns them (rad)."""
+        qx, qy = self.angles(*self.up_in_thorax(xmat).tolist())
+        qpos_ref[self.qadr_x], qpos_ref[self.qadr_y] = qx, qy
+        return qx, qy
 
 
 class NeckRate:
-    """The levelling reference's rate (rad/s), for a posture PD that should track it rather
-    than lag it: a critically damped ``a = w0^2 (q_ref - q) - 2 w0 v`` trails a reference
-    moving at ``r`` by ``2 r / w0`` (at the task QPs' ``w0 = 6``, a third of a second: the
-    head of a trunk straightening at 2 rad/s pitched 20 deg back). Adding ``2 w0 r`` makes the
-    damping act on ``v - r``. The rate is the reference's change since the last frame."""
+    """The levelling reference's rate (rad/s), for a neck PD that should track it rather than
+    lag it: a critically damped ``a = w0^2 (q_ref - q) - 2 w0 v`` trails a reference moving at
+    ``r`` by ``2 r / w0`` (at the task QPs' ``w0 = 6``, a third of a second: the head of a
+    trunk straightening at 2 rad/s pitched 20 deg back). Adding ``2 w0 r`` (a torque PD:
+    ``Kd r``) makes the damping act on ``v - r``. The rate is the reference's change since the
+    last frame (0 on the first)."""
 
     def __init__(self, head: HeadRighting, dt: float):
         self.head = head
@@ -77,13 +78,11 @@ class NeckRate:
         self._prev: tuple[float, float] | None = None
         self.rate = (0.0, 0.0)
 
-    def update(self, qpos_ref: np.ndarray) -> None:
-        """Read the reference :meth:`HeadRighting.write` has just set in ``qpos_ref``."""
-        h = self.head
-        now = (float(qpos_ref[h.qadr_x]), float(qpos_ref[h.qadr_y]))
+    def update(self, qx: float, qy: float) -> None:
+        """Take this frame's reference angles (rad, :meth:`HeadRighting.angles`)."""
         if self._prev is not None:
-            self.rate = ((now[0] - self._prev[0]) / self.dt, (now[1] - self._prev[1]) / self.dt)
-        self._prev = now
+            self.rate = ((qx - self._prev[0]) / self.dt, (qy - self._prev[1]) / self.dt)
+        self._prev = (qx, qy)
 
     def feed_forward(self, a_ref: np.ndarray, w0: float) -> None:
         """Add ``2 w0 r`` to the neck's entries of the posture accelerations ``a_ref``

@@ -151,8 +151,7 @@ class LandingController:
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = frame_rows(base, q, v, t, push)
         if self._head is not None:
-            self._head.write(d.xmat, self.qpos_ref)
-            self._neck_rate.update(self.qpos_ref)
+            self._neck_rate.update(*self._head.write(d.xmat, self.qpos_ref))
         twist = self._twist
         G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
         lo, hi = base.acc_bounds(q, v)

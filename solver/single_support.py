@@ -385,9 +385,9 @@ class SingleSupportController:
         vcom = dyn.com_velocity()
         tg = self.plan.targets(t)  # (CoM, velocity, acceleration) of the plan now
         if self._head is not None:
-            self._head.write(d.xmat, self.qpos_ref)
+            neck = self._head.write(d.xmat, self.qpos_ref)
             if self._neck_rate is not None:
-                self._neck_rate.update(self.qpos_ref)
+                self._neck_rate.update(*neck)
         if self.plan.ratio_met:
             self._retarget(t, com, vcom, tg)
         pr = base._pred  # kinematics at q (+) dt qvel, computed by contact_rows()

@@ -171,9 +171,11 @@ def test_diagonal_push_keeps_the_soles_twist_within_friction(character, compiled
 def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction):
     """After the reaction delay the neck levels the head (``head_righting``). Held straight
     on the thorax instead, the soft neck lets the head whip past the trunk (forward 300 N x
-    0.1 s: 34 deg from the vertical against the thorax's 23; levelled, 15). Sideways the
-    whip comes within the delay, before the reflex acts: 19 deg straight, 12 levelled, with
-    the thorax at 9."""
+    0.1 s: 34 deg from the vertical against the thorax's 23; levelled, 11). Sideways the
+    whip comes within the delay, before the reflex acts: 19 deg straight, 10 levelled, with
+    the thorax at 9. Forward and backward the head stays within half the thorax's tilt: the
+    neck's damping tracks the levelling angle's rate (``head_righting.NeckRate``; without it,
+    15 and 14 deg, 0.60 and 0.54 of the thorax's)."""
     force = 300.0 if direction == "forward" else 290.0
     level = run(force, 0.1, direction).motion
     cfg = SimulationConfig(total_s=3.0)
@@ -185,7 +187,7 @@ def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction)
     assert head < 0.7 * head_straight
     assert head_straight > tilt_from_vertical_deg(straight, "thorax").max() + 5.0
     if direction != "left":
-        assert head < 0.7 * tilt_from_vertical_deg(level, "thorax").max()
+        assert head < 0.5 * tilt_from_vertical_deg(level, "thorax").max()
     assert check_motion(level).ok()
 
 
