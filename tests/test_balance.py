@@ -191,6 +191,33 @@ def test_the_head_is_kept_level_while_the_trunk_bends(character, run, direction)
     assert check_motion(level).ok()
 
 
+def test_neck_rate_removes_the_posture_pds_lag_behind_a_moving_reference(character):
+    """A critically damped posture PD (``a = w0^2 (q_ref - q) - 2 w0 v``, the task QPs' form)
+    follows a reference moving at 1 rad/s 2/w0 behind; with :class:`NeckRate`'s feed-forward
+    it follows it to within one frame's motion. Integrated as the controllers step
+    (semi-implicit Euler)."""
+    from solver.head_righting import HeadRighting, NeckRate
+
+    head = HeadRighting(character, 1.0)
+    dt, w0, r = 0.01, 6.0, 1.0
+    lag = {}
+    for ff in (False, True):
+        rate = NeckRate(head, dt)
+        q = v = 0.0
+        for k in range(300):
+            q_ref = r * k * dt
+            rate.update(q_ref, 0.0)
+            a = np.zeros(character.nv)
+            a[head.dof_x] = w0**2 * (q_ref - q) - 2.0 * w0 * v
+            if ff:
+                rate.feed_forward(a, w0)
+            v += dt * a[head.dof_x]
+            q += dt * v
+        lag[ff] = q_ref - q
+    assert lag[False] == pytest.approx(2.0 * r / w0, rel=0.1)
+    assert abs(lag[True]) <= 1.01 * r * dt  # within the frame the differenced rate costs
+
+
 def test_head_righting_out_of_range_is_refused_by_name():
     from solver.balance import BalanceConfig
     from solver.errors import InvalidInputError
