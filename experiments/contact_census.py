@@ -35,8 +35,9 @@ stand-up step's included), final height
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
 lumbar plus thoracic, whose ranges allow 52), the thorax's and the head's largest tilt
-(degrees from the vertical: how far the trunk leans or folds, and the head with it) and the closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table
-of counts closes the print-out, with the number of pushes that fell before their first contact
+(degrees from the vertical: how far the trunk leans or folds, and the head with it) and the
+closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table of counts
+closes the print-out, with the number of pushes that fell before their first contact
 (they have no contact line).
 
 Usage: ``PYTHONPATH=. python experiments/contact_census.py [--jobs N] [--step N]
