@@ -182,7 +182,7 @@ class LandingController:
         wts.append(np.full(3, self.PELVIS_W))
         a_ref = posture_reference(q, v, self.POSTURE_W0, self.upper, base.qidx[self.upper],
                                   self.qpos_ref)  # fmt: skip
-        if self._head is not None:
+        if self._neck_rate is not None:
             self._neck_rate.feed_forward(a_ref, self.POSTURE_W0)
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)

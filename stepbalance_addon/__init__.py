@@ -1,7 +1,8 @@
 """StepBalance add-on: panel, operators, keyframe writer and headless CLI.
 
-Pure modules (``bonemap``, ``frames``, ``settings``, ``verdict``) import no bpy; the rest does and is imported
-only from :func:`register`, so the solver and the pure helpers stay testable without Blender.
+Pure modules (``bonemap``, ``frames``, ``settings``, ``sole``, ``verdict``) import no bpy; the
+rest does and is imported only from :func:`register`, so the solver and the pure helpers stay
+testable without Blender.
 """
 
 _cli_handle = None

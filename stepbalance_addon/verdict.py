@@ -23,9 +23,14 @@ _HINGE = re.compile(
 _TIME = re.compile(r"\bt=(\d+(?:\.\d+)?) s\b")
 
 
+def frame_at(t_s: float, start: int, fps: float) -> int:
+    """Scene frame of solver time ``t_s`` (s; time 0 at scene frame ``start``)."""
+    return start + round(t_s * fps)
+
+
 def scene_frame(k: int, start: int, dt: float, fps: float) -> int:
     """Scene frame of solver frame ``k`` (``dt`` s apart, frame 0 at scene frame ``start``)."""
-    return start + round(k * dt * fps)
+    return frame_at(k * dt, start, fps)
 
 
 def event_frame(outcome: str, summary: Mapping[str, Any]) -> int | None:
@@ -66,7 +71,7 @@ def explain(reason: str, bones: Mapping[str, str], start: int, fps: float) -> st
     moves (``ankle_r_x`` -> ``ankle_r_x (foot.R)``; ``bones``: solver body -> bone name)."""
 
     def frame(m: re.Match) -> str:
-        return f"frame {start + round(float(m.group(1)) * fps)}"
+        return f"frame {frame_at(float(m.group(1)), start, fps)}"
 
     def bone(m: re.Match) -> str:
         name = m.group(1)
