@@ -215,13 +215,10 @@ def _skinned_soles(
         to_solver = world_to_solver @ np.array(mesh.matrix_world)
         pts: dict[str, list] = {"l": [], "r": []}
         for v in mesh.data.vertices:
-            for g in v.groups:
-                if g.weight < 0.5:
-                    continue
-                name = groups.get(g.group)
-                for s in "lr":
-                    if name in foot_bones[s]:
-                        pts[s].append(v.co[:])
+            names = {groups.get(g.group) for g in v.groups if g.weight >= 0.5}
+            for s in "lr":  # once per foot, however many of its groups hold the vertex
+                if names & foot_bones[s]:
+                    pts[s].append(v.co[:])
         soles = {}
         for s in "lr":
             if not pts[s]:

@@ -71,6 +71,31 @@ def test_a_skinned_foot_gives_the_sole():
     assert turned.foot_width_m == pytest.approx(skinned.skeleton.foot_width_m, abs=1e-6)
 
 
+def test_a_vertex_in_two_of_a_foots_groups_counts_once():
+    """Six sole vertices per foot (fewer than ``MIN_SOLE_POINTS``), each weighted fully to both
+    ``foot.L`` and ``toe.L`` (weights need not sum to 1): still six, so the bones' measure
+    stands. Counted once per group they were twelve, and the mesh gave the sole."""
+    fresh_scene()
+    arm = add_metarig()
+    m = rig.bonemap_for(arm)
+    me = bpy.data.meshes.new("feet")
+    verts, side = [], []
+    for s, x0 in (("L", X_L), ("R", -X_L)):
+        for x in (x0 - HALF_WIDTH, x0 + HALF_WIDTH):
+            for y in (TOE_Y, 0.5 * (TOE_Y + HEEL_Y), HEEL_Y):
+                verts.append((x, y, 0.0))
+                side.append(s)
+    me.from_pydata(verts, [], [])
+    ob = bpy.data.objects.new("feet", me)
+    bpy.context.scene.collection.objects.link(ob)
+    for s in "LR":
+        for bone in (f"foot.{s}", f"toe.{s}"):
+            vg = ob.vertex_groups.new(name=bone)
+            vg.add([i for i, si in enumerate(side) if si == s], 1.0, "REPLACE")
+    ob.modifiers.new("Armature", "ARMATURE").object = arm
+    assert rig.measure(arm, m, 70.0, list(bm.BODIES)).sole_source == "bones"
+
+
 def test_a_sole_that_does_not_fit_the_ankle_is_not_used():
     """Too few vertices, a sole entirely in front of the ankle, or one too narrow: the
     bones' measure stands (None)."""
