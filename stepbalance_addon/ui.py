@@ -200,8 +200,7 @@ class STEPBALANCE_OT_bake(bpy.types.Operator):  # noqa: N801 (Blender's naming c
             self._say("WARNING", f"StepBalance: {sb.result_outcome}: {res.reason}")
         warning = res.summary.get("warning")
         if warning:  # e.g. the simulated time ended during a step
-            print(f"StepBalance warning: {warning}")
-            self.report({"WARNING"}, f"StepBalance: {warning}")
+            self._say("WARNING", f"StepBalance: {warning}")
         return {"FINISHED"}
 
     def _say(self, level: str, text: str) -> None:
