@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--head-righting", type=_finite("head-righting"), default=1.0,
                    help="fraction of the head-levelling neck angle after the reaction delay "
                    "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
+    s.add_argument("--max-trunk-tilt", type=_finite("max-trunk-tilt"), default=60.0,
+                   help="largest lean of the thorax from the vertical while stepping (degrees, "
+                   "> 0; 180: no limit)")  # fmt: skip
     s.add_argument("--no-stand-up", action="store_true",
                    help="after a long step end in the lunge, after a side step in the wide "
                    "stance (no stand-up or closing step)")  # fmt: skip
@@ -123,6 +126,10 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         raise StepBalanceError(f"--leg-stiffness must be > 0 N/m, got {args.leg_stiffness}")
     if not 0.0 <= args.head_righting <= 1.0:
         raise StepBalanceError(f"--head-righting must be in [0, 1], got {args.head_righting}")
+    if not 0.0 < args.max_trunk_tilt <= 180.0:
+        raise StepBalanceError(
+            f"--max-trunk-tilt must be in (0, 180] degrees, got {args.max_trunk_tilt}"
+        )
     config = SimulationConfig(total_s=args.total, delay_s=args.delay)
     config.balance.strategy = args.strategy
     config.balance.head_righting = args.head_righting
@@ -131,9 +138,10 @@ def _run_simulate(args: argparse.Namespace) -> dict:
     else:
         from .stepping import StepConfig, simulate_stepping
 
+        tilt = math.radians(args.max_trunk_tilt) if args.max_trunk_tilt < 180.0 else math.inf
         step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
-                          leg_stiffness=args.leg_stiffness,
-                          stand_up_step=not args.no_stand_up)  # fmt: skip
+                          leg_stiffness=args.leg_stiffness, stand_up_step=not args.no_stand_up,
+                          thorax_tilt_max=tilt)  # fmt: skip
         result = simulate_stepping(character, push, config, step)
     result.motion.save(args.out)
     if args.plot:

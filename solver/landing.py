@@ -30,6 +30,7 @@ from .task_qp import (
     upper_body_dofs,
     upright_with_yaw,
 )
+from .tilt_bound import TiltBound
 
 
 class LandingController:
@@ -127,6 +128,9 @@ class LandingController:
         # The arms' speed cap, as in single support (``arm_max_speed``).
         self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
         self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
+        self._tilt = (TiltBound(m, character.body_id("thorax"), cfg.thorax_tilt_max,
+                                cfg.thorax_tilt_brake)
+                      if math.isfinite(cfg.thorax_tilt_max) else None)  # fmt: skip
 
     def _spring_height(self, t: float, z: float, vz: float) -> tuple[float, float] | None:
         """``(acceleration, weight)`` of the CoM height task while the landing leg absorbs the
@@ -153,7 +157,11 @@ class LandingController:
         if self._head is not None:
             self._neck_rate.update(*self._head.write(d.xmat, self.qpos_ref))
         twist = self._twist
-        G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
+        if self._tilt is None:
+            G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
+        else:  # the thorax's tilt bound, after the ground rows
+            G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push, extra=1)
+            g[-1] = self._tilt.write(d, v, G[-1])
         lo, hi = base.acc_bounds(q, v)
         speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
         com = dyn.com_world

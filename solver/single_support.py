@@ -32,6 +32,7 @@ from .task_qp import (
     twist_bounded_qp,
     upright_with_yaw,
 )
+from .tilt_bound import TiltBound
 
 
 class SingleSupportController:
@@ -209,6 +210,9 @@ class SingleSupportController:
         self._side_axis = (side * float(self.stance_site_rot[0, 1]),
                            side * float(self.stance_site_rot[1, 1]))  # fmt: skip
         self._min_width = float(cfg.min_width_m)
+        self._tilt = (TiltBound(m, character.body_id("thorax"), cfg.thorax_tilt_max,
+                                cfg.thorax_tilt_brake)
+                      if math.isfinite(cfg.thorax_tilt_max) else None)  # fmt: skip
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -321,13 +325,18 @@ class SingleSupportController:
         return max(rho * h, self._h_hover), False
 
     def _ground_rows(
-        self, wmap: GroundWrenchMap, qfrc_push: np.ndarray
+        self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``) followed by
-        the swing sole's touchdown rows, at the head of the lazy twist rows' buffer (reused
-        frame after frame), which also takes the frame's rows for the twist."""
+        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``), the
+        thorax's tilt bound (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown
+        rows (last), at the head of the lazy twist rows' buffer (reused frame after frame),
+        which also takes the frame's rows for the twist."""
         k = len(self._sw_corners)
-        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push, extra=k)
+        n_tilt = 0 if self._tilt is None else 1
+        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push, extra=k + n_tilt)
+        if self._tilt is not None:
+            i = len(g) - k - 1
+            g[i] = self._tilt.write(self.base.dyn.data, v, G[i])
         self._touchdown_rows(G[len(g) - k :], g[len(g) - k :])
         return G, g
 
@@ -370,7 +379,7 @@ class SingleSupportController:
         dyn = base.dyn
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = frame_rows(base, q, v, t, push)
-        G, g = self._ground_rows(wmap, qfrc_push)
+        G, g = self._ground_rows(wmap, qfrc_push, v)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
         braking = self.cfg.brake_at_limits

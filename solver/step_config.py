@@ -209,6 +209,17 @@ class StepConfig:
             comes in the frame chosen for the ratio; at ``touchdown_ratio`` the hover had to sit
             within 0.25 mm of the contact tolerance, and the QP's height tracking, looser with
             the twist bounded, put the sole down a frame early or late.
+        thorax_tilt_max: While stepping (single support and the landing QP, the stand-up and
+            closing steps' included) the thorax's z axis stays within this angle (rad) of the
+            vertical, braked before it at ``thorax_tilt_brake`` (:class:`.tilt_bound.TiltBound`,
+            one QP row); ``inf`` off. With the ZMP on the front toe the QPs brake a forward
+            fall by pitching the trunk, which the spine's range allowed to 70 deg from the
+            vertical (forward 400 N x 0.2 s's running step: lumbar 39 + thoracic 28 deg) and a
+            diagonal stagger to 78. At 60 deg (the default, 1.05 rad) every contact of the
+            strategy map's pushes keeps its tag; at 50 that running step missed the ratio rule
+            (1.174).
+        thorax_tilt_brake: The deceleration (rad/s^2) the thorax's tilt is braked with before
+            ``thorax_tilt_max``.
         arm_max_speed: In single support and in the landing QP the shoulders and elbows move
             no faster than this (rad/s; ``inf`` off), a physiological cap: swung at
             ``arm_max_joint_acc`` against the swing leg's yaw momentum they reached 24 rad/s in
@@ -288,6 +299,8 @@ class StepConfig:
     touchdown_catch_up_mps: float = 0.1
     final_descent_ratio: float = 0.2
     arm_max_speed: float = 15.0
+    thorax_tilt_max: float = 1.05
+    thorax_tilt_brake: float = 30.0
     stand_up_step: bool = True
     stand_up_below: float = 0.99
     stand_up_swing_s: float = 0.5
@@ -306,6 +319,15 @@ class StepConfig:
         if not self.close_wider_than_m > 0.0:  # inf (never) allowed, NaN not
             raise InvalidInputError(
                 f"close_wider_than_m must be > 0 m, got {self.close_wider_than_m}"
+            )
+        if not (0.0 < self.thorax_tilt_max < np.pi or self.thorax_tilt_max == np.inf):
+            raise InvalidInputError(
+                f"thorax_tilt_max must be in (0, pi) rad or inf (off), got {self.thorax_tilt_max}"
+            )
+        if not (np.isfinite(self.thorax_tilt_brake) and self.thorax_tilt_brake > 0.0):
+            raise InvalidInputError(
+                f"thorax_tilt_brake must be a finite number > 0 rad/s^2, got "
+                f"{self.thorax_tilt_brake}"
             )
         if not self.arm_max_speed > 0.0:  # inf (no cap) allowed, NaN not
             raise InvalidInputError(f"arm_max_speed must be > 0 rad/s, got {self.arm_max_speed}")

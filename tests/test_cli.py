@@ -27,6 +27,8 @@ def _cli(*args):
         (["--step-timing", "auto", "--alpha-ratio", "-1"], "--alpha-ratio"),
         (["--step-timing", "later"], "--step-timing"),
         (["--head-righting", "1.5"], "--head-righting"),
+        (["--step-timing", "auto", "--max-trunk-tilt", "0"], "--max-trunk-tilt"),
+        (["--step-timing", "auto", "--max-trunk-tilt", "200"], "--max-trunk-tilt"),
         (["--step-timing", "auto", "--subject", "5"], "--subject"),
     ],
 )

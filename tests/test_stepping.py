@@ -130,7 +130,8 @@ SIDE_BAND_N = (340.0, 350.0, 360.0, 370.0, 380.0)
 
 @pytest.fixture(scope="module")
 def side_band(character):
-    return {f: _run(character, 0.2, "auto", magnitude=f, direction="left",
+    # 5 s: a wide stance's stand-up step may come as late as 3 s (left 380 N: 2.94 s).
+    return {f: _run(character, 0.2, "auto", magnitude=f, direction="left", total_s=5.0,
                     close_wider_than_m=float("inf")) for f in SIDE_BAND_N}  # fmt: skip
 
 
@@ -158,13 +159,14 @@ def test_arms_keep_their_speed_cap_after_landing(character, side_band):
 def test_stepping_levels_the_head(character):
     """Forward 400 N x 0.2 s, a first step and a running step: the neck levels the head
     (``BalanceConfig.head_righting``) in single support as well as from each landing on. In the
-    running step's swing, where the trunk folds forward, the head's largest tilt from the
-    vertical is well below the straight neck's (42 against 69 deg), the body still ends still
-    and every frame is valid. From the last balance contact on (the landing, the closing step)
-    the neck also tracks the levelling reference's rate (``head_righting.NeckRate``), so as
-    the trunk straightens the head does not lag into a backward tilt: it never leans more
-    than 2 deg beyond the thorax (11 deg without the rate, the head thrown back while the
-    thorax came up through 15 deg)."""
+    running step's swing, where the trunk pitches forward (to the thorax's 60 deg bound,
+    ``StepConfig.thorax_tilt_max``), the head's largest tilt from the vertical is well below
+    the straight neck's (18 against 61 deg; 26 against 69 without the bound), the body still
+    ends still and every frame is valid. From the last balance contact on (the landing, the
+    closing step) the neck also tracks the levelling reference's rate
+    (``head_righting.NeckRate``), so as the trunk straightens the head does not lag into a
+    backward tilt: it never leans more than 2 deg beyond the thorax (11 deg without the rate,
+    the head thrown back while the thorax came up through 15 deg)."""
     from dataclasses import replace
 
     push = Push.from_heading(400.0, "forward", start_s=0.2, duration_s=0.2)
@@ -256,9 +258,12 @@ def test_leg_stiffness_shapes_the_landing(character, fig9):
 
 
 def assert_upright_and_still(character, res):
-    """CoM speed < 0.05 m/s 2 s after the last contact, CoM height >= 90 % of standing, CoM
-    projection inside the final support polygon."""
-    speed, height, inside = end_state(res.motion, res.summary["contacts"][-1]["frame"])
+    """CoM speed < 0.05 m/s 2 s after the last contact (a stand-up step's included, as the
+    census counts it), CoM height >= 90 % of standing, CoM projection inside the final support
+    polygon."""
+    s = res.summary
+    last = max(c["frame"] for c in s["contacts"] + s.get("stand_up_steps", []))
+    speed, height, inside = end_state(res.motion, last)
     assert speed < 0.05
     assert height >= 0.9
     assert inside

@@ -1,0 +1,69 @@
+"""A body's tilt from the vertical, bounded: :class:`TiltBound`, one row ``G a <= g`` of a QP
+over joint accelerations.
+
+World frame, Z up. The tilt is the angle (rad) between the body's own z axis and the world's
++Z (:func:`.validate.tilt_from_vertical_deg` measures the same angle in degrees).
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+
+class TiltBound:
+    """Keeps ``body``'s z axis within ``max_tilt`` (rad) of the vertical, braked as the joint
+    ranges are (:func:`.position_contact.braking_bounds`): whatever the tilt's rate, it can
+    still stop before the bound at ``brake`` (rad/s^2).
+
+    The row is on ``s = z_b . e_z``, the cosine of the tilt, with ``z_b`` the body's z axis in
+    the world: ``s >= cos(max_tilt)``. With ``w`` the body's angular velocity,
+    ``s' = (w x z_b)_z`` and ``s'' = ((J_r a + dJ_r v) x z_b)_z + (w x (w x z_b))_z``, affine in
+    the joint accelerations ``a`` (``J_r``, ``dJ_r``: the body's rotational Jacobian and its
+    derivative, from MuJoCo). Semi-implicit Euler, as the controllers integrate: the rate
+    after the frame may not exceed the speed from which ``brake`` (scaled to ``s``: times
+    ``sin(max_tilt)``) still stops ``s`` at its bound.
+    """
+
+    def __init__(self, model: mujoco.MjModel, body: int, max_tilt: float, brake: float):
+        if not 0.0 < max_tilt < math.pi:
+            raise ValueError(f"max_tilt must be in (0, pi) rad, got {max_tilt}")
+        self.model, self.body = model, body
+        self.dt = float(model.opt.timestep)
+        self.s_min = math.cos(max_tilt)
+        self.amax = float(brake) * math.sin(max_tilt)
+        self._jr = np.zeros((3, model.nv))
+        self._jdr = np.zeros((3, model.nv))
+
+    def tilt(self, data: mujoco.MjData) -> float:
+        """The body's tilt (rad) in ``data`` (kinematics computed)."""
+        return math.acos(max(-1.0, min(1.0, float(data.xmat[self.body][8]))))
+
+    def write(self, data: mujoco.MjData, qvel: np.ndarray, row: np.ndarray) -> float:
+        """Fill ``row`` (nv,) with ``G`` and return ``g`` of ``G a <= g`` for the state in
+        ``data`` (its kinematics and com velocities computed, ``qvel`` its velocity)."""
+        m, b, dt = self.model, self.body, self.dt
+        jr, jdr = self._jr, self._jdr
+        mujoco.mj_jacBody(m, data, None, jr, b)
+        mujoco.mj_jacDot(m, data, None, jdr, data.xpos[b], b)
+        R = data.xmat[b]
+        zx, zy, zz = float(R[2]), float(R[5]), float(R[8])  # the body's z axis (a column)
+        wx, wy, wz = (jr @ qvel).tolist()
+        dx, dy, _ = (jdr @ qvel).tolist()
+        s_dot = wx * zy - wy * zx
+        # (w x (w x z))_z = w_z (w . z) - z_z |w|^2
+        c = (
+            dx * zy
+            - dy * zx
+            + wz * (wx * zx + wy * zy + wz * zz)
+            - zz * (wx * wx + wy * wy + wz * wz)
+        )
+        # On u = -s <= -s_min: u's rate after the frame at most v_up (braking_bounds' form),
+        # but never braked harder than amax in one frame: a tilt already beyond the bound, or
+        # closing on it faster than amax can stop, is braked at amax (the QP stays feasible).
+        ad = self.amax * dt
+        v_up = -ad + math.sqrt(ad * ad + 2.0 * self.amax * max(zz - self.s_min, 0.0))
+        v_up = max(v_up, -s_dot - ad)
+        np.multiply(jr[0], -zy, out=row)
+        row += zx * jr[1]
+        return (v_up + s_dot) / dt + c

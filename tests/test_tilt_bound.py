@@ -1,0 +1,80 @@
+"""The thorax's tilt bound (:class:`solver.tilt_bound.TiltBound`) against finite differences,
+and in a push whose trunk folds without it."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from solver.posture import standing_pose
+from solver.push import Push
+from solver.simulate import SimulationConfig
+from solver.step_config import StepConfig
+from solver.stepping import simulate_stepping
+from solver.tilt_bound import TiltBound
+from solver.validate import tilt_from_vertical_deg
+
+
+def _tilt_cosine_and_rate(model, q, v, body):
+    """``(s, s')``: the cosine of ``body``'s tilt and its rate, from MuJoCo's kinematics."""
+    d = mujoco.MjData(model)
+    d.qpos[:], d.qvel[:] = q, v
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    jr = np.zeros((3, model.nv))
+    mujoco.mj_jacBody(model, d, None, jr, body)
+    z = d.xmat[body].reshape(3, 3)[:, 2]
+    return float(z[2]), float(np.cross(jr @ v, z)[2])
+
+
+def test_tilt_row_is_the_tilt_acceleration(character):
+    """The row's ``s'' = -G a + (g - (v_up + s')/dt)`` against finite differences of the
+    rate of the tilt's cosine along ``(v, a)`` from a random state, for three accelerations."""
+    m = character.model
+    body = character.body_id("thorax")
+    rng = np.random.default_rng(3)
+    q = standing_pose(character)
+    q[7:] += rng.uniform(-0.3, 0.3, m.nq - 7)
+    v = rng.normal(0.0, 1.0, m.nv)
+    bound = TiltBound(m, body, math.radians(60.0), 30.0)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = q, v
+    mujoco.mj_forward(m, d)
+    row = np.zeros(m.nv)
+    g = bound.write(d, v, row)
+    s, s_dot = _tilt_cosine_and_rate(m, q, v, body)
+    assert s == pytest.approx(math.cos(bound.tilt(d)), abs=1e-12)
+    ad = bound.amax * bound.dt
+    v_up = -ad + math.sqrt(ad * ad + 2.0 * bound.amax * max(s - bound.s_min, 0.0))
+    v_up = max(v_up, -s_dot - ad)
+    drift = g - (v_up + s_dot) / bound.dt  # s'' at a = 0
+    h = 1e-6
+    for _ in range(3):
+        a = rng.normal(0.0, 5.0, m.nv)
+        qh = q.copy()
+        mujoco.mj_integratePos(m, qh, v, h)
+        _, s_dot_h = _tilt_cosine_and_rate(m, qh, v + h * a, body)
+        fd = (s_dot_h - s_dot) / h
+        assert -row @ a + drift == pytest.approx(fd, abs=1e-4 * max(1.0, abs(fd)))
+
+
+def test_thorax_tilt_bound_holds_while_stepping(character):
+    """Forward 400 N x 0.2 s, a first step and a running step: braking the fall with the trunk,
+    the QPs pitch the thorax 70 deg from the vertical without the bound (the spine's full
+    flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops there, braked before
+    the bound, and the run keeps its steps, stays valid and ends upright and still."""
+    from test_stepping import assert_upright_and_still, check_physical_validity
+
+    push = Push.from_heading(400.0, "forward", start_s=0.2, duration_s=0.2)
+    tilt = {}
+    for cap in (StepConfig().thorax_tilt_max, float("inf")):
+        res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
+                                StepConfig(thorax_tilt_max=cap))  # fmt: skip
+        assert res.outcome == "stepped" and res.summary["steps"] == 2, res.summary.get("reason")
+        tilt[cap] = float(tilt_from_vertical_deg(res.motion, "thorax").max())
+        if math.isfinite(cap):
+            assert tilt[cap] <= math.degrees(cap) + 0.05
+            assert_upright_and_still(character, res)
+            check_physical_validity(character, res.motion, push)
+    assert tilt[float("inf")] > 65.0, tilt
