@@ -170,8 +170,10 @@ def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s:
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)
     stepping = stepping_module()
+    tilt = math.radians(s.max_trunk_tilt_deg) if s.max_trunk_tilt_deg < 180.0 else math.inf
     step = stepping.StepConfig(timing=s.step_timing, alpha_ratio=s.alpha_ratio,
-                               leg_stiffness=s.leg_stiffness, stand_up_step=s.stand_up)  # fmt: skip
+                               leg_stiffness=s.leg_stiffness, stand_up_step=s.stand_up,
+                               thorax_tilt_max=tilt)  # fmt: skip
     return stepping.simulate_stepping(character, push, config, step, initial_qpos=q0)
 
 

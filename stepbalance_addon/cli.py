@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="landing leg's spring constant k_b (N/m; default: the subject's)")  # fmt: skip
     b.add_argument("--head-righting", type=float, default=d.head_righting,
                    help="how much the neck levels the head, 0 to 1 (1: level)")  # fmt: skip
+    b.add_argument("--max-trunk-tilt", type=float, default=d.max_trunk_tilt_deg,
+                   help="largest lean of the thorax from the vertical while stepping (degrees; "
+                   "180: no limit)")  # fmt: skip
     b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
@@ -193,7 +196,8 @@ def main(argv: list[str]) -> int:
                          else args.start_frame),
             duration_s=args.duration, delay_s=args.delay, step_timing=args.step_timing,
             alpha_ratio=alpha_ratio, leg_stiffness=leg_stiffness,
-            head_righting=args.head_righting, total_s=args.total,
+            head_righting=args.head_righting, max_trunk_tilt_deg=args.max_trunk_tilt,
+            total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow, markers=not args.no_markers,
             stand_up=not args.no_stand_up, run_on=not args.no_run_on,
         )  # fmt: skip

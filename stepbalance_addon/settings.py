@@ -45,6 +45,10 @@ class BakeSettings:
             after the delay, feet planted and stepping
             (``solver.balance.BalanceConfig.head_righting``): 1 keeps the head nearly level
             while the trunk bends, 0 holds the neck straight.
+        max_trunk_tilt_deg: While stepping the thorax leans at most this far from the
+            vertical (degrees; ``solver.step_config.StepConfig.thorax_tilt_max``); 180 off.
+            Lower keeps a stiffer, more upright trunk; a push the trunk can no longer brake
+            may then need more steps, or fall.
         total_s: Simulated time after the push start (s).
         trails: Also create CoM and ZMP trail curves.
         arrow: Also create the keyed push-arrow Empty.
@@ -74,6 +78,7 @@ class BakeSettings:
     alpha_ratio: float = 1.20
     leg_stiffness: float = 18.5e3
     head_righting: float = 1.0
+    max_trunk_tilt_deg: float = 60.0
     total_s: float = 3.0
     trails: bool = True
     arrow: bool = True
@@ -101,6 +106,7 @@ class BakeSettings:
         finite("alpha_ratio", 0.5, 3.0)
         finite("leg_stiffness", 1e3, 1e6)
         finite("head_righting", 0.0, 1.0)
+        finite("max_trunk_tilt_deg", 0.0, 180.0, lo_open=True)
         if len(self.offset_m) != 3 or not all(math.isfinite(float(x)) for x in self.offset_m):
             raise InvalidInputError(f"offset_m must be 3 finite numbers (m), got {self.offset_m!r}")
         if self.step_timing not in STEP_TIMINGS:

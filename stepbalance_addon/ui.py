@@ -104,6 +104,11 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                                  "head while the trunk bends, feet planted and stepping (1: "
                                  "level; 0: the neck held straight, the head goes with the "
                                  "trunk)")  # type: ignore[valid-type]  # fmt: skip
+    max_trunk_tilt_deg: FloatProperty(name="Max trunk tilt (deg)", default=60.0, min=1.0,
+                                      max=180.0, soft_min=20.0, soft_max=90.0,
+                                      description="While stepping the trunk leans at most this "
+                                      "far from the vertical (180: no limit); lower keeps it "
+                                      "more upright")  # type: ignore[valid-type]  # fmt: skip
     total_s: FloatProperty(name="Simulate (s)", default=3.0, min=0.1, soft_max=10.0,
                            description="Simulated time after the push start")  # type: ignore[valid-type]  # fmt: skip
     run_on: BoolProperty(name="Run on until decided", default=True,
@@ -147,6 +152,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         alpha_ratio=sb.alpha_ratio,
         leg_stiffness=sb.leg_stiffness,
         head_righting=sb.head_righting,
+        max_trunk_tilt_deg=sb.max_trunk_tilt_deg,
         total_s=sb.total_s,
         trails=sb.trails,
         arrow=sb.arrow,
@@ -308,6 +314,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             col.prop(sb, "alpha_ratio")
             col.prop(sb, "leg_stiffness")
             col.prop(sb, "stand_up")
+            col.prop(sb, "max_trunk_tilt_deg")
         col.prop(sb, "head_righting")
         col.prop(sb, "total_s")
         col.prop(sb, "run_on")

@@ -456,6 +456,26 @@ def test_head_levelling_reaches_the_solver():
     assert tilt[1.0] < 0.7 * tilt[0.0], tilt
 
 
+def test_max_trunk_tilt_reaches_the_solver():
+    """The panel's *Max trunk tilt* (``max_trunk_tilt_deg``) reaches the stepping solver's
+    thorax bound (``StepConfig.thorax_tilt_max``): the same push (300 N x 0.4 s, auto) baked
+    with the trunk held within 20 deg and without a bound (180), the thorax leans no more than
+    20 deg while stepping with it, 46 without."""
+    from solver.validate import tilt_from_vertical_deg
+
+    tilt = {}
+    for cap in (20.0, 180.0):
+        fresh_scene(fps=30)
+        obj = add_metarig()
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.4, total_s=2.0,
+                         max_trunk_tilt_deg=cap)  # fmt: skip
+        res = bake_armature(bpy.context.scene, obj, s)
+        assert res.outcome == "stepped", res.summary.get("reason")
+        k = res.summary["contacts"][0]["lift_frame"]
+        tilt[cap] = float(tilt_from_vertical_deg(res.motion, "thorax")[k:].max())
+    assert tilt[20.0] <= 20.05 and tilt[180.0] > 30.0, tilt
+
+
 def test_landing_stiffness_reaches_the_solver():
     """The panel's landing stiffness (``leg_stiffness``, k_b) reaches the stepping solver: the
     same immediate step baked with a soft and a stiff landing leg, the soft one's CoM sinks
