@@ -11,6 +11,7 @@ import numpy as np
 
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
+from .errors import QPInfeasibleError
 from .head_righting import NeckRate
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import SpringContact
@@ -194,7 +195,12 @@ class LandingController:
             self._neck_rate.feed_forward(a_ref, self.POSTURE_W0)
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
-        qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))
+        try:
+            qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))
+        except QPInfeasibleError as err:
+            if self._tilt is None or not (why := self._tilt.explain(d)):
+                raise
+            raise QPInfeasibleError(f"{err}{why}") from err
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

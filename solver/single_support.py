@@ -13,6 +13,7 @@ from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
 from .dynamics import GroundWrenchMap
+from .errors import QPInfeasibleError
 from .head_righting import NeckRate
 from .ik import rotation_error
 from .lazy_twist import LazyTwistRows
@@ -473,7 +474,12 @@ class SingleSupportController:
         if self._neck_rate is not None:
             self._neck_rate.feed_forward(a_ref, w0)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
-        qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, ("single-support QP", t))
+        try:
+            qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, ("single-support QP", t))
+        except QPInfeasibleError as err:
+            if self._tilt is None or not (why := self._tilt.explain(d)):
+                raise
+            raise QPInfeasibleError(f"{err}{why}") from err
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

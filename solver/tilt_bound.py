@@ -35,6 +35,13 @@ class TiltBound:
         self._jr = np.zeros((3, model.nv))
         self._jdr = np.zeros((3, model.nv))
 
+    def explain(self, data: mujoco.MjData, margin: float = math.radians(5.0)) -> str:
+        """Text to append to a failure's reason when the tilt in ``data`` is within
+        ``margin`` (rad) of the bound (the row may be what left no solution), else ``""``."""
+        if self.tilt(data) < math.acos(self.s_min) - margin:
+            return ""
+        return f"; the thorax near its tilt bound ({math.degrees(math.acos(self.s_min)):.0f} deg)"
+
     def tilt(self, data: mujoco.MjData) -> float:
         """The body's tilt (rad) in ``data`` (kinematics computed)."""
         return math.acos(max(-1.0, min(1.0, float(data.xmat[self.body][8]))))

@@ -460,16 +460,20 @@ def test_max_trunk_tilt_reaches_the_solver():
     """The panel's *Max trunk tilt* (``max_trunk_tilt_deg``) reaches the stepping solver's
     thorax bound (``StepConfig.thorax_tilt_max``): the same push (300 N x 0.4 s, auto) baked
     with the trunk held within 20 deg and without a bound (180), the thorax leans no more than
-    20 deg while stepping with it, 46 without."""
+    20 deg while stepping with it, 46 without. Held within 10 deg the swing has no valid
+    motion: the bake says it fell, and that the thorax was near its bound."""
     from solver.validate import tilt_from_vertical_deg
 
     tilt = {}
-    for cap in (20.0, 180.0):
+    for cap in (20.0, 180.0, 10.0):
         fresh_scene(fps=30)
         obj = add_metarig()
         s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.4, total_s=2.0,
                          max_trunk_tilt_deg=cap)  # fmt: skip
         res = bake_armature(bpy.context.scene, obj, s)
+        if cap == 10.0:
+            assert res.outcome == "fell" and "thorax near its tilt bound (10 deg)" in res.reason
+            continue
         assert res.outcome == "stepped", res.summary.get("reason")
         k = res.summary["contacts"][0]["lift_frame"]
         tilt[cap] = float(tilt_from_vertical_deg(res.motion, "thorax")[k:].max())
