@@ -136,12 +136,12 @@ def _run_simulate(args: argparse.Namespace) -> dict:
     if args.step_timing == "off":
         result = simulate(character, push, config)
     else:
+        from .step_config import thorax_tilt_from_deg
         from .stepping import StepConfig, simulate_stepping
 
-        tilt = math.radians(args.max_trunk_tilt) if args.max_trunk_tilt < 180.0 else math.inf
         step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
                           leg_stiffness=args.leg_stiffness, stand_up_step=not args.no_stand_up,
-                          thorax_tilt_max=tilt)  # fmt: skip
+                          thorax_tilt_max=thorax_tilt_from_deg(args.max_trunk_tilt))  # fmt: skip
         result = simulate_stepping(character, push, config, step)
     result.motion.save(args.out)
     if args.plot:

@@ -2,12 +2,19 @@
 :mod:`.stepping` uses them.
 """
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from .errors import InvalidInputError
+
+
+def thorax_tilt_from_deg(deg: float) -> float:
+    """``StepConfig.thorax_tilt_max`` (rad) for a bound of ``deg`` degrees (the CLIs' and the
+    panel's unit), 180 or more meaning none (``inf``)."""
+    return math.radians(deg) if deg < 180.0 else math.inf
 
 
 @dataclass

@@ -26,6 +26,7 @@ from .solver_api import (
     qpos_from_pose,
     simulate_module,
     stepping_module,
+    thorax_tilt_from_deg,
 )
 
 HELPER_PROP = "stepbalance_helper"  # marks objects the add-on created (safe to replace)
@@ -170,7 +171,7 @@ def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s:
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)
     stepping = stepping_module()
-    tilt = math.radians(s.max_trunk_tilt_deg) if s.max_trunk_tilt_deg < 180.0 else math.inf
+    tilt = thorax_tilt_from_deg(s.max_trunk_tilt_deg)
     step = stepping.StepConfig(timing=s.step_timing, alpha_ratio=s.alpha_ratio,
                                leg_stiffness=s.leg_stiffness, stand_up_step=s.stand_up,
                                thorax_tilt_max=tilt)  # fmt: skip

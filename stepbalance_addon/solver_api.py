@@ -15,6 +15,7 @@ try:
     from ..solver.pose import qpos_from_pose
     from ..solver.push import Push
     from ..solver.skeleton import REQUIRED_LANDMARKS, Skeleton
+    from ..solver.step_config import thorax_tilt_from_deg
     from ..solver.subjects import PAPER_SUBJECTS, subject_preset
 except ImportError:  # source tree: "attempted relative import beyond top-level package"
     import solver  # type: ignore[no-redef]
@@ -24,6 +25,7 @@ except ImportError:  # source tree: "attempted relative import beyond top-level 
     from solver.pose import qpos_from_pose  # type: ignore[no-redef]
     from solver.push import Push  # type: ignore[no-redef]
     from solver.skeleton import REQUIRED_LANDMARKS, Skeleton  # type: ignore[no-redef]
+    from solver.step_config import thorax_tilt_from_deg  # type: ignore[no-redef]
     from solver.subjects import PAPER_SUBJECTS, subject_preset  # type: ignore[no-redef]
 
 
@@ -52,4 +54,5 @@ __all__ = [
     "solver",
     "stepping_module",
     "subject_preset",
+    "thorax_tilt_from_deg",
 ]
