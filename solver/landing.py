@@ -198,9 +198,10 @@ class LandingController:
         try:
             qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))
         except QPInfeasibleError as err:
-            if self._tilt is None or not (why := self._tilt.explain(d)):
+            if self._tilt is None:
                 raise
-            raise QPInfeasibleError(f"{err}{why}") from err
+            retry = lambda: twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))  # noqa: E731
+            raise self._tilt.blame(err, g, len(g) - 1, retry) from err
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

@@ -474,12 +474,15 @@ class SingleSupportController:
         if self._neck_rate is not None:
             self._neck_rate.feed_forward(a_ref, w0)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
+        what = ("single-support QP", t)
         try:
-            qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, ("single-support QP", t))
+            qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, what)
         except QPInfeasibleError as err:
-            if self._tilt is None or not (why := self._tilt.explain(d)):
+            if self._tilt is None:
                 raise
-            raise QPInfeasibleError(f"{err}{why}") from err
+            i = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
+            retry = lambda: twist_bounded_qp(base, self._twist, qp, G, g, what)  # noqa: E731
+            raise self._tilt.blame(err, g, i, retry) from err
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

@@ -224,8 +224,8 @@ class StepConfig:
             vertical (forward 400 N x 0.2 s's running step: lumbar 39 + thoracic 28 deg) and a
             diagonal stagger to 78. At 60 deg (the default, 1.05 rad) every contact of the
             strategy map's pushes keeps its tag; at 50 that running step missed the ratio rule
-            (1.174). Set low it can leave no valid single-support motion: the reason of such
-            a fall says when the thorax was within 5 deg of the bound.
+            (1.174). Set low it can leave no valid single-support motion: such a fall's reason
+            says so when the frame has a solution without the bound.
         thorax_tilt_brake: The deceleration (rad/s^2) the thorax's tilt is braked with before
             ``thorax_tilt_max``.
         arm_max_speed: In single support and in the landing QP the shoulders and elbows move

@@ -6,9 +6,12 @@ World frame, Z up. The tilt is the angle (rad) between the body's own z axis and
 """
 
 import math
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
+
+from .errors import QPInfeasibleError
 
 
 class TiltBound:
@@ -35,12 +38,21 @@ class TiltBound:
         self._jr = np.zeros((3, model.nv))
         self._jdr = np.zeros((3, model.nv))
 
-    def explain(self, data: mujoco.MjData, margin: float = math.radians(5.0)) -> str:
-        """Text to append to a failure's reason when the tilt in ``data`` is within
-        ``margin`` (rad) of the bound (the row may be what left no solution), else ``""``."""
-        if self.tilt(data) < math.acos(self.s_min) - margin:
-            return ""
-        return f"; the thorax near its tilt bound ({math.degrees(math.acos(self.s_min)):.0f} deg)"
+    def blame(
+        self, err: QPInfeasibleError, g: np.ndarray, i: int, retry: Callable[[], object]
+    ) -> QPInfeasibleError:
+        """The error to raise for a QP with no solution (``err``) whose row ``i`` of ``g`` is
+        this bound's: the frame is solved again with that row relaxed (``retry``), and if that
+        has a solution the bound is named as what left none."""
+        g[i] = 1e30
+        try:
+            retry()
+        except QPInfeasibleError:
+            return err
+        deg = math.degrees(math.acos(self.s_min))
+        return QPInfeasibleError(
+            f"{err}; this frame is solvable without the thorax's tilt bound ({deg:.0f} deg)"
+        )
 
     def tilt(self, data: mujoco.MjData) -> float:
         """The body's tilt (rad) in ``data`` (kinematics computed)."""

@@ -78,3 +78,15 @@ def test_thorax_tilt_bound_holds_while_stepping(character):
             assert_upright_and_still(character, res)
             check_physical_validity(character, res.motion, push)
     assert tilt[float("inf")] > 65.0, tilt
+
+
+def test_a_fall_the_bound_causes_names_it(character):
+    """Fig. 7's push with the thorax held within 10 deg: the second swing has no valid motion,
+    and the reason says the frame had one without the bound (the thorax then 4 deg from it)."""
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
+                            StepConfig(thorax_tilt_max=math.radians(10.0)))  # fmt: skip
+    assert res.outcome == "fell"
+    assert (
+        "this frame is solvable without the thorax's tilt bound (10 deg)" in res.summary["reason"]
+    )
