@@ -5,6 +5,7 @@ new feet (:func:`recovery_reference`) and the feet-planted controller that settl
 """
 
 import math
+from functools import partial
 
 import mujoco
 import numpy as np
@@ -200,7 +201,7 @@ class LandingController:
         except QPInfeasibleError as err:
             if self._tilt is None:
                 raise
-            retry = lambda: twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))  # noqa: E731
+            retry = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
             raise self._tilt.blame(err, g, len(g) - 1, retry) from err
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip

@@ -5,6 +5,7 @@ the swing sole's touchdown.
 """
 
 import math
+from functools import partial
 
 import mujoco
 import numpy as np
@@ -481,7 +482,7 @@ class SingleSupportController:
             if self._tilt is None:
                 raise
             i = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
-            retry = lambda: twist_bounded_qp(base, self._twist, qp, G, g, what)  # noqa: E731
+            retry = partial(twist_bounded_qp, base, self._twist, qp, G, g, what)
             raise self._tilt.blame(err, g, i, retry) from err
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))

@@ -32,6 +32,7 @@ class TiltBound:
         if not 0.0 < max_tilt < math.pi:
             raise ValueError(f"max_tilt must be in (0, pi) rad, got {max_tilt}")
         self.model, self.body = model, body
+        self.name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body)
         self.dt = float(model.opt.timestep)
         self.s_min = math.cos(max_tilt)
         self.amax = float(brake) * math.sin(max_tilt)
@@ -51,7 +52,7 @@ class TiltBound:
             return err
         deg = math.degrees(math.acos(self.s_min))
         return QPInfeasibleError(
-            f"{err}; this frame is solvable without the thorax's tilt bound ({deg:.0f} deg)"
+            f"{err}; this frame is solvable without the {self.name}'s tilt bound ({deg:.0f} deg)"
         )
 
     def tilt(self, data: mujoco.MjData) -> float:
