@@ -21,6 +21,8 @@ _HINGE = re.compile(
     r"\b((?:lumbar|thorax|neck|(?:shoulder|hip|ankle)_[lr])_[xyz]|(?:knee|elbow)_[lr])\b"
 )
 _TIME = re.compile(r"\bt=(\d+(?:\.\d+)?) s\b")
+# The stepping QPs' tilt bound in a reason (solver.tilt_bound.TiltBound.blame).
+_TILT = re.compile(r"\bthe (\w+)'s tilt bound \((\d+) deg\)")
 
 
 def frame_at(t_s: float, start: int, fps: float) -> int:
@@ -68,7 +70,8 @@ def outcome_line(
 def explain(reason: str, bones: Mapping[str, str], start: int, fps: float) -> str:
     """``reason`` (the solver's) with its times as scene frames (``t=0.60 s`` -> ``frame 19``
     from scene frame ``start`` at ``fps``) and each joint followed by the rig's bone that it
-    moves (``ankle_r_x`` -> ``ankle_r_x (foot.R)``; ``bones``: solver body -> bone name)."""
+    moves (``ankle_r_x`` -> ``ankle_r_x (foot.R)``; ``bones``: solver body -> bone name), and
+    the thorax's tilt bound with its bone and the panel setting that sets it."""
 
     def frame(m: re.Match) -> str:
         return f"frame {frame_at(float(m.group(1)), start, fps)}"
@@ -79,4 +82,9 @@ def explain(reason: str, bones: Mapping[str, str], start: int, fps: float) -> st
         b = bones.get(JOINT_BODY.get(group, ""))
         return f"{name} ({b})" if b else name
 
-    return _HINGE.sub(bone, _TIME.sub(frame, reason))
+    def tilt(m: re.Match) -> str:
+        b = bones.get(m.group(1))
+        body = f"{m.group(1)}'s ({b})" if b else f"{m.group(1)}'s"
+        return f"the {body} tilt bound ({m.group(2)} deg, the panel's Max trunk tilt)"
+
+    return _TILT.sub(tilt, _HINGE.sub(bone, _TIME.sub(frame, reason)))

@@ -259,6 +259,15 @@ def test_the_solvers_reason_in_scene_frames_and_the_rigs_bones():
         "braking before a range limit: ankle_r_x (foot.R), knee_l (shin.L), "
         "lumbar_z (spine.001), neck_y)"
     )
+    tilt = (
+        "no physically valid single-support motion (single-support QP at t=0.61 s "
+        "infeasible; this frame is solvable without the thorax's tilt bound (10 deg))"
+    )
+    assert explain(tilt, {**bones, "thorax": "spine.003"}, start=1, fps=30.0) == (
+        "no physically valid single-support motion (single-support QP at frame 19 infeasible; "
+        "this frame is solvable without the thorax's (spine.003) tilt bound (10 deg, the "
+        "panel's Max trunk tilt))"
+    )
     assert explain("still not balanced after 4 steps", bones, 1, 30.0) == (
         "still not balanced after 4 steps"
     )

@@ -461,7 +461,8 @@ def test_max_trunk_tilt_reaches_the_solver():
     thorax bound (``StepConfig.thorax_tilt_max``): the same push (300 N x 0.4 s, auto) baked
     with the trunk held within 20 deg and without a bound (180), the thorax leans no more than
     20 deg while stepping with it, 46 without. Held within 10 deg the swing has no valid
-    motion: the bake says it fell, and that the frame had one without the bound."""
+    motion: the bake says it fell, and that the frame had one without the bound, naming the
+    thorax's bone and the panel's setting."""
     from solver.validate import tilt_from_vertical_deg
 
     tilt = {}
@@ -473,7 +474,10 @@ def test_max_trunk_tilt_reaches_the_solver():
         res = bake_armature(bpy.context.scene, obj, s)
         if cap == 10.0:
             assert res.outcome == "fell", res.summary.get("reason")
-            assert "this frame is solvable without the thorax's tilt bound (10 deg)" in res.reason
+            assert (
+                "this frame is solvable without the thorax's (spine.002) tilt bound "
+                "(10 deg, the panel's Max trunk tilt)"
+            ) in res.reason
             continue
         assert res.outcome == "stepped", res.summary.get("reason")
         k = res.summary["contacts"][0]["lift_frame"]
