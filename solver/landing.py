@@ -12,7 +12,6 @@ import numpy as np
 
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
-from .errors import QPInfeasibleError
 from .head_righting import NeckRate
 from .ik import IKTask, LegIK, rotation_error
 from .ipm import SpringContact
@@ -32,7 +31,7 @@ from .task_qp import (
     upper_body_dofs,
     upright_with_yaw,
 )
-from .tilt_bound import TiltBound
+from .tilt_bound import solve_naming_bound, thorax_bound
 
 
 class LandingController:
@@ -130,9 +129,7 @@ class LandingController:
         # The arms' speed cap, as in single support (``arm_max_speed``).
         self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
         self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
-        self._tilt = (TiltBound(m, character.body_id("thorax"), cfg.thorax_tilt_max,
-                                cfg.thorax_tilt_brake)
-                      if math.isfinite(cfg.thorax_tilt_max) else None)  # fmt: skip
+        self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
 
     def _spring_height(self, t: float, z: float, vz: float) -> tuple[float, float] | None:
         """``(acceleration, weight)`` of the CoM height task while the landing leg absorbs the
@@ -196,13 +193,8 @@ class LandingController:
             self._neck_rate.feed_forward(a_ref, self.POSTURE_W0)
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
-        try:
-            qacc, iters = twist_bounded_qp(base, twist, qp, G, g, ("landing QP", t))
-        except QPInfeasibleError as err:
-            if self._tilt is None:
-                raise
-            retry = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
-            raise self._tilt.blame(err, g, len(g) - 1, retry) from err
+        solve = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
+        qacc, iters = solve_naming_bound(self._tilt, g, len(g) - 1, solve)
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

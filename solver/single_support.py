@@ -14,7 +14,6 @@ from . import step_kernels
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
 from .dynamics import GroundWrenchMap
-from .errors import QPInfeasibleError
 from .head_righting import NeckRate
 from .ik import rotation_error
 from .lazy_twist import LazyTwistRows
@@ -34,7 +33,7 @@ from .task_qp import (
     twist_bounded_qp,
     upright_with_yaw,
 )
-from .tilt_bound import TiltBound
+from .tilt_bound import solve_naming_bound, thorax_bound
 
 
 class SingleSupportController:
@@ -212,9 +211,7 @@ class SingleSupportController:
         self._side_axis = (side * float(self.stance_site_rot[0, 1]),
                            side * float(self.stance_site_rot[1, 1]))  # fmt: skip
         self._min_width = float(cfg.min_width_m)
-        self._tilt = (TiltBound(m, character.body_id("thorax"), cfg.thorax_tilt_max,
-                                cfg.thorax_tilt_brake)
-                      if math.isfinite(cfg.thorax_tilt_max) else None)  # fmt: skip
+        self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -475,15 +472,9 @@ class SingleSupportController:
         if self._neck_rate is not None:
             self._neck_rate.feed_forward(a_ref, w0)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
-        what = ("single-support QP", t)
-        try:
-            qacc, iters = twist_bounded_qp(base, self._twist, qp, G, g, what)
-        except QPInfeasibleError as err:
-            if self._tilt is None:
-                raise
-            i = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
-            retry = partial(twist_bounded_qp, base, self._twist, qp, G, g, what)
-            raise self._tilt.blame(err, g, i, retry) from err
+        i_tilt = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
+        solve = partial(twist_bounded_qp, base, self._twist, qp, G, g, ("single-support QP", t))
+        qacc, iters = solve_naming_bound(self._tilt, g, i_tilt, solve)
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

@@ -11,6 +11,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from .character import Character
 from .errors import QPInfeasibleError
 
 
@@ -87,3 +88,24 @@ class TiltBound:
         np.multiply(jr[0], -zy, out=row)
         row += zx * jr[1]
         return (v_up + s_dot) / dt + c
+
+
+def thorax_bound(character: Character, max_tilt: float, brake: float) -> TiltBound | None:
+    """The stepping QPs' bound on the thorax (``StepConfig.thorax_tilt_max`` and
+    ``thorax_tilt_brake``), or None when ``max_tilt`` is ``inf`` (off)."""
+    if not math.isfinite(max_tilt):
+        return None
+    return TiltBound(character.model, character.body_id("thorax"), max_tilt, brake)
+
+
+def solve_naming_bound(
+    bound: TiltBound | None, g: np.ndarray, i: int, solve: Callable[[], tuple]
+) -> tuple:
+    """``solve()``; if it has no solution and row ``i`` of ``g`` is ``bound``'s, the error
+    says whether the bound is what left none (:meth:`TiltBound.blame`)."""
+    try:
+        return solve()
+    except QPInfeasibleError as err:
+        if bound is None:
+            raise
+        raise bound.blame(err, g, i, solve) from err
