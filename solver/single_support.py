@@ -73,6 +73,19 @@ class SingleSupportController:
     #: frame the ratio rule picks. At SWING_W the other tasks let it sink onto the ground three
     #: frames early (left 0.4 s x 200 N: alpha/theta 1.348) or stay a frame up (150 N: 1.154).
     TOUCHDOWN_Z_W = 300.0
+    #: While the landing trim (``StepConfig.landing_trim_mps``) moves it, the skimming sole's
+    #: horizontal rows: at SWING_W it slid on 1-2 cm past its target in the air (sideways
+    #: 150 N x 0.4 s, entering the touchdown at ~1.2 m/s), alpha/theta 0.03 off the rule. Only
+    #: then: held so all through the touchdown, the sole stopped where it was instead of closing
+    #: on the retargeted point, and forward 400 N x 0.2 s's running step landed two frames
+    #: later (lean gap 20.6 % against 15.5 %).
+    TRIM_XY_W = 300.0
+    #: ... and its height row: at TOUCHDOWN_Z_W the horizontal rows at TRIM_XY_W let the sole
+    #: sink onto the ground before the rule's frame (left 0.4 s x 200 N: 1.362); at 3000 the
+    #: single-support QP had no solution (left 0.4 s x 150 N at 0.56 s).
+    TRIM_Z_W = 1000.0
+    #: How many frames ahead the landing trim looks for the frame the ratio rule picks.
+    TRIM_FRAMES = 3
     #: The pelvis may tilt a little while stepping: at weight 10 its upright task held back
     #: the CoM on the IPM (lean gap 0.10-0.15 at Fig. 7's running steps), at 3 it stays < 0.06.
     PELVIS_KP, PELVIS_W = 200.0, 3.0
@@ -212,6 +225,7 @@ class SingleSupportController:
                            side * float(self.stance_site_rot[1, 1]))  # fmt: skip
         self._min_width = float(cfg.min_width_m)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
+        self._prev_trim = (0.0, 0.0)  # the landing trim of the frame before
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -295,16 +309,17 @@ class SingleSupportController:
         return max(h_path, rho * h)
 
     def _height_by_rule(
-        self, t: float, h: float, com: np.ndarray, vcom: np.ndarray
-    ) -> tuple[float, bool]:
-        """``(height, down)``: the sole-centre height (m) commanded for ``t + dt`` in the
-        touchdown phase of a rule step (``contact_by_ratio``), and whether that is the final
-        descent. The sole hovers until the frame whose alpha/theta (the CoM carried on at its
-        velocity, the landed ankle where the sole is now) comes nearest ``r``, then goes down
-        to ``final_descent_ratio`` of its height (the contact is declared the frame it
-        arrives). The ratio falls as the CoM moves toward the landing point, so a ratio already
-        below ``r`` puts it down at once; at the latest it goes down ``max_late_s`` after the
-        planned contact."""
+        self, t: float, h: float, com: np.ndarray, vcom: np.ndarray, acc: np.ndarray
+    ) -> tuple[float, bool, tuple[float, float] | None]:
+        """``(height, down, trim)``: the sole-centre height (m) commanded for ``t + dt`` in the
+        touchdown phase of a rule step (``contact_by_ratio``), whether that is the final
+        descent, and the sole's horizontal move this frame (m, world x and y; see
+        :meth:`_ratio_trim`, ``None`` when it does not act). The sole hovers until the frame
+        whose alpha/theta (the CoM carried on at its velocity, the landed ankle where the sole
+        is now) comes nearest ``r``, then goes down to ``final_descent_ratio`` of its height (the contact is
+        declared the frame it arrives). The ratio falls as the CoM moves toward the landing
+        point, so a ratio already below ``r`` puts it down at once; at the latest it goes down
+        ``max_late_s`` after the planned contact. ``acc``: the plan's CoM acceleration (m/s^2)."""
         cfg, plan = self.cfg, self.plan
         rho = cfg.touchdown_ratio
         d = self.base.dyn.data
@@ -317,11 +332,72 @@ class SingleSupportController:
             th, al = plan.contact_angles(c, st, sw)
             return al / th if th > 1e-6 else np.inf
 
+        trim = self._ratio_trim(com, vcom, acc, st, sw) if cfg.landing_trim_mps > 0.0 else None
         now, nxt = ratio(com + vcom * self.dt), ratio(com + 2.0 * vcom * self.dt)
         late = t + self.dt >= self.plan.t_contact + cfg.max_late_s - 2.0 * self.dt
         if late or now <= r or abs(now - r) <= abs(nxt - r):
-            return cfg.final_descent_ratio * h, True
-        return max(rho * h, self._h_hover), False
+            # Going down, the sole also moves down: a trim at full speed left it at 0.203 m/s,
+            # not landed (``touch_speed_mps``), and it came down a frame late (45 deg 400 N x
+            # 0.2 s: 1.161).
+            n = math.hypot(*trim) / self.dt if trim is not None else 0.0
+            cap = 0.5 * cfg.touch_speed_mps
+            if n > cap:
+                trim = (trim[0] * cap / n, trim[1] * cap / n)
+            return cfg.final_descent_ratio * h, True, trim
+        return max(rho * h, self._h_hover), False, trim
+
+    def _ratio_trim(
+        self,
+        com: np.ndarray,
+        vcom: np.ndarray,
+        acc: np.ndarray,
+        stance: np.ndarray,
+        swing: np.ndarray,
+    ) -> tuple[float, float] | None:
+        """The skimming sole's horizontal move this frame (m, world x and y): toward the point
+        where ``alpha = r theta`` holds in the frame the ratio rule will put it down, spread
+        over the frames until then, at no more than ``landing_trim_mps``; none while that frame
+        is more than ``TRIM_FRAMES`` away. The rule can only pick a frame, and alpha/theta
+        moves by up to ~0.06 a frame at a sideways or running step (sideways 150 N x 0.4 s
+        came down at 1.229, the frame after would have been at 1.17): a few mm of the landing
+        point bring it within the rule's +-0.02.
+
+        ``com``, ``vcom``: the CoM now (m, m/s), carried on with the plan's acceleration
+        ``acc``; ``stance``, ``swing``: the ankles (m, the swing one as landed)."""
+        plan, r, dt = self.plan, self.cfg.alpha_ratio, self.dt
+
+        def at(j: int) -> tuple[np.ndarray, float, float]:
+            tau = j * dt
+            c = com + tau * vcom + (0.5 * tau * tau) * acc
+            th, al = plan.contact_angles(c, stance, swing)
+            return c, th, (al / th if th > 1e-6 else np.inf)
+
+        # The rule's frame j: the first whose ratio is at or below r, or the one before it if
+        # that one was nearer r.
+        prev = None
+        for j in range(1, self.TRIM_FRAMES + 2):
+            c, th, q = at(j)
+            if q <= r:
+                if prev is not None and prev[0] - r < r - q:
+                    j, c, th = prev[1:]
+                break
+            prev = (q, j, c, th)
+        else:
+            return None
+        if j > self.TRIM_FRAMES:
+            return None
+        off = plan.foot_offset if plan.foot_offset is not None else np.zeros(3)
+        rel = c - swing - off  # from the landed foot's point to the CoM
+        dist = math.hypot(rel[0], rel[1])
+        if dist < 1e-9:
+            return None
+        # alpha = atan(dist / rel_z): the ankle moves along rel by dist - rel_z tan(r theta).
+        f = (dist - rel[2] * math.tan(r * th)) / (dist * j)
+        mx, my = f * rel[0], f * rel[1]
+        n = math.hypot(mx, my)
+        lim = self.cfg.landing_trim_mps * dt
+        k = lim / n if n > lim else 1.0
+        return mx * k, my * k
 
     def _ground_rows(
         self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
@@ -407,6 +483,7 @@ class SingleSupportController:
         sole = self._sole_now
         h_sole = float(sole[2])
         touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
+        trimming = False
         if touchdown:
             # Skimming the ground, the sole closes on the (retargeted) landing point at no more
             # than touchdown_catch_up_mps instead of stopping where it is.
@@ -416,7 +493,14 @@ class SingleSupportController:
             frac = min(1.0, step / gap) if gap > 1e-12 else 0.0
             p_next[0], p_next[1] = sole[0] + frac * gap_x, sole[1] + frac * gap_y
             if self.cfg.contact_by_ratio and self.plan.ratio_met:
-                p_next[2], down = self._height_by_rule(t, h_sole, com, vcom)
+                p_next[2], down, trim = self._height_by_rule(t, h_sole, com, vcom, tg[2])
+                if trim is not None:  # the trim replaces the catch-up, at TRIM_XY_W
+                    pt = self._prev_trim
+                    if down and trim[0] * pt[0] + trim[1] * pt[1] < 0.0:
+                        trim = (0.0, 0.0)  # no reversal as it lands: the sole only stops
+                    self._prev_trim = trim
+                    p_next[0], p_next[1] = sole[0] + trim[0], sole[1] + trim[1]
+                trimming = trim is not None
                 if down:  # this frame's touchdown rows allow the final descent
                     rho_f = self.cfg.final_descent_ratio
                     g[-len(self._sw_corners) :] += (self.cfg.touchdown_ratio - rho_f) * np.maximum(
@@ -427,7 +511,8 @@ class SingleSupportController:
         if touchdown != self._wt_touchdown:  # the swing rows' weights switch at touchdown
             self._wt_touchdown = touchdown
             wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
-            wt[2] = self.TOUCHDOWN_Z_W if touchdown else self.SWING_W
+        wt[0:2] = self.TRIM_XY_W if trimming else self.SWING_W
+        wt[2] = (self.TRIM_Z_W if trimming else self.TOUCHDOWN_Z_W) if touchdown else self.SWING_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)
         mujoco.mj_jacDot(m, d, None, self._jdr, self._pelvis_pos, self.pelvis)

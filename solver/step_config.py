@@ -228,6 +228,17 @@ class StepConfig:
             says so when the frame has a solution without the bound.
         thorax_tilt_brake: The deceleration (rad/s^2) the thorax's tilt is braked with before
             ``thorax_tilt_max``.
+        landing_trim_mps: In a rule step's last frames above the ground (at most three) the
+            sole moves horizontally, at no more than this speed (m/s; half of
+            ``touch_speed_mps`` in the frame it goes down), toward the point where alpha/theta
+            equals ``alpha_ratio`` in the frame the rule will put it down; it replaces the
+            catch-up there. The rule can only choose a frame and the ratio moves by up to
+            ~0.06 a frame, so a frame's choice alone left contacts up to 0.03 off the rule
+            (sideways 150 N x 0.4 s: 1.229). With the trim the strategy map's pushes that
+            step at most four times meet the rule at every contact planned to it; over the
+            cardinal, diagonal and two subjects' censuses 11 contacts miss it against 19
+            without. Must stay below ``touch_speed_mps``, which a landed sole must not exceed
+            (at 0.18 a sole moving in its descent frame was not yet landed); 0 off.
         arm_max_speed: In single support and in the landing QP the shoulders and elbows move
             no faster than this (rad/s; ``inf`` off), a physiological cap: swung at
             ``arm_max_joint_acc`` against the swing leg's yaw momentum they reached 24 rad/s in
@@ -306,6 +317,7 @@ class StepConfig:
     arm_max_joint_acc: float = 200.0
     touchdown_catch_up_mps: float = 0.1
     final_descent_ratio: float = 0.2
+    landing_trim_mps: float = 0.15
     arm_max_speed: float = 15.0
     thorax_tilt_max: float = 1.05
     thorax_tilt_brake: float = 30.0
@@ -336,6 +348,11 @@ class StepConfig:
             raise InvalidInputError(
                 f"thorax_tilt_brake must be a finite number > 0 rad/s^2, got "
                 f"{self.thorax_tilt_brake}"
+            )
+        if not 0.0 <= self.landing_trim_mps < self.touch_speed_mps:
+            raise InvalidInputError(
+                f"landing_trim_mps must be >= 0 and below touch_speed_mps "
+                f"({self.touch_speed_mps} m/s), got {self.landing_trim_mps}"
             )
         if not self.arm_max_speed > 0.0:  # inf (no cap) allowed, NaN not
             raise InvalidInputError(f"arm_max_speed must be > 0 rad/s, got {self.arm_max_speed}")

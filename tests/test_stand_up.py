@@ -118,7 +118,9 @@ def test_no_stand_up_step_without_the_time_for_it(character):
 @pytest.mark.parametrize(
     "heading, force, duration, body, start, timing",
     [
-        (137.5, 160.0, 0.40, "abdomen", 0.17, "immediate"),  # backward-left
+        # Backward-left. (137.5 deg 160 N x 0.4 s was here: since the landing trim its side
+        # step lands 5 mm farther, and from that lunge the stand-up step is abandoned.)
+        (135.9, 324.7, 0.13, "thorax", 0.26, "auto"),
         (330.8, 326.3, 0.17, "abdomen", 0.11, "immediate"),  # forward-right
     ],
 )  # fmt: skip

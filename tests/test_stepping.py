@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from solver.character import default_character
+from solver.errors import InvalidInputError
 from solver.ipm import landing_ankle, simulate_ipm, simulate_spring_contact, tilt
 from solver.landing import recovery_reference
 from solver.position_contact import braking_bounds, speed_bounds
@@ -633,6 +634,30 @@ def test_rule_contacts_come_when_the_ratio_is_met(fig7, fig9):
             assert c["ratio"] == pytest.approx(1.20, abs=0.02)
 
 
+@pytest.mark.parametrize("trim", [StepConfig().landing_trim_mps, 0.0])
+def test_landing_trim_meets_the_rule_where_no_frame_does(character, trim):
+    """Left 0.4 s x 150 N: near its contact alpha/theta falls ~0.06 a frame, so no frame of the
+    hovering sole meets r +- 0.02 (1.229 in the one the rule picks, ~1.17 in the next). The
+    landing trim (``StepConfig.landing_trim_mps``) moves the sole a few mm over its last
+    frames toward the point where the rule's frame meets r; with it off the contact misses."""
+    res, push = _run(character, 0.4, "auto", magnitude=150.0, direction="left",
+                     landing_trim_mps=trim)  # fmt: skip
+    (c,) = res.summary["contacts"]
+    assert c["ratio_met"]
+    if trim > 0.0:
+        assert c["ratio"] == pytest.approx(1.20, abs=0.02)
+        assert_upright_and_still(character, res)
+        check_physical_validity(character, res.motion, push)
+    else:
+        assert abs(c["ratio"] - 1.20) > 0.02
+
+
+@pytest.mark.parametrize("speed", [-0.01, StepConfig().touch_speed_mps, float("nan")])
+def test_landing_trim_must_stay_below_the_touch_speed(speed):
+    with pytest.raises(InvalidInputError, match="landing_trim_mps"):
+        StepConfig(landing_trim_mps=speed)
+
+
 def test_plan_keeps_the_lift_off_velocity(character):
     """The rigid pendulum drops the radial part of the CoM velocity; the plan's CoM target
     starts with the body's own velocity and converges to the pendulum's."""
@@ -819,15 +844,20 @@ def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_p
     capture point is past that foot's toe, not its outer side: the right foot steps instead, a
     running step (``run_past_landed_foot``), and the body stands after a fifth. Without the
     rule the landed left foot lifts again, with the far right foot as the stance, and the body
-    falls in the fifth swing. Either way the motion is physically valid. (Backward-left 400 N
-    x 0.2 s showed it first: the running step made that body stand. With the landing leg
-    following its spring, that push stands after three steps either way.)"""
+    does worse: it staggers through a sixth step (a contact at alpha/theta 3.2) before it
+    stands (it fell in its seventh swing before the landing trim). Either way the motion is
+    physically valid. (Backward-left 400 N x 0.2 s showed it first: the running step made that
+    body stand. With the landing leg following its spring, that push stands after three steps
+    either way.)"""
     push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
     assert legs[:4] == (["l", "r", "l", "r"] if run_past else ["l", "r", "l", "l"])
-    assert res.outcome == ("stepped" if run_past else "fell"), res.summary.get("reason")
+    if run_past:
+        assert res.outcome == "stepped" and res.summary["steps"] == 5, res.summary.get("reason")
+    else:
+        assert res.outcome == "fell" or res.summary["steps"] > 5
     check_physical_validity(character, res.motion, push)
 
 
