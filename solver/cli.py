@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-stand-up", action="store_true",
                    help="after a long step end in the lunge, after a side step in the wide "
                    "stance (no stand-up or closing step)")  # fmt: skip
+    s.add_argument("--no-passive-fall", action="store_true",
+                   help="end a fall's motion where the controllers gave up (no passive fall to "
+                   "the ground)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p
@@ -141,7 +144,8 @@ def _run_simulate(args: argparse.Namespace) -> dict:
 
         step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
                           leg_stiffness=args.leg_stiffness, stand_up_step=not args.no_stand_up,
-                          thorax_tilt_max=thorax_tilt_from_deg(args.max_trunk_tilt))  # fmt: skip
+                          thorax_tilt_max=thorax_tilt_from_deg(args.max_trunk_tilt),
+                          passive_fall=not args.no_passive_fall)  # fmt: skip
         result = simulate_stepping(character, push, config, step)
     result.motion.save(args.out)
     if args.plot:

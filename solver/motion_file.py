@@ -23,11 +23,14 @@ key                       shape/dtype  meaning
                                        in the rest pose: every body frame is world-aligned there)
 ``push_force``            (T, 3)       external push force (N, world); zero outside the push
 ``push_point``            (T, 3)       its point of application (m, world)
-``phase``                 (T,) str     controller at frame k: ``pd``, ``delay``, ``qp``, ``step``
-``support``               (T, 2) bool  (left, right) foot planted
+``phase``                 (T,) str     controller at frame k: ``pd``, ``delay``, ``qp``, ``step``;
+                                       ``fall`` for a fall's passive frames (no controller)
+``support``               (T, 2) bool  (left, right) foot planted (neither in a ``fall`` frame)
 ``com``                   (T, 3)       whole-body centre of mass (m)
-``zmp``                   (T, 3)       zero-moment point / centre of pressure on the ground (m)
-``grf``                   (T, 3)       total ground reaction force (N)
+``zmp``                   (T, 3)       zero-moment point / centre of pressure on the ground (m;
+                                       NaN in a ``fall`` frame)
+``grf``                   (T, 3)       total ground reaction force (N; in a ``fall`` frame on
+                                       any body part, from MuJoCo's contact solver)
 ``summary_json``          () str       the run summary (the CLI's last stdout line)
 ========================  ===========  =====================================================
 

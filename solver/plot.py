@@ -15,7 +15,13 @@ import numpy as np
 
 from .motion_file import Motion
 
-PHASE_COLOURS = {"pd": "#e8f1e8", "delay": "#f6ead2", "qp": "#dde7f6", "step": "#f3dde8"}
+PHASE_COLOURS = {
+    "pd": "#e8f1e8",
+    "delay": "#f6ead2",
+    "qp": "#dde7f6",
+    "step": "#f3dde8",
+    "fall": "#e4e4f4",
+}
 
 
 def _segments(model: mujoco.MjModel) -> list[tuple[int, int]]:

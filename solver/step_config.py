@@ -239,6 +239,10 @@ class StepConfig:
             cardinal, diagonal and two subjects' censuses 11 contacts miss it against 19
             without. Must stay below ``touch_speed_mps``, which a landed sole must not exceed
             (at 0.18 a sole moving in its descent frame was not yet landed); 0 off.
+        passive_fall: When a push falls, the motion goes on to the end of the simulated time
+            as the body's passive fall (:mod:`.passive_fall`: MuJoCo's contact dynamics, the
+            joints held softly at the pose it fell from; phase ``fall``) instead of ending in
+            the frame the controllers gave up; ``fell_frame`` stays that frame.
         arm_max_speed: In single support and in the landing QP the shoulders and elbows move
             no faster than this (rad/s; ``inf`` off), a physiological cap: swung at
             ``arm_max_joint_acc`` against the swing leg's yaw momentum they reached 24 rad/s in
@@ -322,6 +326,7 @@ class StepConfig:
     thorax_tilt_max: float = 1.05
     thorax_tilt_brake: float = 30.0
     stand_up_step: bool = True
+    passive_fall: bool = True
     stand_up_below: float = 0.99
     stand_up_swing_s: float = 0.5
     close_wider_than_m: float = 0.35

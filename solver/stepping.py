@@ -92,6 +92,7 @@ from .errors import InvalidInputError, QPInfeasibleError
 from .ipm import capture_point, simulate_spring_contact
 from .landing import LandingController, recovery_reference, settling_controller
 from .motion_file import Motion
+from .passive_fall import FallUnstableError, simulate_fall
 from .push import Push
 from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
 from .single_support import SingleSupportController
@@ -441,20 +442,59 @@ def _simulate_stepping(
         res.summary["stand_up_note"] = f"{note}; {earlier}" if earlier else note
         return res
     outcome = "fell" if failure is not None else "stepped"
-    return _noting_step_config(
-        _result(character, push, config, rec, step_times, outcome, failure, fail_frame, contacts,
-                stand_ups),
-        step,
-    )  # fmt: skip
+    fall_note = None
+    if failure is not None and step.passive_fall:
+        fall_note = _append_fall(character, rec, q, v, push, n_total, dt)
+    res = _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
+                  contacts, stand_ups)  # fmt: skip
+    if fall_note is not None:
+        res.summary["fall_note"] = fall_note
+    return _noting_step_config(res, step)
+
+
+def _append_fall(
+    character: Character,
+    rec: dict[str, list],
+    q: np.ndarray,
+    v: np.ndarray,
+    push: Push,
+    n_total: int,
+    dt: float,
+) -> str | None:
+    """Append to ``rec`` the passive fall (:mod:`.passive_fall`, phase ``fall``) from where the
+    controllers gave up to the end of the simulated time. ``(q, v)`` is the state of frame
+    ``len(rec)``, or of the last recorded frame when the failure came after recording it (the
+    CoM below 60 %), whose acceleration then carries it one frame on. Returns why no fall was
+    appended when MuJoCo's integration of it went unstable (the motion then ends as before)."""
+    n = len(rec["qpos"])
+    if n > 0 and np.array_equal(rec["qpos"][-1], q):
+        q, v = integrate(character.model, q, v, rec["qacc"][-1], dt)
+    if n >= n_total:
+        return None
+    try:
+        fall = simulate_fall(character, q, v, n * dt, n_total - n, push)
+    except FallUnstableError as err:
+        return str(err)  # the motion ends where the controllers gave up, as without the fall
+    nan3 = np.full(3, np.nan)
+    for k in range(n_total - n):
+        for key, val in (("qpos", fall.qpos[k]), ("qvel", fall.qvel[k]), ("qacc", fall.qacc[k]),
+                         ("phase", "fall"), ("grf", fall.contact_force[k]), ("zmp", nan3),
+                         ("zmp_margin", np.nan), ("cp_margin", np.nan), ("com", fall.com[k]),
+                         ("push_force", fall.push_force[k]), ("push_point", fall.push_point[k]),
+                         ("body_pos", fall.body_pos[k]), ("body_quat", fall.body_quat[k]),
+                         ("support", (False, False))):  # fmt: skip
+            rec[key].append(val)
+    return None
 
 
 def _noting_step_config(result: SimulationResult, step: StepConfig) -> SimulationResult:
     """``result`` with the stepping parameters it ran with in its summary (``step_config``:
-    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m, ``stand_up_step``), so a motion file
-    says how it was made (the result's summary is its motion's: one dict)."""
+    ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m, ``stand_up_step``, ``passive_fall``), so
+    a motion file says how it was made (the result's summary is its motion's: one dict)."""
     result.summary["step_config"] = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
                                      "leg_stiffness": step.leg_stiffness,
-                                     "stand_up_step": step.stand_up_step}  # fmt: skip
+                                     "stand_up_step": step.stand_up_step,
+                                     "passive_fall": step.passive_fall}  # fmt: skip
     return result
 
 

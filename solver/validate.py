@@ -20,7 +20,8 @@ from .wrench_cone import twist_excess
 
 @dataclass
 class ValidityReport:
-    """Worst values over all frames (SI units).
+    """Worst values over all frames (SI units); a passive fall's frames (phase ``fall``) count
+    in ``max_qvel_error`` and ``max_qacc_error`` only.
 
     Attributes:
         min_normal_force: Smallest F_z (N); must be >= 0.
@@ -76,7 +77,9 @@ class ValidityReport:
 
 def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     """Validity of ``motion`` (see :class:`ValidityReport`); ``friction`` is the Coulomb
-    coefficient the twist check gives the soles."""
+    coefficient the twist check gives the soles. The frames of a passive fall (phase ``fall``)
+    are held to the integration convention only (``qvel``/``qacc`` against ``qpos``): their
+    ground reaction is MuJoCo's contact solver's, on any body part, not the soles'."""
     character = character_from_xml(motion.model_xml, default_skeleton())
     m = character.model
     d = mujoco.MjData(m)
@@ -86,7 +89,11 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     fz_min, cop_out, fr_max, drift, torsion, twist = np.inf, 0.0, 0.0, 0.0, 0.0, 0.0
     legs, clearance = leg_geom_pairs(character), np.inf
     anchors: dict[str, np.ndarray] = {}
+    passive = np.asarray(motion.phase) == "fall"  # MuJoCo's own contacts (.passive_fall)
     for k in range(len(motion.time)):
+        if passive[k]:
+            anchors.clear()
+            continue
         force, tau, zmp = ground_reaction_from_motion(
             character, motion.qpos[k], motion.qvel[k], motion.qacc[k],
             motion.push_force[k], motion.push_point[k], push_body, d,

@@ -85,7 +85,7 @@ def test_a_subject_sets_the_ratio_and_an_explicit_flag_overrides_it(tmp_path):
         ratios.append(c["alpha_c"] / c["theta_c"])
         # The summary, and the motion file's copy of it, say what the run used.
         used = {"timing": "immediate", "alpha_ratio": 1.2 if extra else 1.07,
-                "leg_stiffness": 17.9e3, "stand_up_step": True}  # fmt: skip
+                "leg_stiffness": 17.9e3, "stand_up_step": True, "passive_fall": True}  # fmt: skip
         assert summary["step_config"] == used
         assert load_motion(tmp_path / "s.npz").summary["step_config"] == used
     assert abs(ratios[0] - 1.07) <= 0.02 and abs(ratios[1] - 1.20) <= 0.02, ratios
@@ -104,6 +104,23 @@ def test_no_stand_up_flag_keeps_the_lunge(tmp_path):
         assert summary["step_config"]["timing"] == "auto"
         assert summary["step_config"]["stand_up_step"] is (n == 1)
         assert load_motion(out).summary["stand_up_steps"] == summary["stand_up_steps"]
+
+
+def test_no_passive_fall_flag_ends_a_fall_where_the_balance_gave_up(tmp_path):
+    """Forward 600 N x 0.2 s falls at 0.60 s: by default its motion goes on to the end of
+    ``--total`` as the passive fall (phase ``fall``), with ``--no-passive-fall`` it ends at the
+    fall's frame."""
+    for extra, passive in (([], True), (["--no-passive-fall"], False)):
+        out = tmp_path / "f.npz"
+        p = _cli("--force", "600", "--duration", "0.2", "--total", "2.0", *extra, "--out",
+                 str(out))  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        summary = json.loads(p.stdout.strip().splitlines()[-1])
+        assert summary["outcome"] == "fell" and summary["step_config"]["passive_fall"] is passive
+        m = load_motion(out)
+        k = summary["fell_frame"]
+        assert len(m.time) == (201 if passive else k)
+        assert ("fall" in summary["strategies"]) is passive
 
 
 def test_step_timing_off_keeps_the_feet_planted(tmp_path):

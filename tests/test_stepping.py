@@ -576,7 +576,8 @@ def test_a_hard_backward_push_is_caught_in_a_stagger_of_steps(character):
 
 def test_controller_error_is_a_reported_fall(character, monkeypatch):
     """An unexpected error inside the stepping controller ends the motion as ``fell`` with the
-    error in the reason and the frame, never as an exception; the frames before it are valid."""
+    error in the reason and the frame, never as an exception; the frames before it are valid,
+    and the passive fall takes over from that frame."""
     from solver.single_support import SingleSupportController
 
     calls = {"n": 0}
@@ -592,7 +593,8 @@ def test_controller_error_is_a_reported_fall(character, monkeypatch):
     res, push = _run(character, 0.1, "immediate")
     assert res.outcome == "fell"
     assert "LinAlgError" in res.summary["reason"] and "injected" in res.summary["reason"]
-    assert res.summary["fell_frame"] == len(res.motion.time)
+    k = res.summary["fell_frame"]  # the controllers' last frame; the passive fall follows
+    assert set(res.motion.phase[k:]) == {"fall"} and "fall" not in set(res.motion.phase[:k])
     check_physical_validity(character, res.motion, push)
 
 
