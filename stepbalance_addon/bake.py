@@ -174,7 +174,7 @@ def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s:
     tilt = thorax_tilt_from_deg(s.max_trunk_tilt_deg)
     step = stepping.StepConfig(timing=s.step_timing, alpha_ratio=s.alpha_ratio,
                                leg_stiffness=s.leg_stiffness, stand_up_step=s.stand_up,
-                               thorax_tilt_max=tilt)  # fmt: skip
+                               thorax_tilt_max=tilt, passive_fall=s.passive_fall)  # fmt: skip
     return stepping.simulate_stepping(character, push, config, step, initial_qpos=q0)
 
 

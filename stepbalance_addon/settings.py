@@ -57,6 +57,9 @@ class BakeSettings:
             earlier ones either way.
         stand_up: After a lunge or a wide side step, bring the feet together
             (``StepConfig.stand_up_step``); off, the bake ends in the lunge or the wide stance.
+        passive_fall: When the push falls, bake on to the end of the simulated time as the
+            body's passive fall to the ground (``StepConfig.passive_fall``); off, the bake ends
+            in the frame the controllers gave up.
         run_on: When the motion ends before the push's outcome is clear (during a step, or
             with the capture point outside the feet: the summary's ``warning``), simulate
             longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S``, and bake that; off,
@@ -84,6 +87,7 @@ class BakeSettings:
     arrow: bool = True
     markers: bool = True
     stand_up: bool = True
+    passive_fall: bool = True
     run_on: bool = True
 
     def validate(self) -> "BakeSettings":

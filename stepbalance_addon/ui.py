@@ -120,6 +120,10 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
     markers: BoolProperty(name="Step markers", default=True,
                           description="Timeline markers on each step's lift-off and foot "
                           "contact")  # type: ignore[valid-type]  # fmt: skip
+    passive_fall: BoolProperty(name="Fall to the ground", default=True,
+                               description="When the push falls, go on as the body's passive "
+                               "fall to the ground (off: the bake ends where the balance gave "
+                               "up)")  # type: ignore[valid-type]  # fmt: skip
     stand_up: BoolProperty(name="Bring the feet together", default=True,
                            description="After a long step stand up out of the lunge, after a "
                            "wide side step close the stance (off: the bake ends in the lunge or "
@@ -158,6 +162,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         arrow=sb.arrow,
         markers=sb.markers,
         stand_up=sb.stand_up,
+        passive_fall=sb.passive_fall,
         run_on=sb.run_on,
     )
 
@@ -314,6 +319,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             col.prop(sb, "alpha_ratio")
             col.prop(sb, "leg_stiffness")
             col.prop(sb, "stand_up")
+            col.prop(sb, "passive_fall")
             col.prop(sb, "max_trunk_tilt_deg")
         col.prop(sb, "head_righting")
         col.prop(sb, "total_s")

@@ -485,6 +485,32 @@ def test_max_trunk_tilt_reaches_the_solver():
     assert tilt[20.0] <= 20.05 and tilt[180.0] > 30.0, tilt
 
 
+def test_a_fall_is_baked_to_the_ground():
+    """A push the body cannot recover from (forward 600 N x 0.2 s on the 60 kg metarig) is
+    baked past the frame where the balance gave up, through the passive fall, to the end of
+    the simulated time: the baked bones follow the solver's joints there too (the round trip),
+    and at the last frame the hips lie near the ground. With *Fall to the ground* off the
+    bake ends at the fall's frame, as before."""
+    ends = {}
+    for passive in (True, False):
+        fresh_scene(fps=30)
+        obj = add_metarig()
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=600.0, duration_s=0.2,
+                         total_s=2.5, passive_fall=passive)  # fmt: skip
+        res = bake_armature(bpy.context.scene, obj, s)
+        assert res.outcome == "fell", res.summary.get("reason")
+        ends[passive] = res.frame_end
+        if passive:
+            k = res.summary["fell_frame"]
+            assert set(res.motion.phase[k:]) == {"fall"}
+            err, _travel = check_roundtrip(obj, res, 30.0)
+            assert err <= 0.01
+            bpy.context.scene.frame_set(res.frame_end)
+            (hip,) = evaluated_heads(obj, [joint_bones(obj)["thigh_l"]])
+            assert hip[2] < 0.4, hip  # standing: about 0.9 m
+    assert ends[True] > ends[False] + 30  # the fall adds more than a second of frames
+
+
 def test_landing_stiffness_reaches_the_solver():
     """The panel's landing stiffness (``leg_stiffness``, k_b) reaches the stepping solver: the
     same immediate step baked with a soft and a stiff landing leg, the soft one's CoM sinks
