@@ -316,10 +316,11 @@ class SingleSupportController:
         descent, and the sole's horizontal move this frame (m, world x and y; see
         :meth:`_ratio_trim`, ``None`` when it does not act). The sole hovers until the frame
         whose alpha/theta (the CoM carried on at its velocity, the landed ankle where the sole
-        is now) comes nearest ``r``, then goes down to ``final_descent_ratio`` of its height (the contact is
-        declared the frame it arrives). The ratio falls as the CoM moves toward the landing
-        point, so a ratio already below ``r`` puts it down at once; at the latest it goes down
-        ``max_late_s`` after the planned contact. ``acc``: the plan's CoM acceleration (m/s^2)."""
+        is now) comes nearest ``r``, then goes down to ``final_descent_ratio`` of its height
+        (the contact is declared the frame it arrives). The ratio falls as the CoM moves toward
+        the landing point, so a ratio already below ``r`` puts it down at once; at the latest
+        it goes down ``max_late_s`` after the planned contact. ``acc``: the plan's CoM
+        acceleration (m/s^2)."""
         cfg, plan = self.cfg, self.plan
         rho = cfg.touchdown_ratio
         d = self.base.dyn.data
