@@ -226,6 +226,7 @@ class SingleSupportController:
         self._min_width = float(cfg.min_width_m)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
         self._prev_trim = (0.0, 0.0)  # the landing trim of the frame before
+        self._trim_dir = (1.0, 0.0)  # its direction (world xy): from the landed foot to the CoM
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -392,6 +393,7 @@ class SingleSupportController:
         dist = math.hypot(rel[0], rel[1])
         if dist < 1e-9:
             return None
+        self._trim_dir = (rel[0] / dist, rel[1] / dist)
         # alpha = atan(dist / rel_z): the ankle moves along rel by dist - rel_z tan(r theta).
         f = (dist - rel[2] * math.tan(r * th)) / (dist * j)
         mx, my = f * rel[0], f * rel[1]
@@ -500,7 +502,15 @@ class SingleSupportController:
                     if down and trim[0] * pt[0] + trim[1] * pt[1] < 0.0:
                         trim = (0.0, 0.0)  # no reversal as it lands: the sole only stops
                     self._prev_trim = trim
-                    p_next[0], p_next[1] = sole[0] + trim[0], sole[1] + trim[1]
+                    # Along the CoM's direction (which sets alpha) the sole goes where the trim
+                    # puts it; across it, as the catch-up takes it (the rows are turned so, in
+                    # step()). Held still both ways, a 45 deg 400 N x 0.2 s step landed 1.1 cm
+                    # short across, and did not capture.
+                    ux, uy = self._trim_dir
+                    along = (sole[0] + trim[0] - p_next[0]) * ux + (
+                        sole[1] + trim[1] - p_next[1]
+                    ) * uy
+                    p_next[0], p_next[1] = p_next[0] + along * ux, p_next[1] + along * uy
                 trimming = trim is not None
                 if down:  # this frame's touchdown rows allow the final descent
                     rho_f = self.cfg.final_descent_ratio
@@ -512,7 +522,8 @@ class SingleSupportController:
         if touchdown != self._wt_touchdown:  # the swing rows' weights switch at touchdown
             self._wt_touchdown = touchdown
             wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
-        wt[0:2] = self.TRIM_XY_W if trimming else self.SWING_W
+        wt[0] = self.TRIM_XY_W if trimming else self.SWING_W  # along the trim's direction
+        wt[1] = self.SWING_W
         wt[2] = (self.TRIM_Z_W if trimming else self.TOUCHDOWN_Z_W) if touchdown else self.SWING_W
         # Pelvis upright (its angular Jacobian and Jacobian derivative).
         mujoco.mj_jacBody(m, d, None, self._T_pelvis, self.pelvis)
@@ -554,6 +565,12 @@ class SingleSupportController:
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
+        if trimming:  # the sole's horizontal rows along and across the trim's direction
+            ux, uy = self._trim_dir
+            r0, r1 = T[0].copy(), T[1].copy()
+            T[0], T[1] = ux * r0 + uy * r1, ux * r1 - uy * r0
+            t0, t1 = float(tt[0]), float(tt[1])
+            tt[0], tt[1] = ux * t0 + uy * t1, ux * t1 - uy * t0
         speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
         if self._neck_rate is not None:
             self._neck_rate.feed_forward(a_ref, w0)

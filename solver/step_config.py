@@ -236,7 +236,7 @@ class StepConfig:
             ~0.06 a frame, so a frame's choice alone left contacts up to 0.03 off the rule
             (sideways 150 N x 0.4 s: 1.229). With the trim the strategy map's pushes that
             step at most four times meet the rule at every contact planned to it; over the
-            cardinal, diagonal and two subjects' censuses 11 contacts miss it against 19
+            cardinal, diagonal and two subjects' censuses 12 contacts miss it against 19
             without. Must stay below ``touch_speed_mps``, which a landed sole must not exceed
             (at 0.18 a sole moving in its descent frame was not yet landed); 0 off.
         passive_fall: When a push falls, the motion goes on to the end of the simulated time

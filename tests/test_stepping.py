@@ -846,7 +846,7 @@ def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_p
     capture point is past that foot's toe, not its outer side: the right foot steps instead, a
     running step (``run_past_landed_foot``), and the body stands after a fifth. Without the
     rule the landed left foot lifts again, with the far right foot as the stance, and the body
-    does worse: it staggers through a sixth step (a contact at alpha/theta 3.2) before it
+    does worse: it staggers through a sixth step (a contact at alpha/theta 2.9) before it
     stands (it fell in its seventh swing before the landing trim). Either way the motion is
     physically valid. (Backward-left 400 N x 0.2 s showed it first: the running step made that
     body stand. With the landing leg following its spring, that push stands after three steps
