@@ -20,3 +20,7 @@ class QPError(StepBalanceError):
 
 class QPInfeasibleError(QPError):
     """The constraints of the balance QP admit no solution at this frame."""
+
+
+class FallUnstableError(StepBalanceError):
+    """MuJoCo's integration of a passive fall blew up (it resets the state when it does)."""

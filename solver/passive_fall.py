@@ -21,16 +21,12 @@ import mujoco
 import numpy as np
 
 from .character import Character
-from .errors import InvalidInputError
+from .errors import FallUnstableError, InvalidInputError
 from .push import Push
 
 GROUND = "ground"
 LEG_BODIES = ("thigh", "shank", "foot")
 ARMATURE = 0.01  # kg m^2 on each hinge: about a hand's inertia about the wrist
-
-
-class FallUnstableError(RuntimeError):
-    """MuJoCo's integration of the fall blew up (it resets the state when it does)."""
 
 
 @dataclass(frozen=True)

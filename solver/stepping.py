@@ -88,11 +88,11 @@ import numpy as np
 
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate
 from .character import Character
-from .errors import InvalidInputError, QPInfeasibleError
+from .errors import FallUnstableError, InvalidInputError, QPInfeasibleError
 from .ipm import capture_point, simulate_spring_contact
 from .landing import LandingController, recovery_reference, settling_controller
 from .motion_file import Motion
-from .passive_fall import FallUnstableError, simulate_fall
+from .passive_fall import simulate_fall
 from .push import Push
 from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
 from .single_support import SingleSupportController

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from solver.character import default_character
-from solver.errors import InvalidInputError
+from solver.errors import FallUnstableError, InvalidInputError
 from solver.passive_fall import FallConfig, _fall_model, simulate_fall
 from solver.push import Push
 from solver.simulate import SimulationConfig
@@ -88,6 +88,22 @@ def test_without_the_passive_fall_the_motion_ends_where_the_controllers_gave_up(
                             StepConfig(passive_fall=False))  # fmt: skip
     assert res.summary["fell_frame"] == len(res.motion.time) == fell.summary["fell_frame"]
     np.testing.assert_array_equal(res.motion.qpos, fell.motion.qpos[: len(res.motion.time)])
+
+
+def test_an_unstable_fall_leaves_the_motion_where_the_balance_gave_up(character, fell,
+                                                                     monkeypatch):  # fmt: skip
+    """If MuJoCo's integration of the fall blows up, the motion ends at the fall's frame (as
+    with the passive fall off) and the summary says why (``fall_note``)."""
+    from solver import stepping
+
+    def unstable(*_args, **_kw):
+        raise FallUnstableError("the passive fall went unstable at t=1.00 s")
+
+    monkeypatch.setattr(stepping, "simulate_fall", unstable)
+    res = simulate_stepping(character, PUSH, SimulationConfig(total_s=3.0), StepConfig())
+    assert res.outcome == "fell"
+    assert len(res.motion.time) == res.summary["fell_frame"] == fell.summary["fell_frame"]
+    assert "unstable" in res.summary["fall_note"]
 
 
 def test_a_standing_body_given_no_velocity_settles_where_it_stands(character):
