@@ -511,6 +511,40 @@ def test_a_fall_is_baked_to_the_ground():
     assert ends[True] > ends[False] + 30  # the fall adds more than a second of frames
 
 
+def test_a_fall_is_baked_to_the_ground_on_a_generated_rigify_rig():
+    """The same fall on a generated Rigify rig: through the fall too (the body lying, its
+    joints far from a standing pose) the deforming bones Blender evaluates follow the solver
+    within 1 cm, keyed on the FK controls."""
+    fresh_scene(fps=24)
+    add_metarig()
+    bpy.ops.pose.rigify_generate()
+    obj = bpy.context.object
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=600.0, duration_s=0.2, total_s=2.5)
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "fell", res.summary.get("reason")
+    assert "fall" in set(res.motion.phase)
+    err = deformed_error(obj, res, 24.0, {
+        "thigh_l": "DEF-thigh.L", "shank_l": "DEF-shin.L", "foot_r": "DEF-foot.R",
+        "forearm_r": "DEF-forearm.R", "upper_arm_l": "DEF-upper_arm.L",
+    })  # fmt: skip
+    print(f"rigify generated fall: max joint error {1000 * err:.3f} mm")
+    assert err <= 0.01
+
+
+def test_a_fall_is_baked_to_the_ground_on_a_scaled_rotated_mixamo_rig():
+    """The same fall on the Mixamo-style rig (scaled, turned 180 deg, Euler, quaternion and
+    axis-angle bones): the baked joints follow the solver within 1 cm through the fall."""
+    fresh_scene(fps=24)
+    obj = build_mixamo()
+    s = BakeSettings(start_frame=1, mass_kg=60, force_n=600.0, duration_s=0.2, total_s=2.5)
+    res = bake_armature(bpy.context.scene, obj, s)
+    assert res.outcome == "fell", res.summary.get("reason")
+    assert "fall" in set(res.motion.phase)
+    err, _travel = check_roundtrip(obj, res, 24.0)
+    print(f"mixamo fall: max joint error {1000 * err:.3f} mm")
+    assert err <= 0.01
+
+
 def test_landing_stiffness_reaches_the_solver():
     """The panel's landing stiffness (``leg_stiffness``, k_b) reaches the stepping solver: the
     same immediate step baked with a soft and a stiff landing leg, the soft one's CoM sinks
