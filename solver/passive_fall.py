@@ -137,6 +137,11 @@ def _gravity_moment(m: mujoco.MjModel) -> float:
     return float(m.body_subtreemass[0]) * g * float(d.subtree_com[0][2])
 
 
+def _point_world(d: mujoco.MjData, body: int, push: Push) -> np.ndarray:
+    """World position (m) of ``push``'s point on ``body`` (its kinematics computed)."""
+    return d.xpos[body] + d.xmat[body].reshape(3, 3) @ np.asarray(push.point_body)
+
+
 def simulate_fall(
     character: Character,
     qpos: np.ndarray,
@@ -165,7 +170,7 @@ def simulate_fall(
         t = t0 + k * dt
         mujoco.mj_forward(m, d)
         f = push.force_at(t)
-        point = d.xpos[push_body] + d.xmat[push_body].reshape(3, 3) @ np.asarray(push.point_body)
+        point = _point_world(d, push_body, push)
         out["qpos"][k] = d.qpos
         out["com"][k] = d.subtree_com[0]
         out["body_pos"][k] = d.xpos[1:]
@@ -186,11 +191,11 @@ def simulate_fall(
         for _ in range(cfg.substeps):
             d.qfrc_applied[:] = 0.0
             if push.acts_at(d.time + t0):
-                mujoco.mj_forward(m, d)
-                p = d.xpos[push_body] + d.xmat[push_body].reshape(3, 3) @ np.asarray(
-                    push.point_body
-                )
-                mujoco.mj_applyFT(m, d, push.force_at(d.time + t0), np.zeros(3), p, push_body,
+                # The point, and the CoM terms mj_applyFT's Jacobian needs, at this substep.
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_comPos(m, d)
+                mujoco.mj_applyFT(m, d, push.force_at(d.time + t0), np.zeros(3),
+                                  _point_world(d, push_body, push), push_body,
                                   d.qfrc_applied)  # fmt: skip
             mujoco.mj_step(m, d)
         if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:

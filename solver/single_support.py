@@ -226,7 +226,6 @@ class SingleSupportController:
         self._min_width = float(cfg.min_width_m)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
         self._prev_trim = (0.0, 0.0)  # the landing trim of the frame before
-        self._trim_dir = (1.0, 0.0)  # its direction (world xy): from the landed foot to the CoM
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -311,11 +310,11 @@ class SingleSupportController:
 
     def _height_by_rule(
         self, t: float, h: float, com: np.ndarray, vcom: np.ndarray, acc: np.ndarray
-    ) -> tuple[float, bool, tuple[float, float] | None]:
+    ) -> tuple[float, bool, tuple[tuple[float, float], tuple[float, float]] | None]:
         """``(height, down, trim)``: the sole-centre height (m) commanded for ``t + dt`` in the
         touchdown phase of a rule step (``contact_by_ratio``), whether that is the final
-        descent, and the sole's horizontal move this frame (m, world x and y; see
-        :meth:`_ratio_trim`, ``None`` when it does not act). The sole hovers until the frame
+        descent, and the sole's horizontal move this frame with its direction (m and unit,
+        world x and y; see :meth:`_ratio_trim`, ``None`` when it does not act). The sole hovers until the frame
         whose alpha/theta (the CoM carried on at its velocity, the landed ankle where the sole
         is now) comes nearest ``r``, then goes down to ``final_descent_ratio`` of its height
         (the contact is declared the frame it arrives). The ratio falls as the CoM moves toward
@@ -341,10 +340,12 @@ class SingleSupportController:
             # Going down, the sole also moves down: a trim at full speed left it at 0.203 m/s,
             # not landed (``touch_speed_mps``), and it came down a frame late (45 deg 400 N x
             # 0.2 s: 1.161).
-            n = math.hypot(*trim) / self.dt if trim is not None else 0.0
-            cap = 0.5 * cfg.touch_speed_mps
-            if n > cap:
-                trim = (trim[0] * cap / n, trim[1] * cap / n)
+            if trim is not None:
+                (mx, my), u = trim
+                n = math.hypot(mx, my) / self.dt
+                cap = 0.5 * cfg.touch_speed_mps
+                if n > cap:
+                    trim = (mx * cap / n, my * cap / n), u
             return cfg.final_descent_ratio * h, True, trim
         return max(rho * h, self._h_hover), False, trim
 
@@ -355,11 +356,12 @@ class SingleSupportController:
         acc: np.ndarray,
         stance: np.ndarray,
         swing: np.ndarray,
-    ) -> tuple[float, float] | None:
-        """The skimming sole's horizontal move this frame (m, world x and y): toward the point
-        where ``alpha = r theta`` holds in the frame the ratio rule will put it down, spread
-        over the frames until then, at no more than ``landing_trim_mps``; none while that frame
-        is more than ``TRIM_FRAMES`` away. The rule can only pick a frame, and alpha/theta
+    ) -> tuple[tuple[float, float], tuple[float, float]] | None:
+        """``(move, direction)``: the skimming sole's horizontal move this frame (m, world x
+        and y), toward the point where ``alpha = r theta`` holds in the frame the ratio rule
+        will put it down, spread over the frames until then, at no more than
+        ``landing_trim_mps``, and the unit direction it lies along (from the landed foot to the
+        CoM, which sets alpha); none while that frame is more than ``TRIM_FRAMES`` away. The rule can only pick a frame, and alpha/theta
         moves by up to ~0.06 a frame at a sideways or running step (sideways 150 N x 0.4 s
         came down at 1.229, the frame after would have been at 1.17): a few mm of the landing
         point bring it within the rule's +-0.02.
@@ -393,14 +395,13 @@ class SingleSupportController:
         dist = math.hypot(rel[0], rel[1])
         if dist < 1e-9:
             return None
-        self._trim_dir = (rel[0] / dist, rel[1] / dist)
         # alpha = atan(dist / rel_z): the ankle moves along rel by dist - rel_z tan(r theta).
         f = (dist - rel[2] * math.tan(r * th)) / (dist * j)
         mx, my = f * rel[0], f * rel[1]
         n = math.hypot(mx, my)
         lim = self.cfg.landing_trim_mps * dt
         k = lim / n if n > lim else 1.0
-        return mx * k, my * k
+        return (mx * k, my * k), (rel[0] / dist, rel[1] / dist)
 
     def _ground_rows(
         self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
@@ -486,7 +487,7 @@ class SingleSupportController:
         sole = self._sole_now
         h_sole = float(sole[2])
         touchdown = h_sole < self.cfg.touchdown_height_m and t >= self._t_mid
-        trimming = False
+        trim_dir = None  # while the landing trim acts, its direction (world xy, unit)
         if touchdown:
             # Skimming the ground, the sole closes on the (retargeted) landing point at no more
             # than touchdown_catch_up_mps instead of stopping where it is.
@@ -496,22 +497,22 @@ class SingleSupportController:
             frac = min(1.0, step / gap) if gap > 1e-12 else 0.0
             p_next[0], p_next[1] = sole[0] + frac * gap_x, sole[1] + frac * gap_y
             if self.cfg.contact_by_ratio and self.plan.ratio_met:
-                p_next[2], down, trim = self._height_by_rule(t, h_sole, com, vcom, tg[2])
-                if trim is not None:  # the trim replaces the catch-up, at TRIM_XY_W
+                p_next[2], down, trimmed = self._height_by_rule(t, h_sole, com, vcom, tg[2])
+                if trimmed is not None:  # the trim replaces the catch-up, at TRIM_XY_W
+                    trim, trim_dir = trimmed
                     pt = self._prev_trim
                     if down and trim[0] * pt[0] + trim[1] * pt[1] < 0.0:
                         trim = (0.0, 0.0)  # no reversal as it lands: the sole only stops
                     self._prev_trim = trim
                     # Along the CoM's direction (which sets alpha) the sole goes where the trim
-                    # puts it; across it, as the catch-up takes it (the rows are turned so, in
-                    # step()). Held still both ways, a 45 deg 400 N x 0.2 s step landed 1.1 cm
+                    # puts it; across it, as the catch-up takes it (the rows are turned so
+                    # below). Held still both ways, a 45 deg 400 N x 0.2 s step landed 1.1 cm
                     # short across, and did not capture.
-                    ux, uy = self._trim_dir
+                    ux, uy = trim_dir
                     along = (sole[0] + trim[0] - p_next[0]) * ux + (
                         sole[1] + trim[1] - p_next[1]
                     ) * uy
                     p_next[0], p_next[1] = p_next[0] + along * ux, p_next[1] + along * uy
-                trimming = trim is not None
                 if down:  # this frame's touchdown rows allow the final descent
                     rho_f = self.cfg.final_descent_ratio
                     g[-len(self._sw_corners) :] += (self.cfg.touchdown_ratio - rho_f) * np.maximum(
@@ -522,6 +523,7 @@ class SingleSupportController:
         if touchdown != self._wt_touchdown:  # the swing rows' weights switch at touchdown
             self._wt_touchdown = touchdown
             wt[3:6] = self.SWING_W if touchdown else self.SWING_ROT_W
+        trimming = trim_dir is not None
         wt[0] = self.TRIM_XY_W if trimming else self.SWING_W  # along the trim's direction
         wt[1] = self.SWING_W
         wt[2] = (self.TRIM_Z_W if trimming else self.TOUCHDOWN_Z_W) if touchdown else self.SWING_W
@@ -565,8 +567,8 @@ class SingleSupportController:
             err = rotation_error(self.pelvis_rot, d.xmat[self.pelvis].reshape(3, 3))
             tt[9:12] = kq * err - (2.0 * np.sqrt(kq) * T[9:12] + self._jdr) @ v
             a_ref = posture_reference(q, v, w0, self.upper, self._upper_qadr, self.qpos_ref)
-        if trimming:  # the sole's horizontal rows along and across the trim's direction
-            ux, uy = self._trim_dir
+        if trim_dir is not None:  # the sole's horizontal rows, turned along and across it
+            ux, uy = trim_dir
             r0, r1 = T[0].copy(), T[1].copy()
             T[0], T[1] = ux * r0 + uy * r1, ux * r1 - uy * r0
             t0, t1 = float(tt[0]), float(tt[1])

@@ -444,7 +444,7 @@ def _simulate_stepping(
     outcome = "fell" if failure is not None else "stepped"
     fall_note = None
     if failure is not None and step.passive_fall:
-        fall_note = _append_fall(character, rec, q, v, push, n_total, dt)
+        fall_note = _append_fall(character, rec, q, v, fail_frame, push, n_total, dt)
     res = _result(character, push, config, rec, step_times, outcome, failure, fail_frame,
                   contacts, stand_ups)  # fmt: skip
     if fall_note is not None:
@@ -457,17 +457,18 @@ def _append_fall(
     rec: dict[str, list],
     q: np.ndarray,
     v: np.ndarray,
+    fail_frame: int,
     push: Push,
     n_total: int,
     dt: float,
 ) -> str | None:
     """Append to ``rec`` the passive fall (:mod:`.passive_fall`, phase ``fall``) from where the
     controllers gave up to the end of the simulated time. ``(q, v)`` is the state of frame
-    ``len(rec)``, or of the last recorded frame when the failure came after recording it (the
-    CoM below 60 %), whose acceleration then carries it one frame on. Returns why no fall was
+    ``fail_frame``; when that frame is already recorded (the CoM below 60 %), its acceleration
+    carries the state one frame on. Returns why no fall was
     appended when MuJoCo's integration of it went unstable (the motion then ends as before)."""
     n = len(rec["qpos"])
-    if n > 0 and np.array_equal(rec["qpos"][-1], q):
+    if n > fail_frame:
         q, v = integrate(character.model, q, v, rec["qacc"][-1], dt)
     if n >= n_total:
         return None
