@@ -149,6 +149,7 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["thorax tilt"] = float(tilt_from_vertical_deg(res.motion, "thorax").max())
         counts["head tilt"] = float(tilt_from_vertical_deg(res.motion, "head").max())
         counts["leg gap"] = rep.min_leg_clearance
+        counts["arm gap"] = rep.min_arm_clearance
         counts["gaps"], counts["rule ratios"], counts["edges"] = gaps, rule_ratios, edges
         head += (
             f" | speed {speed:.3f} m/s{'' if still else ' MOVING'} h {h:.3f}"
@@ -160,7 +161,8 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
             f" trunk side bend at most {counts['side bend']:.0f} deg,"
             f" thorax tilt at most {counts['thorax tilt']:.0f} deg,"
             f" head tilt at most {counts['head tilt']:.0f} deg,"
-            f" legs at least {1000 * counts['leg gap']:.0f} mm apart"
+            f" legs at least {1000 * counts['leg gap']:.0f} mm apart,"
+            f" arms at least {1000 * counts['arm gap']:.0f} mm from the body"
         )
     elif res.outcome == "fell":
         head += f" ({res.summary.get('reason')})"
@@ -187,7 +189,8 @@ def main() -> None:
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
     arm_speed = side_bend = thorax_tilt = head_tilt = 0.0
-    leg_gap = np.inf
+    leg_gap = arm_gap = np.inf
+    arm_gaps: list[float] = []  # each stepped push's closest arm approach
     gaps: list[float] = []  # the stepped pushes' contacts
     rule_ratios: list[float] = []
     edges: list[float] = []
@@ -206,6 +209,9 @@ def main() -> None:
             thorax_tilt = max(thorax_tilt, counts.pop("thorax tilt", 0.0))
             head_tilt = max(head_tilt, counts.pop("head tilt", 0.0))
             leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
+            if "arm gap" in counts:
+                arm_gaps.append(counts.pop("arm gap"))
+                arm_gap = min(arm_gap, arm_gaps[-1])
             gaps += counts.pop("gaps", [])
             rule_ratios += counts.pop("rule ratios", [])
             edges += counts.pop("edges", [])
@@ -244,6 +250,10 @@ def main() -> None:
     print(
         f"  closest the legs came (left to right geoms) in a stepped push: {1000 * leg_gap:.1f} mm"
     )
+    if arm_gaps:  # BalanceConfig.arm_clearance keeps 10 mm where the QPs allow
+        inside = sum(g < 0.0 for g in arm_gaps)
+        print(f"  closest an arm came to the trunk, head or legs in a stepped push:"
+              f" {1000 * arm_gap:.1f} mm; {inside} of {len(arm_gaps)} pushes had one inside")  # fmt: skip
     print(f"pushes that fell before their first contact: {fell_first}")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(

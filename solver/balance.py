@@ -49,6 +49,7 @@ import mujoco
 import numpy as np
 
 from . import kernels
+from .arm_clearance import ArmClearance
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
 from .errors import InvalidInputError, QPInfeasibleError
@@ -183,6 +184,12 @@ class BalanceConfig:
             levelled, 11 deg; the neck's damping tracks the levelling angle's rate,
             :class:`.head_righting.NeckRate`). Stepping levels it too, single support
             included (README).
+        arm_clearance: The arms keep 1 cm from the trunk, head and legs
+            (:class:`.arm_clearance.ArmClearance`), in every controller: the PD motion counts
+            as within bounds only if it keeps them, the QPs take the rows of the pairs that
+            can close, and a frame whose QP has no solution with them is solved without them
+            (balance first). Without it the arms swung through the trunk (Fig. 7: a forearm
+            12 cm into the pelvis) and a sideways push bent the trunk onto the hanging arm.
     """
 
     delay_s: float = 0.2
@@ -206,6 +213,7 @@ class BalanceConfig:
     compiled: bool = True
     bound_twist: bool = True
     head_righting: float = 1.0
+    arm_clearance: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.head_righting <= 1.0:
@@ -277,6 +285,8 @@ class FeetPlantedController:
         amax_dt2 = np.full(nh, self.config.max_joint_acc * self.dt**2)
         self._bound_radius = np.concatenate([0.5 * (self.q_hi - self.q_lo), amax_dt2])
         self.weights = self._weight_vector(self.config.weights)
+        self.arms = ArmClearance(character) if self.config.arm_clearance else None
+        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"), dtype=int)
         gain = self.config.head_righting
         self._head = HeadRighting(character, gain) if gain > 0.0 else None
         self._neck_rate = NeckRate(self._head, self.dt) if self._head is not None else None
@@ -673,6 +683,11 @@ class FeetPlantedController:
             if compiled:  # the compiled check reads the frame's rows
                 twist.frame(dyn, None, qfrc)
             physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled) and physics_ok
+        arm_rows = self.arms.rows(dyn.data, v) if self.arms is not None else None
+        if arm_rows is not None and not len(arm_rows[1]):
+            arm_rows = None
+        if arm_rows is not None and bounds_ok:  # the PD motion must keep the arms clear too
+            bounds_ok = bool(np.all(arm_rows[0] @ a_pd <= arm_rows[1] + 1e-9))
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -714,15 +729,31 @@ class FeetPlantedController:
                         framed = True
                     twist.head(0)
                     extra = twist.with_rows(0)
-                if compiled:
-                    qacc, iterations, y = self._solve_compiled(
-                        phase, a_pd, q, v, f_push, qfrc, cop, extra
-                    )
-                else:
-                    Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
-                                                          np.concatenate([g, extra[1]]))  # fmt: skip
-                    qacc, iterations = self._solve(phase, a_pd, Jc, bc, Gq, gq, lower, upper, task)
-                    y = wmap.A @ qacc + wmap.b
+                if arm_rows is not None:
+                    extra = arm_rows if extra is None else (np.vstack([arm_rows[0], extra[0]]),
+                                                            np.concatenate([arm_rows[1], extra[1]]))  # fmt: skip
+                # During the delay the upper body follows PD exactly, but for arms the rows
+                # must move.
+                key = phase if arm_rows is None or phase != "delay" else "delay_arms_free"
+                try:
+                    if compiled:
+                        qacc, iterations, y = self._solve_compiled(
+                            key, a_pd, q, v, f_push, qfrc, cop, extra
+                        )
+                    else:
+                        Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
+                                                              np.concatenate([g, extra[1]]))  # fmt: skip
+                        qacc, iterations = self._solve(key, a_pd, Jc, bc, Gq, gq, lower, upper,
+                                                       task)  # fmt: skip
+                        y = wmap.A @ qacc + wmap.b
+                except QPInfeasibleError:
+                    if arm_rows is None:
+                        raise
+                    # Balance first: the rows relaxed (the pairs only stop closing faster),
+                    # then none.
+                    relaxed = self.arms.relaxed
+                    arm_rows = None if arm_rows[1] is relaxed else (arm_rows[0], relaxed)
+                    continue
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break
         if phase == "pd" and qacc is a_pd and compiled:
@@ -826,8 +857,10 @@ class FeetPlantedController:
         cfg = self.config
         w = self.weights.copy()
         follow = np.array([], dtype=int)
-        if phase == "delay" or cfg.strategy == "ankle":
+        if phase in ("delay", "delay_arms_free") or cfg.strategy == "ankle":
             follow = self.upper_dofs
+            if phase == "delay_arms_free":  # the arms' clearance rows bind (step)
+                follow = np.setdiff1d(follow, self._arm_dofs)
             if cfg.strategy == "ankle":
                 follow = np.concatenate([follow, self.hip_dofs])
             else:

@@ -31,7 +31,7 @@ from .task_qp import (
     upper_body_dofs,
     upright_with_yaw,
 )
-from .tilt_bound import solve_naming_bound, thorax_bound
+from .tilt_bound import solve_keeping_arms_clear, thorax_bound
 
 
 class LandingController:
@@ -156,10 +156,14 @@ class LandingController:
         if self._head is not None:
             self._neck_rate.update(*self._head.write(d.xmat, self.qpos_ref))
         twist = self._twist
-        if self._tilt is None:
-            G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push)
-        else:  # the thorax's tilt bound, after the ground rows
-            G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push, extra=1)
+        # After the ground rows the arms' clearance rows, then the thorax's tilt bound.
+        Ga, ga = base.arms.rows(d, v) if base.arms is not None else (None, ())
+        n_arm, n_tilt = len(ga), 0 if self._tilt is None else 1
+        G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push, extra=n_arm + n_tilt)
+        arm_rows = slice(len(g) - n_tilt - n_arm, len(g) - n_tilt)
+        if n_arm:
+            G[arm_rows], g[arm_rows] = Ga, ga
+        if self._tilt is not None:
             g[-1] = self._tilt.write(d, v, G[-1])
         lo, hi = base.acc_bounds(q, v)
         speed_bounds(lo, hi, self._arm_pos, v[self._arm_dofs], self.cfg.arm_max_speed, self.dt)
@@ -194,7 +198,8 @@ class LandingController:
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         solve = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
-        qacc, iters = solve_naming_bound(self._tilt, g, len(g) - 1, solve)
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, len(g) - 1, arm_rows,
+                                                base.arms.relaxed if base.arms else (), solve)  # fmt: skip
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

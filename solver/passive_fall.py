@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .arm_clearance import ARM_BODIES, OTHER_BODIES, ArmClearance
 from .character import Character
 from .errors import FallUnstableError, InvalidInputError
 from .push import Push
@@ -84,13 +85,16 @@ def _fall_model(
 ) -> mujoco.MjModel:
     """A copy of ``character``'s model with ground contacts on and the hinges sprung to
     ``q_hold``."""
-    m = mujoco.MjModel.from_xml_string(character.xml)
+    m = mujoco.MjModel.from_xml_string(_with_overlaps_excluded(character, q_hold))
     ground = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, GROUND)
     if ground < 0:
         raise InvalidInputError(f"the character's model has no geom named {GROUND!r}")
     # Collision masks (a pair collides when one's contype meets the other's conaffinity):
     # every body geom meets the ground (bit 2), a left leg's geoms meet the right leg's (bits
-    # 4 and 8: falling, the legs must not pass through each other), nothing else meets.
+    # 4 and 8: falling, the legs must not pass through each other), the arms' geoms meet the
+    # trunk's, head's and legs' (bit 16, the pairs the controllers keep clear,
+    # :mod:`.arm_clearance`; MuJoCo leaves out an arm and the thorax it hangs from), nothing
+    # else meets.
     m.geom_contype[:] = 2
     m.geom_conaffinity[:] = 0
     for side, (own, other) in (("l", (4, 8)), ("r", (8, 4))):
@@ -99,6 +103,11 @@ def _fall_model(
             geoms = m.geom_bodyid == b
             m.geom_contype[geoms] = 2 | own
             m.geom_conaffinity[geoms] = other
+    for name in OTHER_BODIES:
+        m.geom_conaffinity[m.geom_bodyid == character.body_id(name)] |= 16
+    for side in "lr":
+        for part in ARM_BODIES:
+            m.geom_contype[m.geom_bodyid == character.body_id(f"{part}_{side}")] |= 16
     m.geom_contype[ground] = 0
     m.geom_conaffinity[ground] = 2
     # The broad phase filters by body first, with each body's geoms' masks or-ed together.
@@ -125,6 +134,23 @@ def _fall_model(
         # MuJoCo reset the state to the rest pose). A rotor inertia keeps it regular.
         m.dof_armature[m.jnt_dofadr[j]] = ARMATURE
     return m
+
+
+def _with_overlaps_excluded(character: Character, qpos: np.ndarray) -> str:
+    """``character``'s model XML with a contact exclusion for each arm pair that overlaps in
+    ``qpos`` (a frame whose QP kept balance only without the arms' rows,
+    :mod:`.arm_clearance`): a stiff contact from inside would throw the arm out."""
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    arms = ArmClearance(character)
+    inside = arms.pairs[arms.gaps(d)[:, 0] < 0.0]
+    if not len(inside):
+        return character.xml
+    name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g])  # noqa: E731
+    excl = "".join(f'<exclude body1="{name(a)}" body2="{name(b)}"/>' for a, b in inside)
+    return character.xml.replace("</mujoco>", f"<contact>{excl}</contact></mujoco>")
 
 
 def _gravity_moment(m: mujoco.MjModel) -> float:

@@ -33,7 +33,7 @@ from .task_qp import (
     twist_bounded_qp,
     upright_with_yaw,
 )
-from .tilt_bound import solve_naming_bound, thorax_bound
+from .tilt_bound import solve_keeping_arms_clear, thorax_bound
 
 
 class SingleSupportController:
@@ -226,6 +226,7 @@ class SingleSupportController:
         self._min_width = float(cfg.min_width_m)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
         self._prev_trim = (0.0, 0.0)  # the landing trim of the frame before
+        self.arm_rows = slice(0, 0)  # the arms' clearance rows in the frame's G (_ground_rows)
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -406,13 +407,21 @@ class SingleSupportController:
     def _ground_rows(
         self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``), the
-        thorax's tilt bound (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown
-        rows (last), at the head of the lazy twist rows' buffer (reused frame after frame),
-        which also takes the frame's rows for the twist."""
+        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``), the arms'
+        clearance rows (:attr:`arm_rows`, ``BalanceConfig.arm_clearance``), the thorax's tilt
+        bound (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown rows (last), at
+        the head of the lazy twist rows' buffer (reused frame after frame), which also takes
+        the frame's rows for the twist."""
         k = len(self._sw_corners)
         n_tilt = 0 if self._tilt is None else 1
-        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push, extra=k + n_tilt)
+        arms = self.base.arms
+        Ga, ga = arms.rows(self.base.dyn.data, v) if arms is not None else (None, ())
+        n_arm = len(ga)
+        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push,
+                                       extra=n_arm + k + n_tilt)  # fmt: skip
+        self.arm_rows = slice(len(g) - k - n_tilt - n_arm, len(g) - k - n_tilt)
+        if n_arm:
+            G[self.arm_rows], g[self.arm_rows] = Ga, ga
         if self._tilt is not None:
             i = len(g) - k - 1
             g[i] = self._tilt.write(self.base.dyn.data, v, G[i])
@@ -579,7 +588,8 @@ class SingleSupportController:
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         i_tilt = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
         solve = partial(twist_bounded_qp, base, self._twist, qp, G, g, ("single-support QP", t))
-        qacc, iters = solve_naming_bound(self._tilt, g, i_tilt, solve)
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, i_tilt, self.arm_rows,
+                                                base.arms.relaxed if base.arms else (), solve)  # fmt: skip
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

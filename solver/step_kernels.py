@@ -8,6 +8,8 @@ call. It computes exactly what the numpy path of :func:`.task_qp.solve_task_qp` 
 holds them equal); without numba (Blender's bundled Python) the numpy path runs.
 """
 
+import math
+
 import numpy as np
 
 # numba if installed and not disabled (STEPBALANCE_NUMBA=0); AVAILABLE is re-exported.
@@ -495,3 +497,126 @@ def twist_rows_into(
             g[n] = project_row(P[k], 0.0, A6, b6, G[n])
             n += 1
     return n - start
+
+
+@njit(cache=True)
+def capsule_gaps(
+    xpos: np.ndarray,
+    xmat: np.ndarray,
+    pairs: np.ndarray,
+    radius: np.ndarray,
+    half: np.ndarray,
+    body: np.ndarray,
+    cvel: np.ndarray,
+    origin: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`.arm_clearance.capsule_gaps` (the same closest points of the capsules' axes, pair
+    by pair)."""
+    for i in range(pairs.shape[0]):
+        a, b = pairs[i, 0], pairs[i, 1]
+        d1 = np.empty(3)
+        d2 = np.empty(3)
+        p1 = np.empty(3)
+        p2 = np.empty(3)
+        for j in range(3):
+            d1[j] = 2.0 * half[i, 0] * xmat[a, 3 * j + 2]
+            d2[j] = 2.0 * half[i, 1] * xmat[b, 3 * j + 2]
+            p1[j] = xpos[a, j] - 0.5 * d1[j]
+            p2[j] = xpos[b, j] - 0.5 * d2[j]
+        aa = ee = ff = cc = bb = 0.0
+        for j in range(3):
+            r = p1[j] - p2[j]
+            aa += d1[j] * d1[j]
+            ee += d2[j] * d2[j]
+            ff += d2[j] * r
+            cc += d1[j] * r
+            bb += d1[j] * d2[j]
+        den = aa * ee - bb * bb
+        s = min(max((bb * ff - cc * ee) / max(den, 1e-12), 0.0), 1.0) if den > 1e-12 else 0.0
+        t = (bb * s + ff) / ee
+        if t < 0.0:
+            s = min(max(-cc / aa, 0.0), 1.0)
+        elif t > 1.0:
+            s = min(max((bb - cc) / aa, 0.0), 1.0)
+        t = min(max(t, 0.0), 1.0)
+        diff = np.empty(3)
+        for j in range(3):
+            diff[j] = (p1[j] + d1[j] * s) - (p2[j] + d2[j] * t)
+        axis = math.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
+        inv = 1.0 / max(axis, 1e-12)
+        ba, bb_ = body[i, 0], body[i, 1]
+        rate = 0.0
+        for j in range(3):
+            n = diff[j] * inv
+            pa = p1[j] + d1[j] * s - radius[i, 0] * n
+            pb = p2[j] + d2[j] * t + radius[i, 1] * n
+            out[i, 1 + j], out[i, 4 + j], out[i, 7 + j] = pa, pb, n
+        for j in range(3):  # v = lin + w x (p - origin), for each point
+            k, l_ = (j + 1) % 3, (j + 2) % 3
+            va = (
+                cvel[ba, 3 + j]
+                + cvel[ba, k] * (out[i, 1 + l_] - origin[l_])
+                - cvel[ba, l_] * (out[i, 1 + k] - origin[k])
+            )
+            vb = (
+                cvel[bb_, 3 + j]
+                + cvel[bb_, k] * (out[i, 4 + l_] - origin[l_])
+                - cvel[bb_, l_] * (out[i, 4 + k] - origin[k])
+            )
+            rate += out[i, 7 + j] * (va - vb)
+        out[i, 0] = axis - radius[i, 0] - radius[i, 1]
+        out[i, 10] = rate
+
+
+@njit(cache=True)
+def clearance_row(
+    ja: np.ndarray,
+    jb: np.ndarray,
+    da: np.ndarray,
+    db: np.ndarray,
+    nrm: np.ndarray,
+    qvel: np.ndarray,
+    room: float,
+    amax: float,
+    dt: float,
+    open_tau: float,
+    row: np.ndarray,
+) -> tuple[float, float]:
+    """:meth:`.arm_clearance.ArmClearance.rows` for one pair (same arithmetic): fills ``row``
+    with ``G`` and returns ``(g, relaxed g)``."""
+    rate = 0.0
+    drift = 0.0
+    for c in range(row.shape[0]):
+        x = (
+            nrm[0] * (ja[0, c] - jb[0, c])
+            + nrm[1] * (ja[1, c] - jb[1, c])
+            + nrm[2] * (ja[2, c] - jb[2, c])
+        )
+        row[c] = -x
+        rate += x * qvel[c]
+        drift += (
+            nrm[0] * (da[0, c] - db[0, c])
+            + nrm[1] * (da[1, c] - db[1, c])
+            + nrm[2] * (da[2, c] - db[2, c])
+        ) * qvel[c]
+    ad = amax * dt
+    v_up = -ad + math.sqrt(ad * ad + 2.0 * amax * room) if room >= 0.0 else room / open_tau
+    v_up = max(v_up, -rate - ad)
+    g = (v_up + rate) / dt + drift
+    return g, max(g, drift)
+
+
+@njit(cache=True)
+def near_pairs(
+    gaps: np.ndarray, min_gap: float, amax: float, dt: float, reach: float, idx: np.ndarray
+) -> int:
+    """:meth:`.arm_clearance.ArmClearance.rows`' choice of pairs (same test): their indices in
+    ``idx[:n]``, returns ``n``."""
+    n = 0
+    for i in range(gaps.shape[0]):
+        closing = max(-gaps[i, 10], 0.0)
+        if gaps[i, 0] - min_gap <= closing * closing / (2.0 * amax) + 2.0 * dt * closing + reach:
+            idx[n] = i
+            n += 1
+    return n

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .arm_clearance import ArmClearance
 from .character import Character, character_from_xml
 from .dynamics import ground_reaction_from_motion
 from .motion_file import Motion
@@ -41,6 +42,11 @@ class ValidityReport:
         min_leg_clearance: Smallest distance (m) between a geom of the left leg (thigh, shank,
             sole) and one of the right (``mj_geomDistance``, capsules and boxes as modelled);
             must be > 0: the swing leg never passes through the stance leg.
+        min_arm_clearance: Smallest distance (m) between an arm geom and one of the trunk,
+            head or legs (:class:`.arm_clearance.ArmClearance`'s pairs; negative: the arm is
+            inside). Reported, not checked: the controllers keep 1 cm where they can
+            (``BalanceConfig.arm_clearance``), but a frame whose QP has no solution with the
+            arms' rows is solved without them (balance first).
     """
 
     min_normal_force: float
@@ -52,6 +58,7 @@ class ValidityReport:
     max_torsion_arm: float = 0.0
     max_twist_excess: float = 0.0
     min_leg_clearance: float = np.inf
+    min_arm_clearance: float = np.inf
 
     def ok(
         self,
@@ -88,6 +95,7 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
     push_body = character.body_id(motion.summary.get("push", {}).get("body", "pelvis"))
     fz_min, cop_out, fr_max, drift, torsion, twist = np.inf, 0.0, 0.0, 0.0, 0.0, 0.0
     legs, clearance = leg_geom_pairs(character), np.inf
+    arms, arm_gap = ArmClearance(character), np.inf
     anchors: dict[str, np.ndarray] = {}
     passive = np.asarray(motion.phase) == "fall"  # MuJoCo's own contacts (.passive_fall)
     for k in range(len(motion.time)):
@@ -99,6 +107,7 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
             motion.push_force[k], motion.push_point[k], push_body, d,
         )  # fmt: skip
         clearance = min(clearance, leg_clearance(m, d, legs))  # d is at qpos[k]
+        arm_gap = min(arm_gap, arms.min_distance(d))
         fz_min = min(fz_min, float(force[2]))
         fr_max = max(fr_max, float(np.linalg.norm(force[:2]) / max(force[2], 1e-12)))
         planted = tuple(bool(x) for x in motion.support[k])
@@ -129,7 +138,7 @@ def check_motion(motion: Motion, friction: float = 0.8) -> ValidityReport:
         dv = (motion.qvel[k] - motion.qvel[k - 1]) / dt
         qa_err = max(qa_err, float(np.abs(dv - motion.qacc[k - 1]).max()))
     return ValidityReport(fz_min, cop_out, fr_max, qv_err, qa_err, drift, torsion, twist,
-                          clearance)  # fmt: skip
+                          clearance, arm_gap)  # fmt: skip
 
 
 _LEG_BODIES = ("thigh", "shank", "foot")

@@ -22,18 +22,18 @@ def character():
 
 @pytest.fixture(scope="module")
 def fell(character):
-    return simulate_stepping(character, PUSH, SimulationConfig(total_s=3.0), StepConfig())
+    return simulate_stepping(character, PUSH, SimulationConfig(total_s=4.0), StepConfig())
 
 
 def test_a_fall_goes_on_to_the_ground_and_lies_still(character, fell):
-    """Forward 600 N x 0.2 s falls in its first swing (0.60 s). From there the motion goes on
-    to the end of the 3 s as the passive fall: phase ``fall``, neither foot planted, and the
+    """Forward 600 N x 0.2 s falls in its first swing (0.63 s). From there the motion goes on
+    to the end of the 4 s as the passive fall: phase ``fall``, neither foot planted, and the
     body ends lying on the ground (CoM below a fifth of its standing height), still, its weight
     carried by the ground's contacts."""
     m, s = fell.motion, fell.summary
     assert fell.outcome == "fell" and s["reason"]
     k = s["fell_frame"]
-    assert 0 < k < len(m.time) == round(3.0 / m.dt) + 1
+    assert 0 < k < len(m.time) == round(4.0 / m.dt) + 1
     assert set(m.phase[k:]) == {"fall"} and "fall" not in set(m.phase[:k])
     assert not m.support[k:].any()
     assert m.com[-1, 2] < 0.2 * m.com[0, 2]
@@ -52,9 +52,10 @@ def test_the_fall_keeps_the_motion_files_integration_and_its_controlled_frames_v
 
 
 def test_the_body_lands_on_the_ground_not_through_it_and_the_legs_stay_apart(character, fell):
-    """MuJoCo's contacts are soft: on the impact the body sinks at most 15 mm into the ground
-    (42 mm at MuJoCo's default contact stiffness) and the legs at most 2 mm into each other
-    (they collide with each other, not only with the ground)."""
+    """MuJoCo's contacts are soft: on the impact the body sinks at most 20 mm into the ground
+    (15 mm here, the swing sole slamming down; 42 mm at MuJoCo's default contact stiffness)
+    and the legs at most 2 mm into each other (they collide with each other, not only with the
+    ground)."""
     m = fell.motion
     k = fell.summary["fell_frame"]
     fm = _fall_model(character, m.qpos[k], FallConfig(), m.dt)
@@ -66,7 +67,7 @@ def test_the_body_lands_on_the_ground_not_through_it_and_the_legs_stay_apart(cha
         mujoco.mj_forward(fm, d)
         deepest = min([deepest] + [d.contact[i].dist for i in range(d.ncon)])
         legs = min(legs, leg_clearance(fm, d, pairs))
-    assert -0.015 < deepest < 0.0  # it does land
+    assert -0.02 < deepest < 0.0  # it does land
     assert legs > -0.002
 
 

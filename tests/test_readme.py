@@ -16,7 +16,7 @@ def _python_blocks() -> list[str]:
 
 def test_the_python_example_runs_and_says_what_it_does(tmp_path, monkeypatch):
     """The block under *The solver from Python* (the only Python block) runs in a fresh
-    namespace; its feet-planted motion is saved, Fig. 7's push steps four times with a ratio
+    namespace; its feet-planted motion is saved, Fig. 7's push steps three times with a ratio
     per contact, and subject 2's preset gives its ratio and stiffness on top of the base."""
     blocks = _python_blocks()
     assert len(blocks) == 1, "a new Python block in README.md needs a check here"
@@ -26,15 +26,15 @@ def test_the_python_example_runs_and_says_what_it_does(tmp_path, monkeypatch):
     saved = load_motion(tmp_path / "motion.npz")
     assert len(saved.time) == round(3.0 / saved.dt) + 1
     result = ns["result"]
-    assert result.outcome == "stepped" and result.summary["steps"] == 4  # "4 steps"
+    assert result.outcome == "stepped" and result.summary["steps"] == 3  # "3 steps"
     contacts = result.summary["contacts"]
-    assert len(contacts) == 4 and all(np.isfinite(c["ratio"]) for c in contacts)
+    assert len(contacts) == 3 and all(np.isfinite(c["ratio"]) for c in contacts)
     step = ns["step"]
     assert (step.timing, step.alpha_ratio, step.leg_stiffness) == ("immediate", 1.07, 17.9e3)
 
 
 def test_the_status_line_quotes_fig7_and_fig9():
-    """The status paragraph's figures are the solver's: Fig. 7's four step lengths and Fig. 9's
+    """The status paragraph's figures are the solver's: Fig. 7's three step lengths and Fig. 9's
     step and ratio, to the digits it prints."""
     from solver.character import default_character
     from solver.push import Push
@@ -43,7 +43,7 @@ def test_the_status_line_quotes_fig7_and_fig9():
 
     text = README.read_text(encoding="utf-8")
     fig9 = re.search(r"takes one step of ([0-9.]+) m with α_c/θ_c = ([0-9.]+)", text)
-    fig7 = re.search(r"takes four steps \(([0-9., ]+) m\)", text)
+    fig7 = re.search(r"takes three steps \(([0-9., ]+) m\)", text)
     assert fig9 and fig7
     character = default_character()
     runs = {}

@@ -196,16 +196,20 @@ def test_close_wider_than_must_be_positive(width):
         StepConfig(close_wider_than_m=width)
 
 
-def test_a_closing_step_that_goes_wrong_is_dropped_alone(character):
-    """The paper's subject 1 in Fig. 7: after its second step the stance is wide, but the
-    closing step tried there goes wrong. Only the closing step is dropped: the run made again
-    still stands up from the lunge its third step leaves, and ends upright."""
-    from solver.subjects import subject_preset
-
+def test_a_closing_step_that_goes_wrong_is_dropped_alone(character, monkeypatch):
+    """Fig. 7, with every closing step's weight shift made to stall: after its second step
+    the stance is wide and the closing step tried there goes wrong. Only the closing step is
+    dropped: the run made again still stands up from the lunge its third step leaves, and ends
+    upright. (The paper's subject 1 showed it in Fig. 7 before the arms were kept out of the
+    body; its stand-up step is now dropped as well.)"""
+    timed_out = stand_up.StandUpWatch.timed_out
+    monkeypatch.setattr(stand_up.StandUpWatch, "timed_out",
+                        lambda self, k: self.closing or timed_out(self, k))  # fmt: skip
     push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
-    res = simulate_stepping(character, push, CONFIG,
-                            subject_preset("1").step_config(StepConfig()))  # fmt: skip
-    assert res.summary["stand_up_note"].startswith("closing step from")
+    res = simulate_stepping(character, push, CONFIG, StepConfig())
+    note = res.summary["stand_up_note"]
+    assert note.startswith("closing step from") and "stalled" in note, note
+    assert "stand-up step from" not in note
     (s,) = res.summary["stand_up_steps"]
     assert not s["closing"]
     speed, height, inside = end_state(res.motion, s["frame"])

@@ -396,27 +396,26 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
     check_physical_validity(character, m, push)
 
 
-def test_closing_step_after_a_side_step_that_did_not_capture(character, side_band):
-    """Left 0.2 s pushes of the band (auto): the side step with the left leg lands at its reach
-    and roll limits, and the capture point later leaves the two feet to the left. Lifting the
-    left foot again would leave the right ankle, at its roll limit already, as the stance (left
-    500 N x 0.1 s fell there with no valid single-support motion before the sideways pivot
-    under the CoM; that push now needs one step); the right foot closes toward the landed left
-    foot instead. At least one force of the band takes exactly these two balance steps (350 and
-    380 N now), and each that does never crosses its feet and ends upright, still and valid.
-    By default the closing step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the
-    right foot in from the first contact on, before the capture point leaves: off here, for
-    the balance step's logic."""
-    closing = {f: r for f, r in side_band.items()
-               if [c["swing"] for c in r[0].summary["contacts"]] == ["l", "r"]}  # fmt: skip
-    assert closing, {f: r[0].summary["steps"] for f, r in side_band.items()}
-    for f, (res, push) in closing.items():
-        assert res.outcome == "stepped", (f, res.summary.get("reason"))
-        m = res.motion
-        foot_l, foot_r = (m.body_names.index(f"foot_{s}") for s in "lr")
-        assert np.all(m.body_pos[:, foot_l, 1] - m.body_pos[:, foot_r, 1] > 0.1), f
-        assert_upright_and_still(character, res)
-        check_physical_validity(character, m, push)
+def test_closing_step_after_a_side_step_that_did_not_capture(character):
+    """Left 600 N x 0.1 s (auto): the side step with the left leg lands at its reach and roll
+    limits, and the capture point later leaves the two feet to the left. Lifting the left foot
+    again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
+    0.1 s fell there with no valid single-support motion before the sideways pivot under the
+    CoM); the right foot closes toward the landed left foot instead, and the body stands after
+    these two balance steps, never crossing its feet, upright, still and valid. By default the
+    closing step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in
+    from the first contact on, before the capture point leaves: off here, for the balance
+    step's logic. (The left 0.2 s pushes of 350 and 380 N showed it before the arms were kept
+    out of the body; they now fall in a third swing.)"""
+    res, push = _run(character, 0.1, "auto", magnitude=600.0, direction="left", total_s=5.0,
+                     close_wider_than_m=float("inf"))  # fmt: skip
+    assert [c["swing"] for c in res.summary["contacts"]] == ["l", "r"]
+    assert res.outcome == "stepped", res.summary.get("reason")
+    m = res.motion
+    foot_l, foot_r = (m.body_names.index(f"foot_{s}") for s in "lr")
+    assert np.all(m.body_pos[:, foot_l, 1] - m.body_pos[:, foot_r, 1] > 0.1)
+    assert_upright_and_still(character, res)
+    check_physical_validity(character, m, push)
 
 
 def test_compiled_single_support_qp_terms_equal_numpy(character):
@@ -638,11 +637,12 @@ def test_rule_contacts_come_when_the_ratio_is_met(fig7, fig9):
 
 @pytest.mark.parametrize("trim", [StepConfig().landing_trim_mps, 0.0])
 def test_landing_trim_meets_the_rule_where_no_frame_does(character, trim):
-    """Left 0.4 s x 150 N: near its contact alpha/theta falls ~0.06 a frame, so no frame of the
-    hovering sole meets r +- 0.02 (1.229 in the one the rule picks, ~1.17 in the next). The
+    """Left 0.4 s x 160 N: near its contact alpha/theta falls several hundredths a frame, so
+    the hovering sole can come down off r +- 0.02 (1.122 in the frame the rule picks). The
     landing trim (``StepConfig.landing_trim_mps``) moves the sole a few mm over its last
-    frames toward the point where the rule's frame meets r; with it off the contact misses."""
-    res, push = _run(character, 0.4, "auto", magnitude=150.0, direction="left",
+    frames toward the point where the rule's frame meets r (1.193); with it off the contact
+    misses. (150 N showed it, at 1.229, before the arms were kept out of the body.)"""
+    res, push = _run(character, 0.4, "auto", magnitude=160.0, direction="left",
                      landing_trim_mps=trim)  # fmt: skip
     (c,) = res.summary["contacts"]
     assert c["ratio_met"]
@@ -841,25 +841,24 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m
 
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
-    """Forward-left 450 N x 0.2 s. Before the fourth step the body still falls mostly sideways
-    by its velocity, which gives the step to the left foot that has just landed again, but the
+    """Forward-left 400 N x 0.2 s. After the first step the body still falls mostly sideways
+    by its velocity, which gives the next step to the left foot that has just landed, but the
     capture point is past that foot's toe, not its outer side: the right foot steps instead, a
-    running step (``run_past_landed_foot``), and the body stands after a fifth. Without the
+    running step (``run_past_landed_foot``), and the body stands after four steps. Without the
     rule the landed left foot lifts again, with the far right foot as the stance, and the body
-    does worse: it staggers through a sixth step (a contact at alpha/theta 2.9) before it
-    stands (it fell in its seventh swing before the landing trim). Either way the motion is
-    physically valid. (Backward-left 400 N x 0.2 s showed it first: the running step made that
-    body stand. With the landing leg following its spring, that push stands after three steps
-    either way.)"""
-    push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.2)
+    falls in that swing. Either way the motion is physically valid. (At 450 N, before the arms
+    were kept out of the body, the rule made the body stand after five steps where it
+    staggered through six without; backward-left 400 N x 0.2 s showed it first.)"""
+    push = Push.from_heading(400.0, 45.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
-    assert legs[:4] == (["l", "r", "l", "r"] if run_past else ["l", "r", "l", "l"])
     if run_past:
-        assert res.outcome == "stepped" and res.summary["steps"] == 5, res.summary.get("reason")
+        assert legs == ["l", "r", "l", "r"] and res.outcome == "stepped"
     else:
-        assert res.outcome == "fell" or res.summary["steps"] > 5
+        assert legs == ["l"] and res.outcome == "fell"
+        k = res.summary["fell_frame"]
+        assert res.motion.support[k - 1].tolist() == [False, True]  # the left foot up again
     check_physical_validity(character, res.motion, push)
 
 

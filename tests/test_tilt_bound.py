@@ -60,13 +60,15 @@ def test_tilt_row_is_the_tilt_acceleration(character):
 
 
 def test_thorax_tilt_bound_holds_while_stepping(character):
-    """Forward 400 N x 0.2 s, a first step and a running step: braking the fall with the trunk,
-    the QPs pitch the thorax 70 deg from the vertical without the bound (the spine's full
-    flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops there, braked before
-    the bound, and the run keeps its steps, stays valid and ends upright and still."""
+    """Forward 400 N x 0.15 s at the thorax, a first step and a running step: braking the fall
+    with the trunk, the QPs pitch the thorax 77 deg from the vertical without the bound (the
+    spine near its full flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops
+    there, braked before the bound, and the run keeps its steps, stays valid and ends upright
+    and still. (Forward 400 N x 0.2 s showed it, 70 deg without the bound, before the arms
+    were kept out of the body; it now tilts 55 deg either way.)"""
     from test_stepping import assert_upright_and_still, check_physical_validity
 
-    push = Push.from_heading(400.0, "forward", start_s=0.2, duration_s=0.2)
+    push = Push.from_heading(400.0, "forward", body="thorax", start_s=0.2, duration_s=0.15)
     tilt = {}
     for cap in (StepConfig().thorax_tilt_max, float("inf")):
         res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),

@@ -110,8 +110,8 @@ def test_a_sole_that_does_not_fit_the_ankle_is_not_used():
 
 def test_the_skinned_heel_catches_a_backward_push_the_heel_bone_does_not():
     """Backward 400 N x 0.2 s on the metarig (70 kg): measured from its heel bone (3.0 cm behind
-    the ankle, the sole 7.2 cm wide) it runs back eight steps and falls; with the feet mesh
-    (5.4 cm, 10 cm) it stands after a few steps."""
+    the ankle, the sole 7.2 cm wide) it runs back the eight steps allowed (and falls, before the
+    arms were kept out of the body); with the feet mesh (5.4 cm, 10 cm) it stands after four."""
     from stepbalance_addon.bake import bake_armature
     from stepbalance_addon.settings import BakeSettings
 
@@ -126,8 +126,8 @@ def test_the_skinned_heel_catches_a_backward_push_the_heel_bone_does_not():
         res = bake_armature(bpy.context.scene, arm, s)
         assert res.sole_source == ("feet" if skin else "bones")
         outcomes[skin] = (res.outcome, res.summary["steps"])
-    assert outcomes[False] == ("fell", 8)
-    assert outcomes[True][0] == "stepped" and outcomes[True][1] < 8
+    assert outcomes[False][1] == 8  # the most StepConfig.max_steps allows
+    assert outcomes[True][0] == "stepped" and outcomes[True][1] <= 5
 
 
 def test_a_generated_rigify_rig_reads_the_sole_from_its_deform_foot():

@@ -1,0 +1,207 @@
+"""The arms kept out of the rest of the body: :class:`ArmClearance`, rows ``G a <= g`` of a QP
+over joint accelerations.
+
+The shoulders have nearly free ranges (a person's arm reaches across the chest), so a joint
+range cannot keep a hand out of the hip: without these rows the controllers swung arms through
+the trunk (Fig. 7: a forearm 12 cm into the pelvis while the trunk bent over the first step)
+and a sideways push bent the trunk onto the hanging arm (left 0.1 s x 300 N: 13 cm). Each arm
+geom is paired with each geom of the trunk, head and legs (all capsules, as the character is
+modelled); each pair that can close on ``min_gap_m`` soon gets one row.
+
+World frame, Z up; distances in m. For a pair (arm geom ``a``, body geom ``b``) with nearest
+points ``p_a``, ``p_b`` (on the surfaces) and unit normal ``n`` from ``b`` toward ``a``, the
+distance's rate is ``d' = n . (J_a(p_a) - J_b(p_b)) v`` and its acceleration ``d'' = n . (J_a -
+J_b) a + n . (dJ_a - dJ_b) v`` (the normal's own turning left out: it changes the rate by the
+tangential speed's share, small where the rows bind), with ``J``, ``dJ`` MuJoCo's point
+Jacobians and their derivatives. The row is braked as the joint ranges are
+(:func:`.position_contact.braking_bounds`) and as :class:`.tilt_bound.TiltBound` is: after the
+frame (semi-implicit Euler) the arm may close no faster than ``brake`` (m/s^2) still stops it at
+``min_gap_m``, and a pair already inside the gap opens at ``1 / open_tau_s`` of the shortfall per
+second, never braked harder than ``brake`` in one frame.
+
+The distances of all pairs (capsule axes' closest points, :func:`capsule_gaps`) and their rates
+(from MuJoCo's body velocities ``cvel``) are computed each frame in one pass, compiled when numba
+is installed (:mod:`.step_kernels`); MuJoCo's Jacobians only for the few pairs near enough.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from . import step_kernels
+from .character import Character
+
+#: The arm's bodies (each side's suffix ``_l``, ``_r``) and the bodies they are kept out of.
+ARM_BODIES = ("upper_arm", "forearm", "hand")
+OTHER_BODIES = ("pelvis", "abdomen", "thorax", "head", "thigh_l", "thigh_r", "shank_l", "shank_r")
+
+
+def capsule_gaps(
+    xpos: np.ndarray,
+    xmat: np.ndarray,
+    pairs: np.ndarray,
+    radius: np.ndarray,
+    half: np.ndarray,
+    body: np.ndarray,
+    cvel: np.ndarray,
+    origin: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Distance, nearest points, normal and rate of each capsule pair (numpy; the same as
+    :func:`.step_kernels.capsule_gaps`).
+
+    ``xpos`` (ngeom, 3), ``xmat`` (ngeom, 9): MuJoCo's geom poses (a capsule's axis is its
+    local z); ``pairs`` (N, 2) geom ids, ``radius``, ``half`` (N, 2) their radii and
+    half-lengths, ``body`` (N, 2) their bodies; ``cvel`` (nbody, 6) MuJoCo's body velocities
+    (rotation, translation at ``origin``, the tree root's subtree CoM). ``out`` (N, 11) gets
+    per pair: distance (m, negative inside), the point on ``a``, the point on ``b`` (3 each),
+    the unit normal from ``b`` toward ``a`` (3) and the distance's rate (m/s)."""
+    a, b = pairs[:, 0], pairs[:, 1]
+    ax_a, ax_b = xmat[a][:, 2::3], xmat[b][:, 2::3]  # the z columns
+    d1 = 2.0 * half[:, :1] * ax_a
+    d2 = 2.0 * half[:, 1:] * ax_b
+    p1 = xpos[a] - 0.5 * d1
+    p2 = xpos[b] - 0.5 * d2
+    r = p1 - p2
+    aa = np.einsum("ij,ij->i", d1, d1)
+    ee = np.einsum("ij,ij->i", d2, d2)
+    ff = np.einsum("ij,ij->i", d2, r)
+    cc = np.einsum("ij,ij->i", d1, r)
+    bb = np.einsum("ij,ij->i", d1, d2)
+    den = aa * ee - bb * bb
+    s = np.where(den > 1e-12, np.clip((bb * ff - cc * ee) / np.maximum(den, 1e-12), 0.0, 1.0), 0.0)
+    t = (bb * s + ff) / ee
+    lo, hi = t < 0.0, t > 1.0
+    s = np.where(
+        lo, np.clip(-cc / aa, 0.0, 1.0), np.where(hi, np.clip((bb - cc) / aa, 0.0, 1.0), s)
+    )
+    t = np.clip(t, 0.0, 1.0)
+    c1 = p1 + d1 * s[:, None]
+    c2 = p2 + d2 * t[:, None]
+    diff = c1 - c2
+    axis = np.linalg.norm(diff, axis=1)
+    n = diff / np.maximum(axis, 1e-12)[:, None]
+    pa = c1 - radius[:, :1] * n
+    pb = c2 + radius[:, 1:] * n
+    w, v = cvel[:, :3], cvel[:, 3:]
+    va = v[body[:, 0]] + np.cross(w[body[:, 0]], pa - origin)
+    vb = v[body[:, 1]] + np.cross(w[body[:, 1]], pb - origin)
+    out[:, 0] = axis - radius[:, 0] - radius[:, 1]
+    out[:, 1:4], out[:, 4:7], out[:, 7:10] = pa, pb, n
+    out[:, 10] = np.einsum("ij,ij->i", n, va - vb)
+
+
+class ArmClearance:
+    """Rows keeping each arm geom ``min_gap_m`` (m) from the trunk, head and legs.
+
+    ``rows(data, qvel)`` returns ``(G, g)`` for the pairs near enough to matter (a view of a
+    buffer reused frame after frame: copy to keep), :attr:`relaxed` the same rows' bounds
+    when the pairs need only stop closing faster (for a frame with no solution otherwise),
+    ``min_distance(data)`` the smallest distance of all pairs (the validity check's figure).
+    A pair whose bodies are joined (the upper arm and the thorax it hangs from) is left out:
+    their geoms meet at the joint.
+    """
+
+    def __init__(
+        self,
+        character: Character,
+        min_gap_m: float = 0.01,
+        brake: float = 20.0,
+        open_tau_s: float = 0.1,
+        reach_m: float = 0.01,
+    ):
+        m = character.model
+        self.model = m
+        self.dt = float(m.opt.timestep)
+        self.min_gap, self.brake, self.open_tau, self.reach = min_gap_m, brake, open_tau_s, reach_m
+        geoms = {int(m.geom_bodyid[g]): g for g in range(m.ngeom)}
+        arm = [geoms[character.body_id(f"{b}_{s}")] for s in "lr" for b in ARM_BODIES]
+        other = [geoms[character.body_id(b)] for b in OTHER_BODIES]
+        capsule = mujoco.mjtGeom.mjGEOM_CAPSULE
+        for g in arm + other:
+            if m.geom_type[g] != capsule:
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+                raise ValueError(f"arm clearance needs capsules; geom {name!r} is not one")
+        pairs = [
+            (a, b)
+            for a in arm
+            for b in other
+            if m.body_parentid[m.geom_bodyid[a]] != m.geom_bodyid[b]
+            and m.body_parentid[m.geom_bodyid[b]] != m.geom_bodyid[a]
+        ]
+        self.pairs = np.array(pairs, dtype=np.int64)
+        self._radius = np.ascontiguousarray(m.geom_size[self.pairs, 0])
+        self._half = np.ascontiguousarray(m.geom_size[self.pairs, 1])
+        self._body = np.ascontiguousarray(m.geom_bodyid[self.pairs].astype(np.int64))
+        self._root = int(m.body_rootid[self._body[0, 0]])
+        nv, n = m.nv, len(pairs)
+        self._gaps = np.zeros((n, 11))
+        self._idx = np.zeros(n, dtype=np.int64)
+        self._G = np.zeros((n, nv))
+        self._g = np.zeros(n)
+        self._relaxed = np.zeros(n)
+        self.relaxed = self._relaxed[:0]
+        self._ja, self._jb = np.zeros((3, nv)), np.zeros((3, nv))
+        self._da, self._db = np.zeros((3, nv)), np.zeros((3, nv))
+
+    def gaps(self, data: mujoco.MjData) -> np.ndarray:
+        """(N, 11) per pair, for the state in ``data`` (kinematics and velocities computed):
+        distance, point on the arm, point on the other, normal, rate (:func:`capsule_gaps`; a
+        view of a buffer reused frame after frame)."""
+        args = (data.geom_xpos, data.geom_xmat, self.pairs, self._radius, self._half,
+                self._body, data.cvel, data.subtree_com[self._root], self._gaps)  # fmt: skip
+        if step_kernels.AVAILABLE:
+            step_kernels.capsule_gaps(*args)
+        else:
+            capsule_gaps(*args)
+        return self._gaps
+
+    def min_distance(self, data: mujoco.MjData) -> float:
+        """Smallest distance (m) between an arm geom and another of its pairs in ``data``
+        (kinematics computed)."""
+        return float(self.gaps(data)[:, 0].min())
+
+    def rows(self, data: mujoco.MjData, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(G, g)`` of ``G a <= g`` for the state in ``data`` (kinematics and velocities
+        computed, ``qvel`` its velocity): one row per pair that could close on the gap within
+        about two frames at its closing speed, or is within ``reach_m`` of it."""
+        m, dt, amax = self.model, self.dt, self.brake
+        gaps = self.gaps(data)
+        if step_kernels.AVAILABLE:
+            idx = self._idx
+            near = idx[: step_kernels.near_pairs(gaps, self.min_gap, amax, dt, self.reach, idx)]
+        else:
+            closing = np.maximum(-gaps[:, 10], 0.0)
+            near = np.flatnonzero(gaps[:, 0] - self.min_gap <= closing * closing / (2.0 * amax)
+                                  + 2.0 * dt * closing + self.reach)  # fmt: skip
+        ja, jb, da, db = self._ja, self._jb, self._da, self._db
+        ad = amax * dt
+        for n, i in enumerate(near.tolist()):
+            gap = gaps[i]
+            pa, pb, nrm, r = gap[1:4], gap[4:7], gap[7:10], float(gap[0]) - self.min_gap
+            ba, bb = int(self._body[i, 0]), int(self._body[i, 1])
+            mujoco.mj_jac(m, data, ja, None, pa, ba)
+            mujoco.mj_jac(m, data, jb, None, pb, bb)
+            mujoco.mj_jacDot(m, data, da, None, pa, ba)
+            mujoco.mj_jacDot(m, data, db, None, pb, bb)
+            if step_kernels.AVAILABLE:
+                self._g[n], self._relaxed[n] = step_kernels.clearance_row(
+                    ja, jb, da, db, nrm, qvel, r, amax, dt, self.open_tau, self._G[n]
+                )
+                continue
+            row = nrm @ (ja - jb)
+            rate = float(row @ qvel)
+            drift = float(nrm @ ((da - db) @ qvel))
+            if r >= 0.0:  # the closing speed after the frame from which amax still stops it
+                v_up = -ad + math.sqrt(ad * ad + 2.0 * amax * r)
+            else:  # inside the gap: open it
+                v_up = r / self.open_tau
+            v_up = max(v_up, -rate - ad)  # never braked harder than amax in one frame
+            # closing speed after the frame: -(rate + dt (row a + drift)) <= v_up
+            np.negative(row, out=self._G[n])
+            self._g[n] = (v_up + rate) / dt + drift
+            self._relaxed[n] = max(self._g[n], drift)  # v_up = the closing speed now
+        k = len(near)
+        self.relaxed = self._relaxed[:k]
+        return self._G[:k], self._g[:k]

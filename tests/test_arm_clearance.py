@@ -1,0 +1,213 @@
+"""The arms kept out of the trunk, head and legs (:class:`solver.arm_clearance.ArmClearance`):
+its distances against MuJoCo's, its rows against finite differences, the compiled and numpy
+paths against each other, and pushes whose arms went through the body without it."""
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from solver import arm_clearance, step_kernels
+from solver.arm_clearance import ArmClearance, capsule_gaps
+from solver.errors import QPInfeasibleError
+from solver.posture import standing_pose
+from solver.push import Push
+from solver.simulate import SimulationConfig, simulate
+from solver.step_config import StepConfig
+from solver.stepping import simulate_stepping
+from solver.tilt_bound import solve_keeping_arms_clear
+from solver.validate import check_motion
+
+
+def _random_state(character, rng, spread=0.8):
+    """A pose with every hinge moved at random and a random velocity, kinematics and
+    velocities computed."""
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = standing_pose(character)
+    d.qpos[7:] += rng.normal(0.0, spread, m.nq - 7)
+    d.qvel[:] = rng.normal(0.0, 1.0, m.nv)
+    mujoco.mj_forward(m, d)
+    return d
+
+
+def _distances(character, arms, q):
+    d = mujoco.MjData(character.model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(character.model, d)
+    return arms.gaps(d)[:, 0].copy()
+
+
+def test_pairs_leave_out_joined_bodies_only(character):
+    """Every arm geom against the trunk, head and legs, but an upper arm and the thorax it
+    hangs from."""
+    arms = ArmClearance(character)
+    m = character.model
+    names = {
+        (
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[a]),
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[b]),
+        )
+        for a, b in arms.pairs
+    }
+    assert len(names) == 6 * 8 - 2
+    assert ("upper_arm_l", "thorax") not in names and ("upper_arm_r", "thorax") not in names
+    assert ("forearm_l", "thorax") in names and ("hand_r", "thigh_l") in names
+
+
+def test_distances_and_rates_match_mujoco_and_finite_differences(character):
+    """Over random poses: each pair's distance is ``mj_geomDistance``'s, the nearest points
+    lie that far apart along the normal, and the rate is the central difference of the
+    distance along the velocity."""
+    m = character.model
+    arms = ArmClearance(character)
+    rng = np.random.default_rng(7)
+    h = 1e-6
+    for _ in range(20):
+        d = _random_state(character, rng)
+        gaps = arms.gaps(d).copy()
+        for (a, b), gap in zip(arms.pairs, gaps, strict=True):
+            dist = mujoco.mj_geomDistance(m, d, int(a), int(b), 5.0, None)
+            assert gap[0] == pytest.approx(dist, abs=1e-9)
+            np.testing.assert_allclose(gap[1:4] - gap[4:7], gap[0] * gap[7:10], atol=1e-9)
+        qp, qm = d.qpos.copy(), d.qpos.copy()
+        mujoco.mj_integratePos(m, qp, d.qvel, h)
+        mujoco.mj_integratePos(m, qm, d.qvel, -h)
+        fd = (_distances(character, arms, qp) - _distances(character, arms, qm)) / (2 * h)
+        np.testing.assert_allclose(gaps[:, 10], fd, atol=1e-5)
+
+
+def _point_velocities(model, q, v, points):
+    """World velocities of material points ``[(body, point in the body's frame)]`` at state
+    ``(q, v)``."""
+    d = mujoco.MjData(model)
+    d.qpos[:], d.qvel[:] = q, v
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    jac = np.zeros((3, model.nv))
+    out = []
+    for body, local in points:
+        p = d.xpos[body] + d.xmat[body].reshape(3, 3) @ local
+        mujoco.mj_jac(model, d, jac, None, p, body)
+        out.append(jac @ v)
+    return out
+
+
+def test_a_row_is_the_pairs_points_acceleration_along_the_normal(character):
+    """``-G a + drift`` (the row at ``a``; ``drift`` its bound's part beside the braking) is
+    ``n . (a_pa - a_pb)``: the accelerations of the nearest points, as points of their bodies,
+    along the frame's normal, against finite differences of their velocities along ``(v, a)``.
+    (What the row leaves out, the normal's turning and the nearest points' sliding, changes the
+    distance's acceleration by about the tangential speed squared over the distance.)"""
+    m = character.model
+    arms = ArmClearance(character, reach_m=10.0)  # every pair gets a row
+    rng = np.random.default_rng(11)
+    h = 1e-7
+    for _ in range(5):
+        d = _random_state(character, rng, spread=0.5)
+        q, v = d.qpos.copy(), d.qvel.copy()
+        gaps = arms.gaps(d).copy()
+        G, g = (x.copy() for x in arms.rows(d, v))
+        assert len(g) == len(arms.pairs)
+        rate, room = gaps[:, 10], gaps[:, 0] - arms.min_gap
+        ad = arms.brake * arms.dt
+        v_up = np.where(room >= 0.0, -ad + np.sqrt(ad * ad + 2.0 * arms.brake
+                                                   * np.maximum(room, 0.0)),
+                        room / arms.open_tau)  # fmt: skip
+        v_up = np.maximum(v_up, -rate - ad)
+        drift = g - (v_up + rate) / arms.dt
+        a = rng.normal(0.0, 5.0, m.nv)
+        qh = q.copy()
+        mujoco.mj_integratePos(m, qh, v, h)
+        for i, gap in enumerate(gaps):
+            points = []
+            for side, p in ((0, gap[1:4]), (1, gap[4:7])):
+                body = int(arms._body[i, side])
+                points.append((body, d.xmat[body].reshape(3, 3).T @ (p - d.xpos[body])))
+            va, vb = _point_velocities(m, q, v, points)
+            va_h, vb_h = _point_velocities(m, qh, v + h * a, points)
+            fd = gap[7:10] @ ((va_h - vb_h) - (va - vb)) / h
+            assert -G[i] @ a + drift[i] == pytest.approx(fd, abs=1e-4 * max(1.0, abs(fd)))
+
+
+@pytest.mark.skipif(not step_kernels.AVAILABLE, reason="numba not installed")
+def test_compiled_and_numpy_paths_agree(character, monkeypatch):
+    arms = ArmClearance(character, reach_m=0.2)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        d = _random_state(character, rng)
+        gaps = arms.gaps(d).copy()
+        G, g = (x.copy() for x in arms.rows(d, d.qvel))
+        relaxed = arms.relaxed.copy()
+        out = np.zeros_like(gaps)
+        capsule_gaps(d.geom_xpos, d.geom_xmat, arms.pairs, arms._radius, arms._half, arms._body,
+                     d.cvel, d.subtree_com[arms._root], out)  # fmt: skip
+        np.testing.assert_allclose(out, gaps, atol=1e-12)
+        monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", False)
+        Gn, gn = arms.rows(d, d.qvel)
+        np.testing.assert_allclose(Gn, G, atol=1e-12)
+        np.testing.assert_allclose(gn, g, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(arms.relaxed, relaxed, rtol=1e-10, atol=1e-9)
+        monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", True)
+
+
+def test_a_frame_with_no_solution_keeps_what_it_can(character):
+    """The arms' rows first; with no solution, relaxed (the pairs only stop closing faster);
+    then without them: balance first."""
+    g = np.array([1.0, -5.0, -6.0, 2.0])
+    rows, relaxed = slice(1, 3), np.array([-1.0, -2.0])
+    seen = []
+
+    def solve(limit):
+        def run():
+            seen.append(g.copy())
+            if g[1:3].min() < limit:
+                raise QPInfeasibleError("no solution")
+            return ("solved", g[1:3].copy())
+
+        return run
+
+    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(-10.0))[1].tolist() == [-5, -6]
+    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(-3.0))[1].tolist() == [-1, -2]
+    g[1:3] = (-5.0, -6.0)
+    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(0.0))[1].min() == 1e30
+    with pytest.raises(QPInfeasibleError):
+        solve_keeping_arms_clear(None, g, 3, slice(0, 0), relaxed, solve(1e31))
+
+
+@pytest.mark.parametrize(
+    "heading, force, duration, stepping",
+    [("left", 300.0, 0.1, False), ("forward", 300.0, 0.4, True), ("left", 400.0, 0.1, True)],
+)
+def test_the_arms_stay_out_of_the_body(character, heading, force, duration, stepping):
+    """A sideways push absorbed feet planted (the trunk bends onto the hanging arm), Fig. 7
+    (the arms swing hard over the first step) and a side step: the arms stay out of the body
+    (the rows keep 1 cm where their braking allows), where without the rows they went 7-14 cm
+    into it. Physically valid either way."""
+    push = Push.from_heading(force, heading, start_s=0.2, duration_s=duration)
+    gap = {}
+    for on in (True, False):
+        cfg = SimulationConfig(total_s=3.0)
+        cfg.balance = replace(cfg.balance, arm_clearance=on)
+        res = (simulate_stepping(character, push, cfg, StepConfig()) if stepping
+               else simulate(character, push, cfg))  # fmt: skip
+        assert res.outcome == ("stepped" if stepping else "balanced")
+        rep = check_motion(res.motion)
+        assert rep.ok(), rep
+        gap[on] = rep.min_arm_clearance
+    assert gap[True] > 0.0, gap
+    assert gap[False] < -0.05, gap
+
+
+def test_a_fall_keeps_the_arms_out_of_the_body(character):
+    """The passive fall's contacts take the arms' pairs too: falling sideways, an arm meets
+    the trunk instead of passing into it (the fall's frames within 3 mm)."""
+    push = Push.from_heading(400.0, "left", start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, SimulationConfig(total_s=2.5), StepConfig())
+    assert res.outcome == "fell"
+    fall = np.flatnonzero(res.motion.phase == "fall")
+    assert len(fall) > 50
+    arms = ArmClearance(character)
+    gaps = [_distances(character, arms, res.motion.qpos[k]).min() for k in fall]
+    assert min(gaps) > -0.003, min(gaps)
