@@ -25,12 +25,15 @@ is installed (:mod:`.step_kernels`); MuJoCo's Jacobians only for the few pairs n
 """
 
 import math
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
 
 from . import step_kernels
 from .character import Character
+from .errors import QPInfeasibleError
+from .tilt_bound import TiltBound, solve_naming_bound
 
 #: The arm's bodies (each side's suffix ``_l``, ``_r``) and the bodies they are kept out of.
 ARM_BODIES = ("upper_arm", "forearm", "hand")
@@ -205,3 +208,27 @@ class ArmClearance:
         k = len(near)
         self.relaxed = self._relaxed[:k]
         return self._G[:k], self._g[:k]
+
+
+def solve_keeping_arms_clear(
+    bound: TiltBound | None,
+    g: np.ndarray,
+    i: int,
+    arm_rows: slice,
+    relaxed: np.ndarray,
+    solve: Callable[[], tuple],
+) -> tuple:
+    """:func:`solve_naming_bound`, first with the arms' clearance rows (rows ``arm_rows`` of
+    ``g``, :class:`ArmClearance`). A frame with no solution with them is solved
+    with the rows ``relaxed`` (the pairs only stop closing faster), and then without them:
+    balance first."""
+    if arm_rows.stop > arm_rows.start:
+        try:
+            return solve()
+        except QPInfeasibleError:
+            g[arm_rows] = relaxed
+        try:
+            return solve()
+        except QPInfeasibleError:
+            g[arm_rows] = 1e30
+    return solve_naming_bound(bound, g, i, solve)

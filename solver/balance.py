@@ -187,8 +187,8 @@ class BalanceConfig:
         arm_clearance: The arms keep 1 cm from the trunk, head and legs
             (:class:`.arm_clearance.ArmClearance`), in every controller: the PD motion counts
             as within bounds only if it keeps them, the QPs take the rows of the pairs that
-            can close, and a frame whose QP has no solution with them is solved without them
-            (balance first). Without it the arms swung through the trunk (Fig. 7: a forearm
+            can close, and a frame whose QP has no solution with them is solved with them
+            relaxed, then without them (balance first). Without it the arms swung through the trunk (Fig. 7: a forearm
             12 cm into the pelvis) and a sideways push bent the trunk onto the hanging arm.
     """
 
@@ -721,6 +721,7 @@ class FeetPlantedController:
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
             framed = compiled  # the compiled PD check took the frame's twist rows
+            arms_relaxed = False
             while True:  # again with the twist rows a solution breaks (each pass adds one)
                 extra = None
                 if twist is not None and twist.active.any():
@@ -732,8 +733,8 @@ class FeetPlantedController:
                 if arm_rows is not None:
                     extra = arm_rows if extra is None else (np.vstack([arm_rows[0], extra[0]]),
                                                             np.concatenate([arm_rows[1], extra[1]]))  # fmt: skip
-                # During the delay the upper body follows PD exactly, but for arms the rows
-                # must move.
+                # During the delay the upper body follows PD exactly; arms the rows must move
+                # are freed for the frame.
                 key = phase if arm_rows is None or phase != "delay" else "delay_arms_free"
                 try:
                     if compiled:
@@ -751,8 +752,8 @@ class FeetPlantedController:
                         raise
                     # Balance first: the rows relaxed (the pairs only stop closing faster),
                     # then none.
-                    relaxed = self.arms.relaxed
-                    arm_rows = None if arm_rows[1] is relaxed else (arm_rows[0], relaxed)
+                    arm_rows = None if arms_relaxed else (arm_rows[0], self.arms.relaxed)
+                    arms_relaxed = True
                     continue
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break

@@ -87,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-passive-fall", action="store_true",
                    help="end a fall's motion where the controllers gave up (no passive fall to "
                    "the ground)")  # fmt: skip
+    s.add_argument("--no-arm-clearance", action="store_true",
+                   help="let the arms pass through the trunk, head and legs (the controllers "
+                   "keep them 1 cm clear by default)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p
@@ -136,6 +139,7 @@ def _run_simulate(args: argparse.Namespace) -> dict:
     config = SimulationConfig(total_s=args.total, delay_s=args.delay)
     config.balance.strategy = args.strategy
     config.balance.head_righting = args.head_righting
+    config.balance.arm_clearance = not args.no_arm_clearance
     if args.step_timing == "off":
         result = simulate(character, push, config)
     else:

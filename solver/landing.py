@@ -10,6 +10,7 @@ from functools import partial
 import mujoco
 import numpy as np
 
+from .arm_clearance import solve_keeping_arms_clear
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
 from .head_righting import NeckRate
@@ -31,7 +32,7 @@ from .task_qp import (
     upper_body_dofs,
     upright_with_yaw,
 )
-from .tilt_bound import solve_keeping_arms_clear, thorax_bound
+from .tilt_bound import thorax_bound
 
 
 class LandingController:

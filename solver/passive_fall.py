@@ -148,8 +148,9 @@ def _with_overlaps_excluded(character: Character, qpos: np.ndarray) -> str:
     inside = arms.pairs[arms.gaps(d)[:, 0] < 0.0]
     if not len(inside):
         return character.xml
-    name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g])  # noqa: E731
-    excl = "".join(f'<exclude body1="{name(a)}" body2="{name(b)}"/>' for a, b in inside)
+    body = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
+    excl = "".join(f'<exclude body1="{body[m.geom_bodyid[a]]}" body2="{body[m.geom_bodyid[b]]}"/>'
+                   for a, b in inside)  # fmt: skip
     return character.xml.replace("</mujoco>", f"<contact>{excl}</contact></mujoco>")
 
 

@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from . import step_kernels
+from .arm_clearance import solve_keeping_arms_clear
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
 from .dynamics import GroundWrenchMap
@@ -33,7 +34,7 @@ from .task_qp import (
     twist_bounded_qp,
     upright_with_yaw,
 )
-from .tilt_bound import solve_keeping_arms_clear, thorax_bound
+from .tilt_bound import thorax_bound
 
 
 class SingleSupportController:

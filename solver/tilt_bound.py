@@ -109,27 +109,3 @@ def solve_naming_bound(
         if bound is None:
             raise
         raise bound.blame(err, g, i, solve) from err
-
-
-def solve_keeping_arms_clear(
-    bound: TiltBound | None,
-    g: np.ndarray,
-    i: int,
-    arm_rows: slice,
-    relaxed: np.ndarray,
-    solve: Callable[[], tuple],
-) -> tuple:
-    """:func:`solve_naming_bound`, first with the arms' clearance rows (rows ``arm_rows`` of
-    ``g``, :class:`.arm_clearance.ArmClearance`). A frame with no solution with them is solved
-    with the rows ``relaxed`` (the pairs only stop closing faster), and then without them:
-    balance first."""
-    if arm_rows.stop > arm_rows.start:
-        try:
-            return solve()
-        except QPInfeasibleError:
-            g[arm_rows] = relaxed
-        try:
-            return solve()
-        except QPInfeasibleError:
-            g[arm_rows] = 1e30
-    return solve_naming_bound(bound, g, i, solve)

@@ -168,6 +168,7 @@ def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s:
     sim = simulate_module()
     config = sim.SimulationConfig(total_s=total_s, delay_s=s.delay_s)
     config.balance.head_righting = s.head_righting
+    config.balance.arm_clearance = s.arm_clearance
     if s.step_timing == "off":
         return sim.simulate(character, push, config, initial_qpos=q0)
     stepping = stepping_module()

@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-passive-fall", action="store_true",
                    help="end a fall's bake where the balance gave up (no passive fall to the "
                    "ground)")  # fmt: skip
+    b.add_argument("--no-arm-clearance", action="store_true",
+                   help="let the arms pass through the trunk, head and legs (kept 1 cm clear "
+                   "by default)")  # fmt: skip
     b.add_argument("--no-run-on", action="store_true",
                    help="bake exactly --total seconds, even if the motion ends mid-step or "
                    f"still falling (default: simulate longer, {RUN_ON_STEP_S:g} s at a time up "
@@ -203,7 +206,7 @@ def main(argv: list[str]) -> int:
             total_s=args.total,
             trails=not args.no_trails, arrow=not args.no_arrow, markers=not args.no_markers,
             stand_up=not args.no_stand_up, passive_fall=not args.no_passive_fall,
-            run_on=not args.no_run_on,
+            arm_clearance=not args.no_arm_clearance, run_on=not args.no_run_on,
         )  # fmt: skip
         row = run_one(s, args.output)
     except (StepBalanceError, ValueError, OSError) as err:

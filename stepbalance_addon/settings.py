@@ -60,6 +60,9 @@ class BakeSettings:
         passive_fall: When the push falls, bake on to the end of the simulated time as the
             body's passive fall to the ground (``StepConfig.passive_fall``); off, the bake ends
             in the frame the controllers gave up.
+        arm_clearance: Keep the arms 1 cm clear of the trunk, head and legs
+            (``BalanceConfig.arm_clearance``); off, the controllers may swing an arm through
+            the body.
         run_on: When the motion ends before the push's outcome is clear (during a step, or
             with the capture point outside the feet: the summary's ``warning``), simulate
             longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S``, and bake that; off,
@@ -88,6 +91,7 @@ class BakeSettings:
     markers: bool = True
     stand_up: bool = True
     passive_fall: bool = True
+    arm_clearance: bool = True
     run_on: bool = True
 
     def validate(self) -> "BakeSettings":

@@ -124,6 +124,9 @@ class StepBalanceSettings(bpy.types.PropertyGroup):
                                description="When the push falls, go on as the body's passive "
                                "fall to the ground (off: the bake ends where the balance gave "
                                "up)")  # type: ignore[valid-type]  # fmt: skip
+    arm_clearance: BoolProperty(name="Arms clear of the body", default=True,
+                                description="Keep the arms 1 cm clear of the trunk, head and "
+                                "legs (off: an arm may swing through the body)")  # type: ignore[valid-type]  # fmt: skip
     stand_up: BoolProperty(name="Bring the feet together", default=True,
                            description="After a long step stand up out of the lunge, after a "
                            "wide side step close the stance (off: the bake ends in the lunge or "
@@ -163,6 +166,7 @@ def settings_from_props(sb: Any, obj: Any) -> BakeSettings:
         markers=sb.markers,
         stand_up=sb.stand_up,
         passive_fall=sb.passive_fall,
+        arm_clearance=sb.arm_clearance,
         run_on=sb.run_on,
     )
 
@@ -322,6 +326,7 @@ class VIEW3D_PT_stepbalance(bpy.types.Panel):  # noqa: N801 (Blender's naming co
             col.prop(sb, "passive_fall")
             col.prop(sb, "max_trunk_tilt_deg")
         col.prop(sb, "head_righting")
+        col.prop(sb, "arm_clearance")
         col.prop(sb, "total_s")
         col.prop(sb, "run_on")
         col.prop(sb, "arrow")

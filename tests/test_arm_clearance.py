@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 
 from solver import arm_clearance, step_kernels
-from solver.arm_clearance import ArmClearance, capsule_gaps
+from solver.arm_clearance import ArmClearance, capsule_gaps, solve_keeping_arms_clear
 from solver.errors import QPInfeasibleError
 from solver.posture import standing_pose
 from solver.push import Push
 from solver.simulate import SimulationConfig, simulate
 from solver.step_config import StepConfig
 from solver.stepping import simulate_stepping
-from solver.tilt_bound import solve_keeping_arms_clear
 from solver.validate import check_motion
 
 

@@ -131,3 +131,18 @@ def test_step_timing_off_keeps_the_feet_planted(tmp_path):
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "needs_step" and summary["steps"] == 0
     assert load_motion(tmp_path / "s.npz").support.all()
+
+
+def test_no_arm_clearance_flag_lets_the_arms_into_the_body(tmp_path):
+    """Left 300 N x 0.1 s, absorbed feet planted: the trunk bends onto the hanging arm. By
+    default the arms keep clear of the body; with ``--no-arm-clearance`` one goes in."""
+    from solver.validate import check_motion
+
+    gaps = {}
+    for extra in ([], ["--no-arm-clearance"]):
+        out = tmp_path / "a.npz"
+        p = _cli("--force", "300", "--direction", "left", "--duration", "0.1", "--total", "2.0",
+                 *extra, "--out", str(out))  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        gaps[bool(extra)] = check_motion(load_motion(out)).min_arm_clearance
+    assert gaps[False] > 0.0 and gaps[True] < -0.05, gaps

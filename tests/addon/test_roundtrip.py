@@ -557,3 +557,21 @@ def test_landing_stiffness_reaches_the_solver():
         z = res.motion.com[k : k + 31, 2]
         sinks[k_b] = float(z[0] - z.min())
     assert sinks[12e3] > sinks[30e3] + 0.005, sinks
+
+
+def test_the_arms_clear_the_body_unless_told_not_to():
+    """Left 300 N x 0.1 s on the 60 kg metarig, absorbed feet planted: the trunk bends onto the
+    hanging arm. With *Arms clear of the body* (the default) the baked motion keeps the arms
+    out of the trunk, head and legs; off, an arm goes into the body."""
+    from solver.validate import check_motion
+
+    gaps = {}
+    for clear in (True, False):
+        fresh_scene(fps=30)
+        obj = add_metarig()
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, direction_deg=90.0,
+                         duration_s=0.1, total_s=2.0, arm_clearance=clear)  # fmt: skip
+        res = bake_armature(bpy.context.scene, obj, s)
+        assert res.outcome == "balanced", res.summary.get("reason")
+        gaps[clear] = check_motion(res.motion).min_arm_clearance
+    assert gaps[True] > 0.0 and gaps[False] < -0.02, gaps
