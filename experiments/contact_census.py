@@ -35,8 +35,10 @@ stand-up step's included), final height
 (:func:`solver.validate.check_motion`), the fastest shoulder or elbow (rad/s; the QPs cap
 them while stepping, ``StepConfig.arm_max_speed``), the largest trunk side bend (degrees,
 lumbar plus thoracic, whose ranges allow 52), the thorax's and the head's largest tilt
-(degrees from the vertical: how far the trunk leans or folds, and the head with it) and the
-closest the two legs came (mm, ``ValidityReport.min_leg_clearance``). A table of counts
+(degrees from the vertical: how far the trunk leans or folds, and the head with it), the
+closest the two legs came (mm, ``ValidityReport.min_leg_clearance``) and the closest an arm
+came to the trunk, head or legs (mm, ``ValidityReport.min_arm_clearance``; negative: inside,
+where a frame's QP kept balance only without the arms' rows). A table of counts
 closes the print-out, with the number of pushes that fell before their first contact
 (they have no contact line).
 
