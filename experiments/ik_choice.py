@@ -98,7 +98,9 @@ class Swing:
 
 
 def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], object]:
-    """Run the stepping simulation, recording each single-support frame's targets."""
+    """Run the stepping simulation, recording each single-support frame's targets: the swings
+    of the motion it returns (a run made again after a stand-up step that went wrong leaves
+    the swings of the run before it out of the motion, and out of these)."""
     swings: dict[int, Swing] = {}
     step = SingleSupportController.step
 
@@ -124,7 +126,14 @@ def record_swings(character, push: Push, timing: str) -> tuple[list[Swing], obje
                                          stepping.StepConfig(timing=timing))  # fmt: skip
     finally:
         SingleSupportController.step = step
-    return list(swings.values()), res
+    dt = res.motion.dt
+
+    kept: dict[int, Swing] = {}  # by lift-off frame: a run made again replays the same swings
+    for sw in swings.values():
+        k = round(sw.frames[0].t / dt)
+        if k < len(res.motion.qpos) and np.array_equal(res.motion.qpos[k], sw.frames[0].q):
+            kept[k] = sw
+    return [kept[k] for k in sorted(kept)], res
 
 
 class PinvIK:

@@ -5,8 +5,8 @@ The shoulders have nearly free ranges (a person's arm reaches across the chest),
 range cannot keep a hand out of the hip: without these rows the controllers swung arms through
 the trunk (Fig. 7: a forearm 12 cm into the pelvis while the trunk bent over the first step)
 and a sideways push bent the trunk onto the hanging arm (left 0.1 s x 300 N: 13 cm). Each arm
-geom is paired with each geom of the trunk, head and legs (all capsules, as the character is
-modelled); each pair that can close on ``min_gap_m`` soon gets one row.
+geom is paired with each geom of the trunk, head and legs and of the other arm (all capsules,
+as the character is modelled); each pair that can close on ``min_gap_m`` soon gets one row.
 
 World frame, Z up; distances in m. For a pair (arm geom ``a``, body geom ``b``) with nearest
 points ``p_a``, ``p_b`` (on the surfaces) and unit normal ``n`` from ``b`` toward ``a``, the
@@ -96,7 +96,7 @@ def capsule_gaps(
 
 
 class ArmClearance:
-    """Rows keeping each arm geom ``min_gap_m`` (m) from the trunk, head and legs.
+    """Rows keeping each arm geom ``min_gap_m`` (m) from the trunk, head, legs and other arm.
 
     ``rows(data, qvel)`` returns ``(G, g)`` for the pairs near enough to matter (a view of a
     buffer reused frame after frame: copy to keep), :attr:`relaxed` the same rows' bounds
@@ -133,6 +133,9 @@ class ArmClearance:
             if m.body_parentid[m.geom_bodyid[a]] != m.geom_bodyid[b]
             and m.body_parentid[m.geom_bodyid[b]] != m.geom_bodyid[a]
         ]
+        # and the arms against each other (forward 0.2 s x 450 N crossed the forearms 8 cm)
+        n_side = len(ARM_BODIES)
+        pairs += [(a, b) for a in arm[:n_side] for b in arm[n_side:]]
         self.pairs = np.array(pairs, dtype=np.int64)
         self._radius = np.ascontiguousarray(m.geom_size[self.pairs, 0])
         self._half = np.ascontiguousarray(m.geom_size[self.pairs, 1])

@@ -184,7 +184,7 @@ class BalanceConfig:
             levelled, 11 deg; the neck's damping tracks the levelling angle's rate,
             :class:`.head_righting.NeckRate`). Stepping levels it too, single support
             included (README).
-        arm_clearance: The arms keep 1 cm from the trunk, head and legs
+        arm_clearance: The arms keep 1 cm from the trunk, head, legs and each other
             (:class:`.arm_clearance.ArmClearance`), in every controller: the PD motion counts
             as within bounds only if it keeps them, the QPs take the rows of the pairs that
             can close, and a frame whose QP has no solution with them is solved with them

@@ -88,8 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="end a fall's motion where the controllers gave up (no passive fall to "
                    "the ground)")  # fmt: skip
     s.add_argument("--no-arm-clearance", action="store_true",
-                   help="let the arms pass through the trunk, head and legs (the controllers "
-                   "keep them 1 cm clear by default)")  # fmt: skip
+                   help="let the arms pass through the trunk, head, legs and each other (the "
+                   "controllers keep them 1 cm clear by default)")  # fmt: skip
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p

@@ -92,9 +92,9 @@ def _fall_model(
     # Collision masks (a pair collides when one's contype meets the other's conaffinity):
     # every body geom meets the ground (bit 2), a left leg's geoms meet the right leg's (bits
     # 4 and 8: falling, the legs must not pass through each other), the arms' geoms meet the
-    # trunk's, head's and legs' (bit 16, the pairs the controllers keep clear,
-    # :mod:`.arm_clearance`; MuJoCo leaves out an arm and the thorax it hangs from), nothing
-    # else meets.
+    # trunk's, head's and legs' (bit 16) and the left arm's the right's (bit 32: the pairs the
+    # controllers keep clear, :mod:`.arm_clearance`; MuJoCo leaves out an arm and the thorax it
+    # hangs from), nothing else meets.
     m.geom_contype[:] = 2
     m.geom_conaffinity[:] = 0
     for side, (own, other) in (("l", (4, 8)), ("r", (8, 4))):
@@ -107,7 +107,9 @@ def _fall_model(
         m.geom_conaffinity[m.geom_bodyid == character.body_id(name)] |= 16
     for side in "lr":
         for part in ARM_BODIES:
-            m.geom_contype[m.geom_bodyid == character.body_id(f"{part}_{side}")] |= 16
+            arm = m.geom_bodyid == character.body_id(f"{part}_{side}")
+            m.geom_contype[arm] |= 16 | (32 if side == "l" else 0)
+            m.geom_conaffinity[arm] |= 32 if side == "r" else 0  # and the left arm the right
     m.geom_contype[ground] = 0
     m.geom_conaffinity[ground] = 2
     # The broad phase filters by body first, with each body's geoms' masks or-ed together.

@@ -70,8 +70,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="end a fall's bake where the balance gave up (no passive fall to the "
                    "ground)")  # fmt: skip
     b.add_argument("--no-arm-clearance", action="store_true",
-                   help="let the arms pass through the trunk, head and legs (kept 1 cm clear "
-                   "by default)")  # fmt: skip
+                   help="let the arms pass through the trunk, head, legs and each other (kept "
+                   "1 cm clear by default)")  # fmt: skip
     b.add_argument("--no-run-on", action="store_true",
                    help="bake exactly --total seconds, even if the motion ends mid-step or "
                    f"still falling (default: simulate longer, {RUN_ON_STEP_S:g} s at a time up "

@@ -60,7 +60,7 @@ class BakeSettings:
         passive_fall: When the push falls, bake on to the end of the simulated time as the
             body's passive fall to the ground (``StepConfig.passive_fall``); off, the bake ends
             in the frame the controllers gave up.
-        arm_clearance: Keep the arms 1 cm clear of the trunk, head and legs
+        arm_clearance: Keep the arms 1 cm clear of the trunk, head, legs and each other
             (``BalanceConfig.arm_clearance``); off, the controllers may swing an arm through
             the body.
         run_on: When the motion ends before the push's outcome is clear (during a step, or

@@ -40,7 +40,7 @@ def _distances(character, arms, q):
 
 def test_pairs_leave_out_joined_bodies_only(character):
     """Every arm geom against the trunk, head and legs, but an upper arm and the thorax it
-    hangs from."""
+    hangs from, and against the other arm's."""
     arms = ArmClearance(character)
     m = character.model
     names = {
@@ -50,9 +50,10 @@ def test_pairs_leave_out_joined_bodies_only(character):
         )
         for a, b in arms.pairs
     }
-    assert len(names) == 6 * 8 - 2
+    assert len(names) == 6 * 8 - 2 + 3 * 3
     assert ("upper_arm_l", "thorax") not in names and ("upper_arm_r", "thorax") not in names
     assert ("forearm_l", "thorax") in names and ("hand_r", "thigh_l") in names
+    assert ("hand_l", "forearm_r") in names and ("forearm_r", "hand_l") not in names
 
 
 def test_distances_and_rates_match_mujoco_and_finite_differences(character):

@@ -2,7 +2,6 @@
 lower body each frame, leaves frames with no valid ground reaction, whichever IK makes the
 pose; both IKs reach every frame's targets."""
 
-import numpy as np
 import pytest
 
 from experiments import ik_choice
@@ -36,18 +35,9 @@ def test_per_frame_ik_pose_breaks_the_ground_reaction(fig7_scheme):
 
 def test_both_iks_reach_every_frame_within_the_ranges(fig7_scheme):
     """The damped pseudo-inverse with its active set on the joint limits converges where
-    mink does (with clipping alone it stalled at a limit, its stance sole 7 mm off): on every
-    frame but three, where both stall (the same frames) the same fraction of a millimetre from
-    the targets."""
+    mink does (with clipping alone it stalled at a limit, its stance sole 7 mm off)."""
     _, stats = fig7_scheme
-    stalled = {}
-    for name, st in stats.items():
-        its = np.asarray(st.iterations)
-        stalled[name] = np.flatnonzero(its >= ik_choice.MAX_ITERATIONS).tolist()
-        assert len(stalled[name]) <= 3, stalled
-        assert max(st.e_swing, st.e_com, st.e_stance) < 1.0  # mm
+    for st in stats.values():
+        assert max(st.iterations) < ik_choice.MAX_ITERATIONS
+        assert max(st.e_swing, st.e_com, st.e_stance) < 0.01  # mm
         assert st.range_excess <= 1e-5  # rad: mink's QP tolerance
-    pinv, mink = stats["pinv"], stats["mink"]
-    assert stalled["pinv"] == stalled["mink"]
-    for e in ("e_swing", "e_com", "e_stance"):
-        assert getattr(pinv, e) == pytest.approx(getattr(mink, e), abs=0.05)
