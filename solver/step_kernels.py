@@ -5,7 +5,9 @@ One stance sole's six contact rows fix the free root's accelerations given the h
 Hessian, linear term and ground rows from the task rows is a few dozen products of arrays of 3 to
 35 numbers, where numpy's per-call cost dominates; :func:`ss_qp_terms` does it in one compiled
 call. It computes exactly what the numpy path of :func:`.task_qp.solve_task_qp` computes (a test
-holds them equal); without numba (Blender's bundled Python) the numpy path runs.
+holds them equal); without numba (Blender's bundled Python) the numpy path runs. The arms'
+clearance rows (:mod:`.arm_clearance`: the capsule pairs' distances and rates, the choice of
+near pairs, a pair's row) are compiled here too, each with its numpy twin there.
 """
 
 import math
