@@ -40,6 +40,14 @@ ARM_BODIES = ("upper_arm", "forearm", "hand")
 OTHER_BODIES = ("pelvis", "abdomen", "thorax", "head", "thigh_l", "thigh_r", "shank_l", "shank_r")
 
 
+_NEXT, _LAST = [1, 2, 0], [2, 0, 1]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a x b`` of (N, 3) arrays (``np.cross`` costs several times as much here)."""
+    return a[:, _NEXT] * b[:, _LAST] - a[:, _LAST] * b[:, _NEXT]
+
+
 def capsule_gaps(
     xpos: np.ndarray,
     xmat: np.ndarray,
@@ -88,8 +96,8 @@ def capsule_gaps(
     pa = c1 - radius[:, :1] * n
     pb = c2 + radius[:, 1:] * n
     w, v = cvel[:, :3], cvel[:, 3:]
-    va = v[body[:, 0]] + np.cross(w[body[:, 0]], pa - origin)
-    vb = v[body[:, 1]] + np.cross(w[body[:, 1]], pb - origin)
+    va = v[body[:, 0]] + _cross(w[body[:, 0]], pa - origin)
+    vb = v[body[:, 1]] + _cross(w[body[:, 1]], pb - origin)
     out[:, 0] = axis - radius[:, 0] - radius[:, 1]
     out[:, 1:4], out[:, 4:7], out[:, 7:10] = pa, pb, n
     out[:, 10] = np.einsum("ij,ij->i", n, va - vb)
