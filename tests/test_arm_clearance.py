@@ -1,6 +1,7 @@
-"""The arms kept out of the trunk, head and legs (:class:`solver.arm_clearance.ArmClearance`):
-its distances against MuJoCo's, its rows against finite differences, the compiled and numpy
-paths against each other, and pushes whose arms went through the body without it."""
+"""The arms kept out of the trunk, head, legs and each other
+(:class:`solver.arm_clearance.ArmClearance`): its distances against MuJoCo's, its rows against
+finite differences, the compiled and numpy paths against each other, and pushes whose arms went
+through the body without it."""
 
 from dataclasses import replace
 

@@ -562,7 +562,7 @@ def test_landing_stiffness_reaches_the_solver():
 def test_the_arms_clear_the_body_unless_told_not_to():
     """Left 300 N x 0.1 s on the 60 kg metarig, absorbed feet planted: the trunk bends onto the
     hanging arm. With *Arms clear of the body* (the default) the baked motion keeps the arms
-    out of the trunk, head and legs; off, an arm goes into the body."""
+    out of the trunk, head, legs and each other; off, an arm goes into the body."""
     from solver.validate import check_motion
 
     gaps = {}
