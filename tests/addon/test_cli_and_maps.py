@@ -301,3 +301,17 @@ def test_a_fall_is_reported_with_its_frame_and_the_rigs_bones():
     named = re.findall(r"\(([^()]+)\)", sb.result_reason)  # the innermost brackets: bones
     assert named and all(b in obj.data.bones for b in named), sb.result_reason
     assert "t=" not in sb.result_reason and "frame" in sb.result_reason
+
+
+@pytest.mark.parametrize("flags, clear", [([], True), (["--no-arm-clearance"], False)])
+def test_cli_passes_the_arms_clearance_switch_to_the_bake(scene_file, monkeypatch, capsys, flags,
+                                                          clear):  # fmt: skip
+    """``--no-arm-clearance`` turns ``BakeSettings.arm_clearance`` off (the bake's effect of it
+    is tested in ``test_roundtrip``); by default it is on."""
+    seen = []
+    monkeypatch.setattr(cli, "run_one", lambda s, output: seen.append(s) or {"ok": True})
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
+                            *flags])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    (s,) = seen
+    assert s.arm_clearance is clear
