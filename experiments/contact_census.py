@@ -191,7 +191,7 @@ def main() -> None:
     total: dict[str, int] = {}
     fell_contacts: dict[str, int] = {}
     arm_speed = side_bend = thorax_tilt = head_tilt = 0.0
-    leg_gap = arm_gap = np.inf
+    leg_gap = np.inf
     arm_gaps: list[float] = []  # each stepped push's closest arm approach
     gaps: list[float] = []  # the stepped pushes' contacts
     rule_ratios: list[float] = []
@@ -213,7 +213,6 @@ def main() -> None:
             leg_gap = min(leg_gap, counts.pop("leg gap", np.inf))
             if "arm gap" in counts:
                 arm_gaps.append(counts.pop("arm gap"))
-                arm_gap = min(arm_gap, arm_gaps[-1])
             gaps += counts.pop("gaps", [])
             rule_ratios += counts.pop("rule ratios", [])
             edges += counts.pop("edges", [])
@@ -255,7 +254,7 @@ def main() -> None:
     if arm_gaps:  # BalanceConfig.arm_clearance keeps 10 mm where the QPs allow
         inside = sum(g < 0.0 for g in arm_gaps)
         print(f"  closest an arm came to the trunk, head or legs in a stepped push:"
-              f" {1000 * arm_gap:.1f} mm; {inside} of {len(arm_gaps)} pushes had one inside")  # fmt: skip
+              f" {1000 * min(arm_gaps):.1f} mm; {inside} of {len(arm_gaps)} pushes had one inside")  # fmt: skip
     print(f"pushes that fell before their first contact: {fell_first}")
     m = sum(fell_contacts.get(k, 0) for k in ("ok", "reach", "moved", "MISS"))
     print(f"contacts of pushes that fell: {m}, " + ", ".join(

@@ -24,8 +24,10 @@ The distances of all pairs (capsule axes' closest points, :func:`capsule_gaps`) 
 is installed (:mod:`.step_kernels`); MuJoCo's Jacobians only for the few pairs near enough.
 """
 
-import math
+from __future__ import annotations
+
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -33,7 +35,13 @@ import numpy as np
 from . import step_kernels
 from .character import Character
 from .errors import QPInfeasibleError
-from .tilt_bound import TiltBound, solve_naming_bound
+from .tilt_bound import TiltBound, solve_naming_bound, stopping_speed
+
+if TYPE_CHECKING:
+    from .balance import FeetPlantedController
+    from .dynamics import GroundWrenchMap
+    from .lazy_twist import LazyTwistRows
+    from .support import SupportPolygon
 
 #: The arm's bodies (each side's suffix ``_l``, ``_r``) and the bodies they are kept out of.
 ARM_BODIES = ("upper_arm", "forearm", "hand")
@@ -106,10 +114,10 @@ def capsule_gaps(
 class ArmClearance:
     """Rows keeping each arm geom ``min_gap_m`` (m) from the trunk, head, legs and other arm.
 
-    ``rows(data, qvel)`` returns ``(G, g)`` for the pairs near enough to matter (a view of a
-    buffer reused frame after frame: copy to keep), :attr:`relaxed` the same rows' bounds
-    when the pairs need only stop closing faster (for a frame with no solution otherwise),
-    ``min_distance(data)`` the smallest distance of all pairs (the validity check's figure).
+    ``rows(data, qvel)`` returns ``(G, g, relaxed)`` for the pairs near enough to matter
+    (views of buffers reused frame after frame: copy to keep), ``relaxed`` the same rows'
+    bounds when the pairs need only stop closing faster (for a frame with no solution
+    otherwise), ``min_distance(data)`` the smallest distance of all pairs (the validity check's figure).
     A pair whose bodies are joined (the upper arm and the thorax it hangs from) is left out:
     their geoms meet at the joint.
     """
@@ -155,7 +163,6 @@ class ArmClearance:
         self._G = np.zeros((n, nv))
         self._g = np.zeros(n)
         self._relaxed = np.zeros(n)
-        self.relaxed = self._relaxed[:0]
         self._ja, self._jb = np.zeros((3, nv)), np.zeros((3, nv))
         self._da, self._db = np.zeros((3, nv)), np.zeros((3, nv))
 
@@ -176,10 +183,13 @@ class ArmClearance:
         (kinematics computed)."""
         return float(self.gaps(data)[:, 0].min())
 
-    def rows(self, data: mujoco.MjData, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(G, g)`` of ``G a <= g`` for the state in ``data`` (kinematics and velocities
-        computed, ``qvel`` its velocity): one row per pair that could close on the gap within
-        about two frames at its closing speed, or is within ``reach_m`` of it."""
+    def rows(
+        self, data: mujoco.MjData, qvel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(G, g, relaxed)``: ``G a <= g`` for the state in ``data`` (kinematics and
+        velocities computed, ``qvel`` its velocity), one row per pair that could close on the
+        gap within about two frames at its closing speed, or is within ``reach_m`` of it; and
+        the same rows' bounds when the pairs need only stop closing faster."""
         m, dt, amax = self.model, self.dt, self.brake
         gaps = self.gaps(data)
         if step_kernels.AVAILABLE:
@@ -207,18 +217,41 @@ class ArmClearance:
             row = nrm @ (ja - jb)
             rate = float(row @ qvel)
             drift = float(nrm @ ((da - db) @ qvel))
-            if r >= 0.0:  # the closing speed after the frame from which amax still stops it
-                v_up = -ad + math.sqrt(ad * ad + 2.0 * amax * r)
-            else:  # inside the gap: open it
-                v_up = r / self.open_tau
+            # the closing speed after the frame from which amax still stops it; inside the
+            # gap, an opening speed
+            v_up = stopping_speed(r, amax, dt) if r >= 0.0 else r / self.open_tau
             v_up = max(v_up, -rate - ad)  # never braked harder than amax in one frame
             # closing speed after the frame: -(rate + dt (row a + drift)) <= v_up
             np.negative(row, out=self._G[n])
             self._g[n] = (v_up + rate) / dt + drift
             self._relaxed[n] = max(self._g[n], drift)  # v_up = the closing speed now
         k = len(near)
-        self.relaxed = self._relaxed[:k]
-        return self._G[:k], self._g[:k]
+        return self._G[:k], self._g[:k], self._relaxed[:k]
+
+
+def ground_rows_with_arms(
+    twist: LazyTwistRows,
+    base: FeetPlantedController,
+    polygon: SupportPolygon,
+    wmap: GroundWrenchMap,
+    qfrc_push: np.ndarray,
+    qvel: np.ndarray,
+    extra: int,
+) -> tuple[np.ndarray, np.ndarray, slice, np.ndarray]:
+    """A task-QP frame's rows ``G a <= g`` (:meth:`.LazyTwistRows.ground_rows`, in its reused
+    buffer): the support's rows, then ``base``'s arms' clearance rows (none when
+    ``BalanceConfig.arm_clearance`` is off), then ``extra`` rows for the caller to fill. Returns
+    ``(G, g, the arms' rows, their relaxed bounds)``, as :func:`solve_keeping_arms_clear` takes
+    them."""
+    arms = base.arms
+    if arms is None:
+        G, g = twist.ground_rows(base, polygon, wmap, qfrc_push, extra=extra)
+        return G, g, slice(0, 0), np.zeros(0)
+    Ga, ga, relaxed = arms.rows(base.dyn.data, qvel)
+    G, g = twist.ground_rows(base, polygon, wmap, qfrc_push, extra=len(ga) + extra)
+    rows = slice(len(g) - extra - len(ga), len(g) - extra)
+    G[rows], g[rows] = Ga, ga
+    return G, g, rows, relaxed
 
 
 def solve_keeping_arms_clear(

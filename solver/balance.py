@@ -286,7 +286,7 @@ class FeetPlantedController:
         self._bound_radius = np.concatenate([0.5 * (self.q_hi - self.q_lo), amax_dt2])
         self.weights = self._weight_vector(self.config.weights)
         self.arms = ArmClearance(character) if self.config.arm_clearance else None
-        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"), dtype=int)
+        self.arm_dofs = np.array(character.dofs("shoulder", "elbow"))
         gain = self.config.head_righting
         self._head = HeadRighting(character, gain) if gain > 0.0 else None
         self._neck_rate = NeckRate(self._head, self.dt) if self._head is not None else None
@@ -683,9 +683,10 @@ class FeetPlantedController:
             if compiled:  # the compiled check reads the frame's rows
                 twist.frame(dyn, None, qfrc)
             physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled) and physics_ok
-        arm_rows = self.arms.rows(dyn.data, v) if self.arms is not None else None
-        if arm_rows is not None and not len(arm_rows[1]):
-            arm_rows = None
+        arm_rows = relaxed = None
+        if self.arms is not None:
+            G_arm, g_arm, relaxed = self.arms.rows(dyn.data, v)
+            arm_rows = (G_arm, g_arm) if len(g_arm) else None
         if arm_rows is not None and bounds_ok:  # the PD motion must keep the arms clear too
             bounds_ok = bool(np.all(arm_rows[0] @ a_pd <= arm_rows[1] + 1e-9))
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
@@ -752,7 +753,7 @@ class FeetPlantedController:
                         raise
                     # Balance first: the rows relaxed (the pairs only stop closing faster),
                     # then none.
-                    arm_rows = None if arms_relaxed else (arm_rows[0], self.arms.relaxed)
+                    arm_rows = None if arms_relaxed else (arm_rows[0], relaxed)
                     arms_relaxed = True
                     continue
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
@@ -861,7 +862,7 @@ class FeetPlantedController:
         if phase in ("delay", "delay_arms_free") or cfg.strategy == "ankle":
             follow = self.upper_dofs
             if phase == "delay_arms_free":  # the arms' clearance rows bind (step)
-                follow = np.setdiff1d(follow, self._arm_dofs)
+                follow = np.setdiff1d(follow, self.arm_dofs)
             if cfg.strategy == "ankle":
                 follow = np.concatenate([follow, self.hip_dofs])
             else:

@@ -10,7 +10,7 @@ from functools import partial
 import mujoco
 import numpy as np
 
-from .arm_clearance import solve_keeping_arms_clear
+from .arm_clearance import ground_rows_with_arms, solve_keeping_arms_clear
 from .balance import BalanceConfig, ControlOutput
 from .character import Character
 from .head_righting import NeckRate
@@ -128,7 +128,7 @@ class LandingController:
         self._jr = np.zeros((3, m.nv))
         self._jdr = np.zeros((3, m.nv))
         # The arms' speed cap, as in single support (``arm_max_speed``).
-        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
+        self._arm_dofs = self.base.arm_dofs
         self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
 
@@ -158,12 +158,9 @@ class LandingController:
             self._neck_rate.update(*self._head.write(d.xmat, self.qpos_ref))
         twist = self._twist
         # After the ground rows the arms' clearance rows, then the thorax's tilt bound.
-        Ga, ga = base.arms.rows(d, v) if base.arms is not None else (None, ())
-        n_arm, n_tilt = len(ga), 0 if self._tilt is None else 1
-        G, g = twist.ground_rows(base, self.polygon, wmap, qfrc_push, extra=n_arm + n_tilt)
-        arm_rows = slice(len(g) - n_tilt - n_arm, len(g) - n_tilt)
-        if n_arm:
-            G[arm_rows], g[arm_rows] = Ga, ga
+        G, g, arm_rows, relaxed = ground_rows_with_arms(twist, base, self.polygon, wmap,
+                                                        qfrc_push, v,
+                                                        0 if self._tilt is None else 1)  # fmt: skip
         if self._tilt is not None:
             g[-1] = self._tilt.write(d, v, G[-1])
         lo, hi = base.acc_bounds(q, v)
@@ -199,8 +196,8 @@ class LandingController:
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         solve = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
-        qacc, iters = solve_keeping_arms_clear(self._tilt, g, len(g) - 1, arm_rows,
-                                                base.arms.relaxed if base.arms else (), solve)  # fmt: skip
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, len(g) - 1, arm_rows, relaxed,
+                                                solve)  # fmt: skip
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 
 from . import step_kernels
-from .arm_clearance import solve_keeping_arms_clear
+from .arm_clearance import ground_rows_with_arms, solve_keeping_arms_clear
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController
 from .character import Character
 from .dynamics import GroundWrenchMap
@@ -143,7 +143,7 @@ class SingleSupportController:
         self._brake_amax = np.full(len(self.base.hinges), balance.max_joint_acc)
         self._brake_amax[self._swing_pos] = cfg.swing_max_joint_acc
         # The arms' own bound (they carry much of the swing leg's yaw momentum, bound_twist).
-        self._arm_dofs = np.array(character.dofs("shoulder", "elbow"))
+        self._arm_dofs = self.base.arm_dofs
         self._arm_pos = np.searchsorted(self.base.hinges, self._arm_dofs)
         self._brake_amax[self._arm_pos] = cfg.arm_max_joint_acc
         # The hinges with their own bound (swing leg, arms): positions, dofs, qpos addresses,
@@ -227,7 +227,6 @@ class SingleSupportController:
         self._min_width = float(cfg.min_width_m)
         self._tilt = thorax_bound(character, cfg.thorax_tilt_max, cfg.thorax_tilt_brake)
         self._prev_trim = (0.0, 0.0)  # the landing trim of the frame before
-        self.arm_rows = slice(0, 0)  # the arms' clearance rows in the frame's G (_ground_rows)
         self.soft_frames = 0  # kept for the summary: frames where a task was given up (none)
 
     def _retarget(self, t: float, com: np.ndarray, vcom: np.ndarray, now: np.ndarray) -> None:
@@ -407,27 +406,22 @@ class SingleSupportController:
 
     def _ground_rows(
         self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``G a <= g``: the stance sole's ground reaction rows (``physics_rows``), the arms'
-        clearance rows (:attr:`arm_rows`, ``BalanceConfig.arm_clearance``), the thorax's tilt
-        bound (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown rows (last), at
-        the head of the lazy twist rows' buffer (reused frame after frame), which also takes
-        the frame's rows for the twist."""
+    ) -> tuple[np.ndarray, np.ndarray, slice, np.ndarray]:
+        """``(G, g, the arms' rows, their relaxed bounds)`` of ``G a <= g``: the stance sole's
+        ground reaction rows (``physics_rows``), the arms' clearance rows
+        (:func:`.arm_clearance.ground_rows_with_arms`), the thorax's tilt bound
+        (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown rows (last), at the
+        head of the lazy twist rows' buffer (reused frame after frame), which also takes the
+        frame's rows for the twist."""
         k = len(self._sw_corners)
         n_tilt = 0 if self._tilt is None else 1
-        arms = self.base.arms
-        Ga, ga = arms.rows(self.base.dyn.data, v) if arms is not None else (None, ())
-        n_arm = len(ga)
-        G, g = self._twist.ground_rows(self.base, self.polygon, wmap, qfrc_push,
-                                       extra=n_arm + k + n_tilt)  # fmt: skip
-        self.arm_rows = slice(len(g) - k - n_tilt - n_arm, len(g) - k - n_tilt)
-        if n_arm:
-            G[self.arm_rows], g[self.arm_rows] = Ga, ga
+        G, g, arm_rows, relaxed = ground_rows_with_arms(self._twist, self.base, self.polygon,
+                                                        wmap, qfrc_push, v, k + n_tilt)  # fmt: skip
         if self._tilt is not None:
             i = len(g) - k - 1
             g[i] = self._tilt.write(self.base.dyn.data, v, G[i])
         self._touchdown_rows(G[len(g) - k :], g[len(g) - k :])
-        return G, g
+        return G, g, arm_rows, relaxed
 
     def _touchdown_rows(self, rows: np.ndarray, lims: np.ndarray) -> None:
         """Fill ``rows qacc <= lims`` with ``z' >= rho z`` for each swing sole corner:
@@ -468,7 +462,7 @@ class SingleSupportController:
         dyn = base.dyn
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = frame_rows(base, q, v, t, push)
-        G, g = self._ground_rows(wmap, qfrc_push, v)
+        G, g, arm_rows, relaxed = self._ground_rows(wmap, qfrc_push, v)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
         braking = self.cfg.brake_at_limits
@@ -589,8 +583,7 @@ class SingleSupportController:
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         i_tilt = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
         solve = partial(twist_bounded_qp, base, self._twist, qp, G, g, ("single-support QP", t))
-        qacc, iters = solve_keeping_arms_clear(self._tilt, g, i_tilt, self.arm_rows,
-                                                base.arms.relaxed if base.arms else (), solve)  # fmt: skip
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, i_tilt, arm_rows, relaxed, solve)
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

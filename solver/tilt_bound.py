@@ -15,6 +15,14 @@ from .character import Character
 from .errors import QPInfeasibleError
 
 
+def stopping_speed(room: float, amax: float, dt: float) -> float:
+    """The largest speed (toward a bound ``room`` away, >= 0) after a frame of semi-implicit Euler
+    from which braking at ``amax`` still stops at the bound: the scalar form of
+    :func:`.position_contact.braking_bounds`' ``v_up``."""
+    ad = amax * dt
+    return -ad + math.sqrt(ad * ad + 2.0 * amax * max(room, 0.0))
+
+
 class TiltBound:
     """Keeps ``body``'s z axis within ``max_tilt`` (rad) of the vertical, braked as the joint
     ranges are (:func:`.position_contact.braking_bounds`): whatever the tilt's rate, it can
@@ -82,9 +90,7 @@ class TiltBound:
         # On u = -s <= -s_min: u's rate after the frame at most v_up (braking_bounds' form),
         # but never braked harder than amax in one frame: a tilt already beyond the bound, or
         # closing on it faster than amax can stop, is braked at amax (the QP stays feasible).
-        ad = self.amax * dt
-        v_up = -ad + math.sqrt(ad * ad + 2.0 * self.amax * max(zz - self.s_min, 0.0))
-        v_up = max(v_up, -s_dot - ad)
+        v_up = max(stopping_speed(zz - self.s_min, self.amax, dt), -s_dot - self.amax * dt)
         np.multiply(jr[0], -zy, out=row)
         row += zx * jr[1]
         return (v_up + s_dot) / dt + c

@@ -109,7 +109,7 @@ def test_a_row_is_the_pairs_points_acceleration_along_the_normal(character):
         d = _random_state(character, rng, spread=0.5)
         q, v = d.qpos.copy(), d.qvel.copy()
         gaps = arms.gaps(d).copy()
-        G, g = (x.copy() for x in arms.rows(d, v))
+        G, g, _ = (x.copy() for x in arms.rows(d, v))
         assert len(g) == len(arms.pairs)
         rate, room = gaps[:, 10], gaps[:, 0] - arms.min_gap
         ad = arms.brake * arms.dt
@@ -139,17 +139,16 @@ def test_compiled_and_numpy_paths_agree(character, monkeypatch):
     for _ in range(10):
         d = _random_state(character, rng)
         gaps = arms.gaps(d).copy()
-        G, g = (x.copy() for x in arms.rows(d, d.qvel))
-        relaxed = arms.relaxed.copy()
+        G, g, relaxed = (x.copy() for x in arms.rows(d, d.qvel))
         out = np.zeros_like(gaps)
         capsule_gaps(d.geom_xpos, d.geom_xmat, arms.pairs, arms._radius, arms._half, arms._body,
                      d.cvel, d.subtree_com[arms._root], out)  # fmt: skip
         np.testing.assert_allclose(out, gaps, atol=1e-12)
         monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", False)
-        Gn, gn = arms.rows(d, d.qvel)
+        Gn, gn, relaxed_n = arms.rows(d, d.qvel)
         np.testing.assert_allclose(Gn, G, atol=1e-12)
         np.testing.assert_allclose(gn, g, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(arms.relaxed, relaxed, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(relaxed_n, relaxed, rtol=1e-10, atol=1e-9)
         monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", True)
 
 
