@@ -17,7 +17,9 @@ Jacobians and their derivatives. The row is braked as the joint ranges are
 (:func:`.position_contact.braking_bounds`) and as :class:`.tilt_bound.TiltBound` is: after the
 frame (semi-implicit Euler) the arm may close no faster than ``brake`` (m/s^2) still stops it at
 ``min_gap_m``, and a pair already inside the gap opens at ``1 / open_tau_s`` of the shortfall per
-second, never braked harder than ``brake`` in one frame.
+second, never braked harder than ``brake`` in one frame. A frame whose QP has no solution with
+the rows is solved with them soft (:data:`.qp.SOFT`): broken by as little as the other rows and
+the tasks allow (:func:`solve_keeping_arms_clear`).
 
 The distances of all pairs (capsule axes' closest points, :func:`capsule_gaps`) and their rates
 (from MuJoCo's body velocities ``cvel``) are computed each frame in one pass, compiled when numba
@@ -35,6 +37,7 @@ import numpy as np
 from . import step_kernels
 from .character import Character
 from .errors import QPInfeasibleError
+from .qp import NO_ROWS
 from .tilt_bound import TiltBound, solve_naming_bound, stopping_speed
 
 if TYPE_CHECKING:
@@ -114,10 +117,9 @@ def capsule_gaps(
 class ArmClearance:
     """Rows keeping each arm geom ``min_gap_m`` (m) from the trunk, head, legs and other arm.
 
-    ``rows(data, qvel)`` returns ``(G, g, relaxed)`` for the pairs near enough to matter
-    (views of buffers reused frame after frame: copy to keep), ``relaxed`` the same rows'
-    bounds when the pairs need only stop closing faster (for a frame with no solution
-    otherwise), ``min_distance(data)`` the smallest distance of all pairs (the validity check's figure).
+    ``rows(data, qvel)`` returns ``(G, g)`` for the pairs near enough to matter (views of
+    buffers reused frame after frame: copy to keep), ``min_distance(data)`` the smallest
+    distance of all pairs (the validity check's figure).
     A pair whose bodies are joined (the upper arm and the thorax it hangs from) is left out:
     their geoms meet at the joint.
     """
@@ -128,7 +130,7 @@ class ArmClearance:
         min_gap_m: float = 0.01,
         brake: float = 20.0,
         open_tau_s: float = 0.1,
-        reach_m: float = 0.01,
+        reach_m: float = 0.03,
     ):
         m = character.model
         self.model = m
@@ -162,7 +164,6 @@ class ArmClearance:
         self._idx = np.zeros(n, dtype=np.int64)
         self._G = np.zeros((n, nv))
         self._g = np.zeros(n)
-        self._relaxed = np.zeros(n)
         self._ja, self._jb = np.zeros((3, nv)), np.zeros((3, nv))
         self._da, self._db = np.zeros((3, nv)), np.zeros((3, nv))
 
@@ -183,13 +184,12 @@ class ArmClearance:
         (kinematics computed)."""
         return float(self.gaps(data)[:, 0].min())
 
-    def rows(
-        self, data: mujoco.MjData, qvel: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(G, g, relaxed)``: ``G a <= g`` for the state in ``data`` (kinematics and
-        velocities computed, ``qvel`` its velocity), one row per pair that could close on the
-        gap within about two frames at its closing speed, or is within ``reach_m`` of it; and
-        the same rows' bounds when the pairs need only stop closing faster."""
+    def rows(self, data: mujoco.MjData, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``G a <= g`` for the state in ``data`` (kinematics and velocities computed, ``qvel``
+        its velocity): one row per pair that could close on the gap within about two frames at
+        its closing speed, or is within ``reach_m`` of it (3 cm: one frame of the QP's choice
+        can raise a closing speed by 1 m/s, and a forearm then went 2 cm into the pelvis
+        before its row was taken at 1 cm)."""
         m, dt, amax = self.model, self.dt, self.brake
         gaps = self.gaps(data)
         if step_kernels.AVAILABLE:
@@ -210,7 +210,7 @@ class ArmClearance:
             mujoco.mj_jacDot(m, data, da, None, pa, ba)
             mujoco.mj_jacDot(m, data, db, None, pb, bb)
             if step_kernels.AVAILABLE:
-                self._g[n], self._relaxed[n] = step_kernels.clearance_row(
+                self._g[n] = step_kernels.clearance_row(
                     ja, jb, da, db, nrm, qvel, r, amax, dt, self.open_tau, self._G[n]
                 )
                 continue
@@ -224,9 +224,8 @@ class ArmClearance:
             # closing speed after the frame: -(rate + dt (row a + drift)) <= v_up
             np.negative(row, out=self._G[n])
             self._g[n] = (v_up + rate) / dt + drift
-            self._relaxed[n] = max(self._g[n], drift)  # v_up = the closing speed now
         k = len(near)
-        return self._G[:k], self._g[:k], self._relaxed[:k]
+        return self._G[:k], self._g[:k]
 
 
 def ground_rows_with_arms(
@@ -237,21 +236,20 @@ def ground_rows_with_arms(
     qfrc_push: np.ndarray,
     qvel: np.ndarray,
     extra: int,
-) -> tuple[np.ndarray, np.ndarray, slice, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, slice]:
     """A task-QP frame's rows ``G a <= g`` (:meth:`.LazyTwistRows.ground_rows`, in its reused
     buffer): the support's rows, then ``base``'s arms' clearance rows (none when
     ``BalanceConfig.arm_clearance`` is off), then ``extra`` rows for the caller to fill. Returns
-    ``(G, g, the arms' rows, their relaxed bounds)``, as :func:`solve_keeping_arms_clear` takes
-    them."""
+    ``(G, g, the arms' rows)``, as :func:`solve_keeping_arms_clear` takes them."""
     arms = base.arms
     if arms is None:
         G, g = twist.ground_rows(base, polygon, wmap, qfrc_push, extra=extra)
-        return G, g, slice(0, 0), np.zeros(0)
-    Ga, ga, relaxed = arms.rows(base.dyn.data, qvel)
+        return G, g, NO_ROWS
+    Ga, ga = arms.rows(base.dyn.data, qvel)
     G, g = twist.ground_rows(base, polygon, wmap, qfrc_push, extra=len(ga) + extra)
     rows = slice(len(g) - extra - len(ga), len(g) - extra)
     G[rows], g[rows] = Ga, ga
-    return G, g, rows, relaxed
+    return G, g, rows
 
 
 def solve_keeping_arms_clear(
@@ -259,20 +257,19 @@ def solve_keeping_arms_clear(
     g: np.ndarray,
     i: int,
     arm_rows: slice,
-    relaxed: np.ndarray,
-    solve: Callable[[], tuple],
+    solve: Callable[..., tuple],
 ) -> tuple:
     """:func:`solve_naming_bound`, first with the arms' clearance rows (rows ``arm_rows`` of
-    ``g``, :class:`ArmClearance`). A frame with no solution with them is solved
-    with the rows ``relaxed`` (the pairs only stop closing faster), and then without them:
-    balance first."""
+    ``g``, :class:`ArmClearance`). A frame with no solution with them is solved with them soft
+    (``solve(soft=arm_rows)``: broken by as little as the other rows and the tasks allow), and
+    only where even that fails without them: balance first."""
     if arm_rows.stop > arm_rows.start:
         try:
             return solve()
         except QPInfeasibleError:
-            g[arm_rows] = relaxed
+            pass
         try:
-            return solve()
+            return solve(soft=arm_rows)
         except QPInfeasibleError:
             g[arm_rows] = 1e30
     return solve_naming_bound(bound, g, i, solve)

@@ -57,7 +57,7 @@ from .head_righting import HeadRighting, NeckRate
 from .lazy_twist import LazyTwistRows
 from .posture import hinge_qpos_index, holding_torque, pd_gains
 from .push import Push
-from .qp import QPProblem, solve_qp
+from .qp import NO_ROWS, SOFT, QPProblem, solve_qp
 from .support import SupportPolygon, support_polygon
 
 #: Diagonal of the weight matrix A of eq. 11, by joint-group prefix. Cheap shoulders and hips
@@ -188,8 +188,9 @@ class BalanceConfig:
             (:class:`.arm_clearance.ArmClearance`), in every controller: the PD motion counts
             as within bounds only if it keeps them, the QPs take the rows of the pairs that
             can close, and a frame whose QP has no solution with them is solved with them
-            relaxed, then without them (balance first). Without it the arms swung through the trunk (Fig. 7: a forearm
-            12 cm into the pelvis) and a sideways push bent the trunk onto the hanging arm.
+            soft (broken by as little as the other rows and the tasks allow; balance first).
+            Without it the arms swung through the trunk (Fig. 7: a forearm 12 cm into the
+            pelvis) and a sideways push bent the trunk onto the hanging arm.
     """
 
     delay_s: float = 0.2
@@ -683,12 +684,13 @@ class FeetPlantedController:
             if compiled:  # the compiled check reads the frame's rows
                 twist.frame(dyn, None, qfrc)
             physics_ok = self._keeps_twist(twist, a_pd, y_pd, qfrc, compiled) and physics_ok
-        arm_rows = relaxed = None
+        arm_rows = None
         if self.arms is not None:
-            G_arm, g_arm, relaxed = self.arms.rows(dyn.data, v)
+            G_arm, g_arm = self.arms.rows(dyn.data, v)
             arm_rows = (G_arm, g_arm) if len(g_arm) else None
-        if arm_rows is not None and bounds_ok:  # the PD motion must keep the arms clear too
-            bounds_ok = bool(np.all(arm_rows[0] @ a_pd <= arm_rows[1] + 1e-9))
+        # The PD motion must keep the arms clear too.
+        pd_keeps_arms = arm_rows is None or bool(np.all(arm_rows[0] @ a_pd <= arm_rows[1] + 1e-9))
+        bounds_ok = bounds_ok and pd_keeps_arms
         reacting = t < push.start_s or t >= push.start_s + cfg.delay_s
         if physics_ok:
             self._valid_streak += 1
@@ -722,7 +724,7 @@ class FeetPlantedController:
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
             framed = compiled  # the compiled PD check took the frame's twist rows
-            arms_relaxed = False
+            arms_soft = False  # the arms' rows soft, after a frame with no solution with them
             while True:  # again with the twist rows a solution breaks (each pass adds one)
                 extra = None
                 if twist is not None and twist.active.any():
@@ -734,27 +736,30 @@ class FeetPlantedController:
                 if arm_rows is not None:
                     extra = arm_rows if extra is None else (np.vstack([arm_rows[0], extra[0]]),
                                                             np.concatenate([arm_rows[1], extra[1]]))  # fmt: skip
-                # During the delay the upper body follows PD exactly; arms the rows must move
-                # are freed for the frame.
-                key = phase if arm_rows is None or phase != "delay" else "delay_arms_free"
+                # During the delay the upper body follows PD exactly; where the PD motion
+                # breaks the arms' rows the arms are freed for the frame.
+                freed = phase == "delay" and arm_rows is not None and not pd_keeps_arms
+                key = "delay_arms_free" if freed else phase
+                n_soft = len(arm_rows[1]) if arm_rows is not None and arms_soft else 0
                 try:
                     if compiled:
                         qacc, iterations, y = self._solve_compiled(
-                            key, a_pd, q, v, f_push, qfrc, cop, extra
+                            key, a_pd, q, v, f_push, qfrc, cop, extra, n_soft
                         )
                     else:
                         Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
                                                               np.concatenate([g, extra[1]]))  # fmt: skip
                         qacc, iterations = self._solve(key, a_pd, Jc, bc, Gq, gq, lower, upper,
-                                                       task)  # fmt: skip
+                                                       task, slice(len(g), len(g) + n_soft))  # fmt: skip
                         y = wmap.A @ qacc + wmap.b
                 except QPInfeasibleError:
                     if arm_rows is None:
                         raise
-                    # Balance first: the rows relaxed (the pairs only stop closing faster),
-                    # then none.
-                    arm_rows = None if arms_relaxed else (arm_rows[0], relaxed)
-                    arms_relaxed = True
+                    # Balance first: the rows soft (broken by as little as the other rows
+                    # and the tasks allow), then none.
+                    if arms_soft:
+                        arm_rows = None
+                    arms_soft = True
                     continue
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break
@@ -885,10 +890,11 @@ class FeetPlantedController:
         qfrc_push: np.ndarray,
         cop: tuple[float, float] | None = None,
         extra: tuple[np.ndarray, np.ndarray] | None = None,
+        n_soft: int = 0,
     ) -> tuple[np.ndarray, int, np.ndarray]:
         """:meth:`_solve` with the arrays assembled by :func:`.kernels.qp_arrays`; also returns
         the ground rows ``y`` of the solution. ``extra``: more ground rows ``G_e a <= g_e``
-        (the twist rows)."""
+        (the arms' and the twist rows), the first ``n_soft`` of them soft."""
         cfg, dyn, nv = self.config, self.dyn, self.dyn.nv
         P, c = self._row_projection(self.polygon, cfg.zmp_margin_m)
         k, R = self._k, len(P)
@@ -922,11 +928,12 @@ class FeetPlantedController:
             lower = np.concatenate([lower, np.full(n, -1e30)])
             upper = np.concatenate([upper, extra[1]])
             sense = np.concatenate([sense, np.zeros(n, dtype=np.int32)])
+            sense[nv + k + R : nv + k + R + n_soft] = SOFT
         # The fallback reads the hinge bounds of the free (not pinned) dofs only.
         G, g, lo, up = A[k:], upper[nv + k :], lower[6:nv], upper[6:nv]
         problem = QPProblem(H, f, A, lower, upper, sense)
         qacc, it = self._solve_assembled(
-            phase, problem, a_pd, self._Jc, self._bc, G, g, lo, up, follow
+            phase, problem, a_pd, self._Jc, self._bc, G, g, lo, up, follow, slice(R, R + n_soft)
         )
         return qacc, it, Aw @ qacc + bw
 
@@ -941,7 +948,11 @@ class FeetPlantedController:
         lower: np.ndarray,
         upper: np.ndarray,
         task: tuple[np.ndarray, np.ndarray, float] | None = None,
+        soft: slice = NO_ROWS,
     ) -> tuple[np.ndarray, int]:
+        """The feet-planted QP: posture ``a_pd`` (weighted per phase) and ``task``'s least
+        squares, subject to the contact rows ``Jc a = bc``, the ground rows ``G a <= g`` (rows
+        ``soft`` of them soft, :data:`.qp.SOFT`) and the hinge bounds ``lower, upper``."""
         nv = len(a_pd)
         w, follow, _ = self._phase_weights(phase)
         # Variable bounds: hinge ranges/eq. 14; dofs that follow PD are pinned to it.
@@ -961,9 +972,9 @@ class FeetPlantedController:
         sense = np.zeros(len(bu), dtype=np.int32)
         sense[follow] = 5
         sense[nv : nv + len(bc)] = 5
-        return self._solve_assembled(
-            phase, QPProblem(H, f, A, bl, bu, sense), a_pd, Jc, bc, G, g, lower, upper, follow
-        )
+        sense[nv + len(bc) + soft.start : nv + len(bc) + soft.stop] = SOFT
+        problem = QPProblem(H, f, A, bl, bu, sense)
+        return self._solve_assembled(phase, problem, a_pd, Jc, bc, G, g, lower, upper, follow, soft)
 
     def _solve_assembled(
         self,
@@ -977,8 +988,10 @@ class FeetPlantedController:
         lower: np.ndarray,
         upper: np.ndarray,
         follow: np.ndarray,
+        soft: slice = NO_ROWS,
     ) -> tuple[np.ndarray, int]:
-        """Solve the assembled QP; if DAQP fails, the same problem in the contact null space."""
+        """Solve the assembled QP; if DAQP fails, the same problem in the contact null space
+        (rows ``soft`` of ``G`` soft in both)."""
         cfg, nv, H, f = self.config, len(a_pd), problem.H, problem.f
         sol = solve_qp(problem, cfg.qp_solver)
         if sol.found:
@@ -995,7 +1008,9 @@ class FeetPlantedController:
         An = np.vstack([G @ N, N[free]])
         un = np.concatenate([g - G @ a_p, upper[pos] - a_p[free]])
         ln = np.concatenate([np.full(len(g), -1e30), lower[pos] - a_p[free]])
-        sol = solve_qp(QPProblem(Hn, fn, An, ln, un), cfg.qp_solver)
+        sense = np.zeros(len(un), dtype=np.int32)
+        sense[soft] = SOFT
+        sol = solve_qp(QPProblem(Hn, fn, An, ln, un, sense), cfg.qp_solver)
         if not sol.found:
             raise QPInfeasibleError(f"{phase} QP infeasible (status {sol.status})")
         return a_p + N @ sol.x, sol.iterations

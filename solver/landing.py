@@ -158,9 +158,8 @@ class LandingController:
             self._neck_rate.update(*self._head.write(d.xmat, self.qpos_ref))
         twist = self._twist
         # After the ground rows the arms' clearance rows, then the thorax's tilt bound.
-        G, g, arm_rows, relaxed = ground_rows_with_arms(twist, base, self.polygon, wmap,
-                                                        qfrc_push, v,
-                                                        0 if self._tilt is None else 1)  # fmt: skip
+        G, g, arm_rows = ground_rows_with_arms(twist, base, self.polygon, wmap, qfrc_push, v,
+                                               0 if self._tilt is None else 1)  # fmt: skip
         if self._tilt is not None:
             g[-1] = self._tilt.write(d, v, G[-1])
         lo, hi = base.acc_bounds(q, v)
@@ -196,8 +195,7 @@ class LandingController:
         T, tt, wt = np.vstack(rows), np.concatenate(rhs), np.concatenate(wts)
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         solve = partial(twist_bounded_qp, base, twist, qp, G, g, ("landing QP", t))
-        qacc, iters = solve_keeping_arms_clear(self._tilt, g, len(g) - 1, arm_rows, relaxed,
-                                                solve)  # fmt: skip
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, len(g) - 1, arm_rows, solve)
         return task_output("qp", qacc, iters, wmap, self.polygon, xi, f_push,
                            p_push)  # fmt: skip
 

@@ -2,7 +2,11 @@
 
 The problem is ``minimize 0.5 x^T H x + f^T x  subject to  lower <= [x; A x] <= upper``: the first
 ``len(x)`` bounds are simple bounds on ``x`` (DAQP's convention), the rest bound the rows of ``A``.
-``sense[i] = EQUALITY`` makes row ``i`` an equality (``lower[i] == upper[i]``).
+``sense[i] = EQUALITY`` makes row ``i`` an equality (``lower[i] == upper[i]``); ``sense[i] = SOFT``
+lets DAQP break row ``a_i x <= u_i`` by ``s``, at ``s^2 / (2 SOFT_RHO a_i^T H^-1 a_i)`` added to
+the objective: measured in the objective's own metric, so a soft row that only the objective
+pulls on gives way by about ``SOFT_RHO`` of what the objective alone would break it by, and one
+the hard rows contradict by that contradiction (SLSQP keeps it hard).
 The default backend is DAQP, a dual active-set solver chosen by measurement for these small dense
 problems (see ``bench/bench_controller.py``); SciPy's SLSQP is kept only as a baseline for the
 benchmark, never as the controller's solver.
@@ -17,6 +21,11 @@ from scipy.optimize import minimize
 from .errors import QPError
 
 EQUALITY = 5  # DAQP's sense flag for an equality row
+SOFT = 8  # DAQP's sense flag for a row it may break, at a quadratic cost, when it must
+NO_ROWS = slice(0, 0)  # an empty range of rows (no soft rows)
+#: DAQP's ``rho_soft`` (its default is 1e-6; the censuses moved in a few marginal pushes between
+#: the two, and the slack's weight stays three decades nearer the objective's scale).
+SOFT_RHO = 1e-3
 UNBOUNDED = 1e30
 
 
@@ -100,7 +109,7 @@ def solve_qp_arrays(
         sense = _inequalities(len(lower))
     if solver != "daqp":
         return solve_qp(QPProblem(H, f, A, lower, upper, sense), solver)
-    x, _fval, exitflag, info = daqp.solve(H, f, A, upper, lower, sense)
+    x, _fval, exitflag, info = daqp.solve(H, f, A, upper, lower, sense, rho_soft=SOFT_RHO)
     found = exitflag in (1, 2)  # optimal, soft-optimal
     return QPSolution(x if found else None, found, int(exitflag), int(info["iterations"]), "daqp")
 

@@ -406,22 +406,22 @@ class SingleSupportController:
 
     def _ground_rows(
         self, wmap: GroundWrenchMap, qfrc_push: np.ndarray, v: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, slice, np.ndarray]:
-        """``(G, g, the arms' rows, their relaxed bounds)`` of ``G a <= g``: the stance sole's
-        ground reaction rows (``physics_rows``), the arms' clearance rows
+    ) -> tuple[np.ndarray, np.ndarray, slice]:
+        """``(G, g, the arms' rows)`` of ``G a <= g``: the stance sole's ground reaction rows
+        (``physics_rows``), the arms' clearance rows
         (:func:`.arm_clearance.ground_rows_with_arms`), the thorax's tilt bound
         (``StepConfig.thorax_tilt_max``) and the swing sole's touchdown rows (last), at the
         head of the lazy twist rows' buffer (reused frame after frame), which also takes the
         frame's rows for the twist."""
         k = len(self._sw_corners)
         n_tilt = 0 if self._tilt is None else 1
-        G, g, arm_rows, relaxed = ground_rows_with_arms(self._twist, self.base, self.polygon,
-                                                        wmap, qfrc_push, v, k + n_tilt)  # fmt: skip
+        G, g, arm_rows = ground_rows_with_arms(self._twist, self.base, self.polygon, wmap,
+                                               qfrc_push, v, k + n_tilt)  # fmt: skip
         if self._tilt is not None:
             i = len(g) - k - 1
             g[i] = self._tilt.write(self.base.dyn.data, v, G[i])
         self._touchdown_rows(G[len(g) - k :], g[len(g) - k :])
-        return G, g, arm_rows, relaxed
+        return G, g, arm_rows
 
     def _touchdown_rows(self, rows: np.ndarray, lims: np.ndarray) -> None:
         """Fill ``rows qacc <= lims`` with ``z' >= rho z`` for each swing sole corner:
@@ -462,7 +462,7 @@ class SingleSupportController:
         dyn = base.dyn
         d = dyn.data
         f_push, p_push, Jc, bc, wmap, qfrc_push = frame_rows(base, q, v, t, push)
-        G, g, arm_rows, relaxed = self._ground_rows(wmap, qfrc_push, v)
+        G, g, arm_rows = self._ground_rows(wmap, qfrc_push, v)
         # With braking on, the bounds are braked once below, with the swing leg's own amax
         # (braking twice gives the same bounds).
         braking = self.cfg.brake_at_limits
@@ -583,7 +583,7 @@ class SingleSupportController:
         qp = TaskQP(Jc, bc, lo, hi, T, tt, wt, self.w_post, a_ref)
         i_tilt = len(g) - len(self._sw_corners) - 1  # the tilt row (see _ground_rows)
         solve = partial(twist_bounded_qp, base, self._twist, qp, G, g, ("single-support QP", t))
-        qacc, iters = solve_keeping_arms_clear(self._tilt, g, i_tilt, arm_rows, relaxed, solve)
+        qacc, iters = solve_keeping_arms_clear(self._tilt, g, i_tilt, arm_rows, solve)
         cx, cy, cz = com.tolist()
         omega = math.sqrt(9.81 / max(cz, 1e-3))
         cp = (cx + float(vcom[0]) / omega, cy + float(vcom[1]) / omega)

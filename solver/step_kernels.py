@@ -584,9 +584,9 @@ def clearance_row(
     dt: float,
     open_tau: float,
     row: np.ndarray,
-) -> tuple[float, float]:
+) -> float:
     """:meth:`.arm_clearance.ArmClearance.rows` for one pair (same arithmetic): fills ``row``
-    with ``G`` and returns ``(g, relaxed g)``."""
+    with ``G`` and returns ``g``."""
     rate = 0.0
     drift = 0.0
     for c in range(row.shape[0]):
@@ -605,8 +605,7 @@ def clearance_row(
     ad = amax * dt
     v_up = -ad + math.sqrt(ad * ad + 2.0 * amax * room) if room >= 0.0 else room / open_tau
     v_up = max(v_up, -rate - ad)
-    g = (v_up + rate) / dt + drift
-    return g, max(g, drift)
+    return (v_up + rate) / dt + drift
 
 
 @njit(cache=True)

@@ -17,7 +17,7 @@ from .errors import QPInfeasibleError
 from .lazy_twist import LazyTwistRows
 from .position_contact import PositionContactController
 from .push import Push
-from .qp import EQUALITY, QPProblem, solve_qp, solve_qp_arrays
+from .qp import EQUALITY, NO_ROWS, SOFT, QPProblem, solve_qp, solve_qp_arrays
 from .support import SupportPolygon
 
 LEGS = ("hip", "knee", "ankle")
@@ -146,10 +146,13 @@ def solve_task_qp(
     g: np.ndarray,
     what: str | tuple[str, float],
     memo: dict | None = None,
+    soft: slice = NO_ROWS,
 ) -> tuple[np.ndarray, int]:
     """``min sum w (T a - t)^2 + (a - a_ref)^T diag(w_post) (a - a_ref)`` subject to the
     contact equalities ``Jc a = bc``, the ground rows ``G a <= g`` and the hinge bounds
-    ``lo <= a_h <= hi`` (``qp``'s). Returns (qacc, QP iterations).
+    ``lo <= a_h <= hi`` (``qp``'s). Returns (qacc, QP iterations). The rows ``soft`` of ``G``
+    are soft (:data:`.qp.SOFT`): broken where the others leave no solution, by little more
+    than they force.
 
     With one or two planted soles (6 or 12 rows) the first sole's 6 rows fix the free root's
     accelerations given the hinges' (the root block of a sole Jacobian is a rigid-body map,
@@ -165,6 +168,10 @@ def solve_task_qp(
     nh = len(hinges)
     n_eq = Jc.shape[0] - 6
     qacc = None
+    g_hard = g  # the rows the solution must keep
+    if soft.stop > soft.start:
+        g_hard = g.copy()
+        g_hard[soft] = 1e30
     if n_eq in (0, 6) and base.__dict__.get("hinges_after_root", False):
         Gx, gx = (G, g) if n_eq == 0 else (np.concatenate((Jc[6:], G)), np.concatenate((bc[6:], g)))
         ng = len(gx)
@@ -190,11 +197,16 @@ def solve_task_qp(
         up[:nh] = hi
         if n_eq:  # the second sole's rows are equalities
             low[nh : nh + n_eq] = up[nh : nh + n_eq]
-        sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver, sense)
+        soft_sense = slice(nh + n_eq + soft.start, nh + n_eq + soft.stop)
+        sense[soft_sense] = SOFT
+        try:
+            sol = solve_qp_arrays(Hn, fn, GN, low, up, base.config.qp_solver, sense)
+        finally:
+            sense[soft_sense] = 0  # the workspace is reused
         if sol.found:
             qacc = np.empty(Jc.shape[1])
             if step_kernels.AVAILABLE:
-                if not step_kernels.ss_finish(K, r0, sol.x, G, g, qacc):
+                if not step_kernels.ss_finish(K, r0, sol.x, G, g_hard, qacc):
                     raise QPInfeasibleError(f"{_label(what)} violates ground rows")
                 return qacc, sol.iterations
             qacc[6:] = sol.x
@@ -213,11 +225,13 @@ def solve_task_qp(
         A = np.vstack([G @ N, Bh])
         up = np.concatenate([g - G @ a_p, hi - ah_p])
         low = np.concatenate([np.full(len(g), -1e30), lo - ah_p])
-        sol = solve_qp(QPProblem(Hn, fn, A, low, up), base.config.qp_solver)
+        sense = np.zeros(len(up), dtype=np.int32)
+        sense[soft] = SOFT
+        sol = solve_qp(QPProblem(Hn, fn, A, low, up, sense), base.config.qp_solver)
         if not sol.found:
             raise QPInfeasibleError(f"{_label(what)} infeasible{_at_limits(base, lo, hi)}")
         qacc = a_p + N @ sol.x
-    if not np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g))):
+    if not np.all(G @ qacc <= g_hard + 1e-6 * (1 + np.abs(g_hard))):
         raise QPInfeasibleError(f"{_label(what)} violates ground rows")
     return qacc, sol.iterations
 
@@ -246,14 +260,15 @@ def twist_bounded_qp(
     G: np.ndarray,
     g: np.ndarray,
     what: str | tuple[str, float],
+    soft: slice = NO_ROWS,
 ) -> tuple[np.ndarray, int]:
-    """:func:`solve_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer) and the lazy
-    twist rows: solved again, with the rows a solution breaks, until it keeps them all (each
-    pass adds a row, so at most ``len(twist)`` passes)."""
+    """:func:`solve_task_qp` with the ground rows ``G a <= g`` (in ``twist``'s buffer, ``soft``
+    of them soft) and the lazy twist rows: solved again, with the rows a solution breaks, until
+    it keeps them all (each pass adds a row, so at most ``len(twist)`` passes)."""
     memo: dict = {}
     while True:
         Gq, gq = twist.with_rows(len(g))
-        qacc, iters = solve_task_qp(base, qp, Gq, gq, what, memo)
+        qacc, iters = solve_task_qp(base, qp, Gq, gq, what, memo, soft)
         if twist.accept(qacc):
             return qacc, iters
 

@@ -109,7 +109,7 @@ def test_a_row_is_the_pairs_points_acceleration_along_the_normal(character):
         d = _random_state(character, rng, spread=0.5)
         q, v = d.qpos.copy(), d.qvel.copy()
         gaps = arms.gaps(d).copy()
-        G, g, _ = (x.copy() for x in arms.rows(d, v))
+        G, g = (x.copy() for x in arms.rows(d, v))
         assert len(g) == len(arms.pairs)
         rate, room = gaps[:, 10], gaps[:, 0] - arms.min_gap
         ad = arms.brake * arms.dt
@@ -139,41 +139,126 @@ def test_compiled_and_numpy_paths_agree(character, monkeypatch):
     for _ in range(10):
         d = _random_state(character, rng)
         gaps = arms.gaps(d).copy()
-        G, g, relaxed = (x.copy() for x in arms.rows(d, d.qvel))
+        G, g = (x.copy() for x in arms.rows(d, d.qvel))
         out = np.zeros_like(gaps)
         capsule_gaps(d.geom_xpos, d.geom_xmat, arms.pairs, arms._radius, arms._half, arms._body,
                      d.cvel, d.subtree_com[arms._root], out)  # fmt: skip
         np.testing.assert_allclose(out, gaps, atol=1e-12)
         monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", False)
-        Gn, gn, relaxed_n = arms.rows(d, d.qvel)
+        Gn, gn = arms.rows(d, d.qvel)
         np.testing.assert_allclose(Gn, G, atol=1e-12)
         np.testing.assert_allclose(gn, g, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(relaxed_n, relaxed, rtol=1e-10, atol=1e-9)
         monkeypatch.setattr(arm_clearance.step_kernels, "AVAILABLE", True)
 
 
 def test_a_frame_with_no_solution_keeps_what_it_can(character):
-    """The arms' rows first; with no solution, relaxed (the pairs only stop closing faster);
-    then without them: balance first."""
+    """The arms' rows first; with no solution, soft (``solve(soft=rows)``); only where that
+    fails too, without them: balance first."""
     g = np.array([1.0, -5.0, -6.0, 2.0])
-    rows, relaxed = slice(1, 3), np.array([-1.0, -2.0])
-    seen = []
+    rows = slice(1, 3)
 
-    def solve(limit):
-        def run():
-            seen.append(g.copy())
-            if g[1:3].min() < limit:
+    def solve(hard_ok, soft_ok):
+        def run(soft=None):
+            if g[rows].max() < 1e30 and not (soft_ok if soft == rows else hard_ok):
                 raise QPInfeasibleError("no solution")
-            return ("solved", g[1:3].copy())
+            return ("soft" if soft == rows else "hard", g[rows].copy())
 
         return run
 
-    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(-10.0))[1].tolist() == [-5, -6]
-    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(-3.0))[1].tolist() == [-1, -2]
-    g[1:3] = (-5.0, -6.0)
-    assert solve_keeping_arms_clear(None, g, 3, rows, relaxed, solve(0.0))[1].min() == 1e30
+    kept = solve_keeping_arms_clear(None, g, 3, rows, solve(True, True))
+    assert kept[0] == "hard" and kept[1].tolist() == [-5, -6]
+    kept = solve_keeping_arms_clear(None, g, 3, rows, solve(False, True))
+    assert kept[0] == "soft" and kept[1].tolist() == [-5, -6]
+    kept = solve_keeping_arms_clear(None, g, 3, rows, solve(False, False))
+    assert kept[0] == "hard" and kept[1].min() == 1e30  # dropped
+    g[rows] = (-5.0, -6.0)
     with pytest.raises(QPInfeasibleError):
-        solve_keeping_arms_clear(None, g, 3, slice(0, 0), relaxed, solve(1e31))
+        solve_keeping_arms_clear(None, g, 3, slice(0, 0), solve(False, False))
+
+
+def test_the_task_qp_breaks_soft_rows_only_as_far_as_it_must(character, monkeypatch):
+    """The task QP's soft rows (the arms' rows when they leave no solution): on real single-
+    and double-support frames of Fig. 9, a row asking a shoulder for 1 rad/s^2 more than its
+    bound is broken by just that, every hard row kept, on the reduced path and through the SVD
+    null space; as a hard row it leaves no solution."""
+    from solver import task_qp
+
+    frames = {}
+    solve = task_qp.solve_task_qp
+
+    def spy(base, qp, G, g, *args):
+        n = qp.Jc.shape[0]
+        if n not in frames:
+            frozen = task_qp.TaskQP(*(np.array(getattr(qp, f)) for f in qp.__slots__))
+            frames[n] = (base, frozen, G.copy(), g.copy(), args[0])
+        return solve(base, qp, G, g, *args)
+
+    monkeypatch.setattr(task_qp, "solve_task_qp", spy)
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.1)
+    simulate_stepping(
+        character, push, SimulationConfig(total_s=1.0), StepConfig(timing="immediate")
+    )
+    assert sorted(frames) == [6, 12]
+    for base, qp, G, g, what in frames.values():
+        j = int(np.searchsorted(base.hinges, character.dofs("shoulder_l")[0]))
+        h = base.hinges[j]
+        row = np.zeros(character.nv)
+        row[h] = -1.0  # a_h >= hi + 1
+        G2, g2 = np.vstack([G, row]), np.append(g, -(qp.hi[j] + 1.0))
+        soft = slice(len(g), len(g) + 1)
+        for reduced in (True, False):
+            monkeypatch.setattr(base, "hinges_after_root", reduced)
+            with pytest.raises(QPInfeasibleError):
+                solve(base, qp, G2, g2, what)
+            qacc, _ = solve(base, qp, G2, g2, what, None, soft)
+            assert qacc[h] == pytest.approx(qp.hi[j], abs=1e-6)
+            assert np.all(G @ qacc <= g + 1e-6 * (1 + np.abs(g)))
+            np.testing.assert_allclose(qp.Jc @ qacc, qp.bc, atol=1e-8)
+
+
+def test_the_feet_planted_qp_breaks_soft_rows_only_as_far_as_it_must(character, monkeypatch):
+    """The feet-planted QP's soft rows, as the task QP's: a row asking a shoulder for 1 rad/s^2
+    more than its bound, on a pushed standing frame, is broken by just that, the ground rows
+    and both soles' contact rows kept, by DAQP and by the SVD fallback."""
+    from solver import balance
+    from solver.balance import BalanceConfig, FeetPlantedController
+    from solver.qp import QPSolution
+
+    q = standing_pose(character)
+    ctrl = FeetPlantedController(character, q, BalanceConfig())
+    ctrl.plant(q)
+    v = np.random.default_rng(3).normal(0.0, 0.3, character.nv)
+    ctrl.dyn.update(q, v)
+    Jc, bc = (x.copy() for x in ctrl.contact_rows())
+    wmap = ctrl.dyn.ground_wrench_map(np.zeros(character.nv))
+    G, g = ctrl.physics_rows(wmap, ctrl.polygon, 0.005)
+    lower, upper = ctrl.acc_bounds(q, v)
+    j = int(np.searchsorted(ctrl.hinges, character.dofs("shoulder_l")[0]))
+    h = ctrl.hinges[j]
+    row = np.zeros(character.nv)
+    row[h] = -1.0  # a_h >= upper + 1
+    G2, g2 = np.vstack([G, row]), np.append(g, -(upper[j] + 1.0))
+    a_pd = np.zeros(character.nv)
+    with pytest.raises(QPInfeasibleError):
+        ctrl._solve("qp", a_pd, Jc, bc, G2, g2, lower, upper)
+    solve_qp = balance.solve_qp
+    for daqp_first in (True, False):
+        calls = []
+
+        def first_fails(problem, solver="daqp", calls=calls, daqp_first=daqp_first):
+            calls.append(solver)
+            if len(calls) == 1 and not daqp_first:  # as DAQP does on rank-deficient rows
+                return QPSolution(None, False, -1, 0, solver)
+            return solve_qp(problem, solver)
+
+        monkeypatch.setattr(balance, "solve_qp", first_fails)
+        qacc, _ = ctrl._solve(
+            "qp", a_pd, Jc, bc, G2, g2, lower, upper, None, slice(len(g), len(g) + 1)
+        )
+        assert len(calls) == (1 if daqp_first else 2)
+        assert qacc[h] == pytest.approx(upper[j], abs=1e-6)
+        assert np.all(G @ qacc <= g + 1e-6)
+        np.testing.assert_allclose(Jc @ qacc, bc, atol=1e-6)
 
 
 @pytest.mark.parametrize(

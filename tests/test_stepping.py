@@ -841,20 +841,20 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m
 
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
-    """Forward-left 400 N x 0.2 s. After the first step the body still falls mostly sideways
+    """Backward-left 450 N x 0.2 s. After the first step the body still falls mostly sideways
     by its velocity, which gives the next step to the left foot that has just landed, but the
-    capture point is past that foot's toe, not its outer side: the right foot steps instead, a
-    running step (``run_past_landed_foot``), and the body stands after four steps. Without the
+    capture point is past that foot's heel, not its outer side: the right foot steps instead, a
+    running step (``run_past_landed_foot``), and the body stands after six steps. Without the
     rule the landed left foot lifts again, with the far right foot as the stance, and the body
-    falls in that swing. Either way the motion is physically valid. (At 450 N, before the arms
-    were kept out of the body, the rule made the body stand after five steps where it
-    staggered through six without; backward-left 400 N x 0.2 s showed it first.)"""
-    push = Push.from_heading(400.0, 45.0, start_s=0.2, duration_s=0.2)
+    falls in that swing. Either way the motion is physically valid. (Backward-left 400 N x
+    0.2 s showed it first; then forward-left 450 N and 400 N x 0.2 s, until the arms' rows
+    were taken from 4 cm, where forward-left 400 N falls after one step either way.)"""
+    push = Push.from_heading(450.0, 135.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
     if run_past:
-        assert legs == ["l", "r", "l", "r"] and res.outcome == "stepped"
+        assert legs == ["l", "r"] * 3 and res.outcome == "stepped"
     else:
         assert legs == ["l"] and res.outcome == "fell"
         k = res.summary["fell_frame"]

@@ -60,15 +60,16 @@ def test_tilt_row_is_the_tilt_acceleration(character):
 
 
 def test_thorax_tilt_bound_holds_while_stepping(character):
-    """Forward 400 N x 0.15 s at the thorax, a first step and a running step: braking the fall
-    with the trunk, the QPs pitch the thorax 77 deg from the vertical without the bound (the
+    """Forward 370 N x 0.17 s at the thorax, a first step and a running step: braking the fall
+    with the trunk, the QPs pitch the thorax 93 deg from the vertical without the bound (the
     spine near its full flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops
     there, braked before the bound, and the run keeps its steps, stays valid and ends upright
     and still. (Forward 400 N x 0.2 s showed it, 70 deg without the bound, before the arms
-    were kept out of the body; it now tilts 55 deg either way.)"""
+    were kept out of the body; then 400 N x 0.15 s, 77 deg, until the arms' rows were taken
+    from 4 cm: 63 deg.)"""
     from test_stepping import assert_upright_and_still, check_physical_validity
 
-    push = Push.from_heading(400.0, "forward", body="thorax", start_s=0.2, duration_s=0.15)
+    push = Push.from_heading(370.0, "forward", body="thorax", start_s=0.2, duration_s=0.17)
     tilt = {}
     for cap in (StepConfig().thorax_tilt_max, float("inf")):
         res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
@@ -79,7 +80,7 @@ def test_thorax_tilt_bound_holds_while_stepping(character):
             assert tilt[cap] <= math.degrees(cap) + 0.05
             assert_upright_and_still(character, res)
             check_physical_validity(character, res.motion, push)
-    assert tilt[float("inf")] > 65.0, tilt
+    assert tilt[float("inf")] > 75.0, tilt
 
 
 def test_a_fall_the_bound_causes_names_it(character):
