@@ -218,8 +218,9 @@ def test_the_task_qp_breaks_soft_rows_only_as_far_as_it_must(character, monkeypa
 
 def test_the_feet_planted_qp_breaks_soft_rows_only_as_far_as_it_must(character, monkeypatch):
     """The feet-planted QP's soft rows, as the task QP's: a row asking a shoulder for 1 rad/s^2
-    more than its bound, on a pushed standing frame, is broken by just that, the ground rows
-    and both soles' contact rows kept, by DAQP and by the SVD fallback."""
+    more than its bound, on a standing frame moving at a random velocity, is broken by just
+    that, the ground rows and both soles' contact rows kept, by DAQP and by the SVD fallback;
+    as a hard row it leaves no solution."""
     from solver import balance
     from solver.balance import BalanceConfig, FeetPlantedController
     from solver.qp import QPSolution
