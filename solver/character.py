@@ -258,6 +258,13 @@ def build_mjcf(skeleton: Skeleton) -> str:
             * skeleton.height_m
             / 1.7
         )
+        if sp.segment == "head":
+            # The head's capsule spans the neck to the crown, its caps included: from the
+            # landmarks themselves it reached 9 cm above the crown and 9 cm below the neck, to
+            # the shoulders' height, where a raised upper arm met it.
+            u = (b - a) / np.linalg.norm(b - a)
+            inset = min(radius, 0.5 * float(np.linalg.norm(b - a)) - 1e-3)
+            a, b = a + inset * u, b - inset * u
         return (
             f'<geom name="{sp.name}_geom" type="capsule" fromto="{_fmt(a)} {_fmt(b)}" '
             f'size="{radius:.4g}"/>'
