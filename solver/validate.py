@@ -46,7 +46,8 @@ class ValidityReport:
             head or legs (:class:`.arm_clearance.ArmClearance`'s pairs; negative: the arm is
             inside). Reported, not checked: the controllers keep 1 cm where they can
             (``BalanceConfig.arm_clearance``), but a frame whose QP has no solution with the
-            arms' rows is solved without them (balance first).
+            arms' rows is solved with them soft, and where even that fails without them
+            (balance first).
     """
 
     min_normal_force: float
