@@ -19,7 +19,8 @@ frame (semi-implicit Euler) the arm may close no faster than ``brake`` (m/s^2) s
 ``min_gap_m``, and a pair already inside the gap opens at ``1 / open_tau_s`` of the shortfall per
 second, never braked harder than ``brake`` in one frame. A frame whose QP has no solution with
 the rows is solved with them soft (:data:`.qp.SOFT`): broken by as little as the other rows and
-the tasks allow (:func:`solve_keeping_arms_clear`).
+the tasks allow, and only where that fails too without them (:func:`solve_in_stages`, which
+the feet-planted loop and :func:`solve_keeping_arms_clear` share).
 
 The distances of all pairs (capsule axes' closest points, :func:`capsule_gaps`) and their rates
 (from MuJoCo's body velocities ``cvel``) are computed each frame in one pass, compiled when numba
@@ -252,6 +253,25 @@ def ground_rows_with_arms(
     return G, g, rows
 
 
+#: The arms' rows in a frame's QP, in the order :func:`solve_in_stages` tries them: hard, soft
+#: (:data:`.qp.SOFT`: broken by as little as the other rows and the tasks allow), dropped.
+ROWS_HARD, ROWS_SOFT, ROWS_DROPPED = 0, 1, 2
+
+
+def solve_in_stages(solve: Callable[[int], tuple], first: int = ROWS_HARD) -> tuple[tuple, int]:
+    """``(solve(stage), stage)`` for the first stage from ``first`` (:data:`ROWS_HARD`,
+    :data:`ROWS_SOFT`, :data:`ROWS_DROPPED`) whose QP has a solution: balance first, so only the
+    dropped stage's :class:`.QPInfeasibleError` reaches the caller. A caller that solves again
+    in the same frame with more rows (the feet-planted twist rows) starts from the stage that
+    solved: more rows never bring a solution back."""
+    for stage in range(first, ROWS_DROPPED):
+        try:
+            return solve(stage), stage
+        except QPInfeasibleError:
+            pass
+    return solve(ROWS_DROPPED), ROWS_DROPPED
+
+
 def solve_keeping_arms_clear(
     bound: TiltBound | None,
     g: np.ndarray,
@@ -259,17 +279,18 @@ def solve_keeping_arms_clear(
     arm_rows: slice,
     solve: Callable[..., tuple],
 ) -> tuple:
-    """:func:`solve_naming_bound`, first with the arms' clearance rows (rows ``arm_rows`` of
-    ``g``, :class:`ArmClearance`). A frame with no solution with them is solved with them soft
-    (``solve(soft=arm_rows)``: broken by as little as the other rows and the tasks allow), and
-    only where even that fails without them: balance first."""
-    if arm_rows.stop > arm_rows.start:
-        try:
+    """:func:`solve_naming_bound` through :func:`solve_in_stages` for the arms' clearance rows
+    (rows ``arm_rows`` of ``g``, :class:`ArmClearance`): ``solve()`` with them hard, then
+    ``solve(soft=arm_rows)``, then without them (their bounds set to 1e30)."""
+
+    def staged(stage: int) -> tuple:
+        if stage == ROWS_HARD:
             return solve()
-        except QPInfeasibleError:
-            pass
-        try:
+        if stage == ROWS_SOFT:
             return solve(soft=arm_rows)
-        except QPInfeasibleError:
-            g[arm_rows] = 1e30
+        g[arm_rows] = 1e30
+        return solve_naming_bound(bound, g, i, solve)
+
+    if arm_rows.stop > arm_rows.start:
+        return solve_in_stages(staged)[0]
     return solve_naming_bound(bound, g, i, solve)

@@ -49,7 +49,7 @@ import mujoco
 import numpy as np
 
 from . import kernels
-from .arm_clearance import ArmClearance
+from .arm_clearance import ROWS_DROPPED, ROWS_HARD, ROWS_SOFT, ArmClearance, solve_in_stages
 from .character import Character
 from .dynamics import GRAVITY, Dynamics, GroundWrenchMap, wrench_force_zmp
 from .errors import InvalidInputError, QPInfeasibleError
@@ -724,43 +724,41 @@ class FeetPlantedController:
                 G, g = self.physics_rows(wmap, poly, cfg.zmp_margin_m)
                 lower, upper = self.acc_bounds(q, v)
             framed = compiled  # the compiled PD check took the frame's twist rows
-            arms_soft = False  # the arms' rows soft, after a frame with no solution with them
+            # The arms' rows' stage (arm_clearance.solve_in_stages); none: no rows to stage.
+            stage = ROWS_HARD if arm_rows is not None else ROWS_DROPPED
             while True:  # again with the twist rows a solution breaks (each pass adds one)
-                extra = None
+                twist_rows = None
                 if twist is not None and twist.active.any():
                     if not framed:
                         twist.frame(dyn, wmap, qfrc)
                         framed = True
                     twist.head(0)
-                    extra = twist.with_rows(0)
-                if arm_rows is not None:
-                    extra = arm_rows if extra is None else (np.vstack([arm_rows[0], extra[0]]),
-                                                            np.concatenate([arm_rows[1], extra[1]]))  # fmt: skip
-                # During the delay the upper body follows PD exactly; where the PD motion
-                # breaks the arms' rows the arms are freed for the frame.
-                freed = phase == "delay" and arm_rows is not None and not pd_keeps_arms
-                key = "delay_arms_free" if freed else phase
-                n_soft = len(arm_rows[1]) if arm_rows is not None and arms_soft else 0
-                try:
+                    twist_rows = twist.with_rows(0)
+
+                def attempt(
+                    stage: int, twist_rows: tuple[np.ndarray, np.ndarray] | None = twist_rows
+                ) -> tuple:
+                    arms = arm_rows if stage != ROWS_DROPPED else None
+                    extra = twist_rows
+                    if arms is not None:
+                        extra = arms if extra is None else (np.vstack([arms[0], extra[0]]),
+                                                            np.concatenate([arms[1], extra[1]]))  # fmt: skip
+                    # During the delay the upper body follows PD exactly; where the PD motion
+                    # breaks the arms' rows the arms are freed for the frame.
+                    freed = phase == "delay" and arms is not None and not pd_keeps_arms
+                    key = "delay_arms_free" if freed else phase
+                    n_soft = len(arms[1]) if stage == ROWS_SOFT else 0
                     if compiled:
-                        qacc, iterations, y = self._solve_compiled(
+                        return self._solve_compiled(
                             key, a_pd, q, v, f_push, qfrc, cop, extra, n_soft
                         )
-                    else:
-                        Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
-                                                              np.concatenate([g, extra[1]]))  # fmt: skip
-                        qacc, iterations = self._solve(key, a_pd, Jc, bc, Gq, gq, lower, upper,
-                                                       task, slice(len(g), len(g) + n_soft))  # fmt: skip
-                        y = wmap.A @ qacc + wmap.b
-                except QPInfeasibleError:
-                    if arm_rows is None:
-                        raise
-                    # Balance first: the rows soft (broken by as little as the other rows
-                    # and the tasks allow), then none.
-                    if arms_soft:
-                        arm_rows = None
-                    arms_soft = True
-                    continue
+                    Gq, gq = (G, g) if extra is None else (np.vstack([G, extra[0]]),
+                                                          np.concatenate([g, extra[1]]))  # fmt: skip
+                    qacc, iterations = self._solve(key, a_pd, Jc, bc, Gq, gq, lower, upper,
+                                                   task, slice(len(g), len(g) + n_soft))  # fmt: skip
+                    return qacc, iterations, wmap.A @ qacc + wmap.b
+
+                (qacc, iterations, y), stage = solve_in_stages(attempt, stage)
                 if twist is None or self._keeps_twist(twist, qacc, y, qfrc, compiled):
                     break
         if phase == "pd" and qacc is a_pd and compiled:

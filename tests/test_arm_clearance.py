@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from solver import arm_clearance, step_kernels
-from solver.arm_clearance import ArmClearance, capsule_gaps, solve_keeping_arms_clear
+from solver.arm_clearance import (
+    ROWS_DROPPED,
+    ROWS_HARD,
+    ROWS_SOFT,
+    ArmClearance,
+    capsule_gaps,
+    solve_in_stages,
+    solve_keeping_arms_clear,
+)
 from solver.errors import QPInfeasibleError
 from solver.posture import standing_pose
 from solver.push import Push
@@ -174,6 +182,34 @@ def test_a_frame_with_no_solution_keeps_what_it_can(character):
     g[rows] = (-5.0, -6.0)
     with pytest.raises(QPInfeasibleError):
         solve_keeping_arms_clear(None, g, 3, slice(0, 0), solve(False, False))
+
+
+def test_the_stages_go_hard_soft_dropped_from_where_they_start():
+    """:func:`solve_in_stages` (the feet-planted loop's and :func:`solve_keeping_arms_clear`'s
+    order): the first stage from ``first`` whose QP has a solution, and the dropped stage's
+    error when none has one."""
+
+    def solvable_from(k):
+        tried = []
+
+        def solve(stage):
+            tried.append(stage)
+            if stage < k:
+                raise QPInfeasibleError(f"stage {stage}")
+            return (f"solved at {stage}",)
+
+        return solve, tried
+
+    for k in (ROWS_HARD, ROWS_SOFT, ROWS_DROPPED):
+        solve, tried = solvable_from(k)
+        assert solve_in_stages(solve) == ((f"solved at {k}",), k)
+        assert tried == list(range(k + 1))
+    solve, tried = solvable_from(ROWS_DROPPED)
+    assert solve_in_stages(solve, ROWS_SOFT)[1] == ROWS_DROPPED and tried == [1, 2]
+    solve, tried = solvable_from(ROWS_DROPPED + 1)
+    with pytest.raises(QPInfeasibleError, match="stage 2"):
+        solve_in_stages(solve)
+    assert tried == [0, 1, 2]
 
 
 def test_the_task_qp_breaks_soft_rows_only_as_far_as_it_must(character, monkeypatch):
