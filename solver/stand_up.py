@@ -18,7 +18,9 @@ A person then brings the feet together, and so does :func:`.stepping.simulate_st
 2. Single support follows :func:`plan_stand_up_step`: the swing foot is put down beside the
    stance foot, where the standing pose has it, after ``StepConfig.stand_up_swing_s``, while the
    CoM follows the linear pendulum about the fixed ZMP that brings its capture point over the
-   stance sole at that moment, rising toward the standing height.
+   stance sole at that moment, rising toward the standing height. Where no ZMP on the stance
+   sole can (the weight still short of it), the foot lands short of beside it, ahead of
+   where the capture point runs to.
 3. The landing and settling controllers settle the body over the two feet, as after any step.
 
 A side step leaves another stance a person closes: the feet wide apart sideways
@@ -50,6 +52,7 @@ from .ipm import IPMTrajectory, SpringContact, capture_point
 from .landing import LandingController, stand_com_z
 from .step_config import StepConfig
 from .step_plan import StepPlan, ankle_roll
+from .support import SupportPolygon, sole_corners_world
 from .validate import com_speed_after
 
 #: The body counts as still below this CoM speed (m/s) for this many frames.
@@ -75,6 +78,11 @@ SHIFT_TIMEOUT_S = 1.5
 TIME_NEEDED_S = 1.3
 #: The CoM rises toward the standing height by at most this much (m) during the swing.
 RISE_M = 0.05
+#: Where the capture point would run past the feet put down side by side, the foot lands short
+#: of that, at the first place in steps of SHORTEN_STEP_M (m) along the stance foot whose two
+#: soles hold the capture point at the contact SHORTEN_MARGIN_M (m) inside
+#: (:func:`_landing_ahead_of_the_capture_point`).
+SHORTEN_STEP_M, SHORTEN_MARGIN_M = 0.02, 0.03
 #: A stand-up step must leave the body still: the CoM slower than this (m/s) this long (s) after
 #: its contact, or at the end of the run if that comes first (the issue's "still" criterion).
 STILL_AFTER_MPS, STILL_AFTER_S = 0.05, 2.0
@@ -219,6 +227,8 @@ def plan_stand_up_step(
     stance: str,
     stand: np.ndarray,
     cfg: StepConfig,
+    balance: BalanceConfig | None = None,
+    closing: bool = False,
 ) -> StepPlan:
     """The stand-up step's plan from the state in ``data`` (kinematics computed; CoM ``com`` m,
     ``com_vel`` m/s) at time ``t`` (s): the other foot put down beside the ``stance`` foot
@@ -226,8 +236,13 @@ def plan_stand_up_step(
     ``cfg.stand_up_swing_s``. The CoM's plan: horizontally the linear pendulum from its state
     now about the fixed ZMP that puts its capture point over the stance sole at the contact
     (and keeps it there after), vertically a quintic rise of at most ``RISE_M`` toward the
-    standing height. No ratio rule (``ratio_met`` False: the foot goes down at the planned
-    frame)."""
+    standing height. Where that ZMP is off the stance sole (the controllers' sole,
+    ``balance``'s ``support_front_fraction`` and ``zmp_margin_m``), the foot of a lunge lands
+    short of beside the stance foot and the capture point goes where the sole lets it
+    (:func:`_landing_ahead_of_the_capture_point`); a ``closing`` step's (a wide side stance's)
+    lands beside it all the same: along the stance foot it would not close the stance (left
+    0.4 s x 160 N without the landing trim: the capture point left the feet after it). No
+    ratio rule (``ratio_met`` False: the foot goes down at the planned frame)."""
     feet, model = character.feet, character.model
     swing = "r" if stance == "l" else "l"
     ds = mujoco.MjData(model)
@@ -259,6 +274,13 @@ def plan_stand_up_step(
     c0, v0 = np.asarray(com, float)[:2], np.asarray(com_vel, float)[:2]
     eT = math.exp(w * T)
     p = (end_xy - (c0 + v0 / w) * eT) / (1.0 - eT)
+    ahead = None
+    if not closing:
+        ahead = _landing_ahead_of_the_capture_point(character, data, stance, swing, target, p,
+                                                    c0 + v0 / w, eT, balance or BalanceConfig())  # fmt: skip
+    if ahead is not None:
+        target[:2], end_xy, p = ahead
+        landing_site = np.array([*(target[:2] + site_off[:2]), 0.0])
     ch, sh = np.cosh(w * s_t)[:, None], np.sinh(w * s_t)[:, None]
     pos = np.empty((len(times), 3))
     vel = np.empty((len(times), 3))
@@ -289,3 +311,54 @@ def plan_stand_up_step(
         note="stand-up step",
         foot_offset=np.zeros(3),
     )
+
+
+def _landing_ahead_of_the_capture_point(
+    character: Character,
+    data: mujoco.MjData,
+    stance: str,
+    swing: str,
+    beside: np.ndarray,
+    zmp: np.ndarray,
+    capture_now: np.ndarray,
+    growth: float,
+    balance: BalanceConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(swing ankle xy, capture point at the contact, ZMP)`` (m, world) for a stand-up step
+    whose plan needs its fixed ZMP ``zmp`` off the stance sole, or None where it is on it or
+    no landing below helps. ``beside``: the swing ankle beside the stance foot (m, world);
+    ``capture_now``: the capture point at lift-off (m, world xy); ``growth``: ``e^(w T)`` of
+    the swing.
+
+    The foot of a lunge lifts once the front leg is straight (``LIFT_EXTENSION``), the weight
+    maybe still short of the stance sole. With the ZMP at the nearest it can be, ``zmp_ok`` on
+    the controllers' sole, the capture point runs on to ``zmp_ok + (capture_now - zmp_ok)
+    growth`` at the contact; the feet put down side by side left it beyond their toes, and
+    the body fell forward after the step (the paper's subject 2, Fig. 7: 14 cm beyond them;
+    the step was dropped, and the motion ended in its lunge, the ankles 0.81 m apart, at
+    0.897 of standing height). So the foot lands short of beside the stance foot, along the stance foot's
+    heading toward that capture point, at the first place (``SHORTEN_STEP_M`` apart, no
+    farther than where the foot is) whose two soles hold it ``SHORTEN_MARGIN_M`` inside: a
+    shorter stance a person stands up in. Where beside the stance foot holds it already, the
+    plan stays as it was."""
+    front = balance.support_front_fraction
+    sole = SupportPolygon.from_points(sole_corners_world(character, data, stance, front)[:, :2])
+    zmp_ok = np.array(sole.nearest_inside(zmp, balance.zmp_margin_m))
+    if float(np.linalg.norm(zmp_ok - zmp)) <= 1e-9:
+        return None
+    capture = zmp_ok + (capture_now - zmp_ok) * growth
+    feet = character.feet
+    heading = data.xmat[feet[stance].body].reshape(3, 3)[:2, 0]
+    u = heading / np.linalg.norm(heading)
+    centre = data.site_xpos[feet[stance].site][:2]
+    if float((capture - centre) @ u) < 0.0:
+        u = -u
+    now = data.xpos[feet[swing].body][:2]
+    swing_sole = sole_corners_world(character, data, swing, front)[:, :2] - now
+    farthest = float((now - beside[:2]) @ u)
+    for d in np.arange(0.0, farthest + 1e-9, SHORTEN_STEP_M):
+        ankle = beside[:2] + d * u
+        both = SupportPolygon.from_points(np.vstack([sole.vertices, swing_sole + ankle]))
+        if both.signed_distance(capture) >= SHORTEN_MARGIN_M:
+            return (ankle, capture, zmp_ok) if d > 0.0 else None  # beside holds it: as planned
+    return None

@@ -250,7 +250,7 @@ def _simulate_stepping(
             last = contacts[-1]["swing"] if contacts else None
             if standing_up:
                 plan = plan_stand_up_step(character, data, com, vcom, k * dt, watch.stance,
-                                          stand, step)  # fmt: skip
+                                          stand, step, bal, watch.closing)  # fmt: skip
                 watch.state = "swing"
             else:
                 plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)

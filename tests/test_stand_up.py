@@ -232,3 +232,48 @@ def test_a_closing_step_dropped_early_is_tried_again_after_a_later_contact(chara
     assert without.summary["contacts"] == res.summary["contacts"]
     speed, height, inside = end_state(res.motion, s["frame"])
     assert speed < 0.05 and inside and height >= 0.98
+
+
+def test_a_lunge_the_weight_cannot_leave_is_stood_up_from_in_a_shorter_stance(character):
+    """The paper's subject 2, Fig. 7's push: the front foot of its 0.81 m lunge lifts with the
+    capture point beyond the stance sole's front (the leg straight), so no ZMP on that sole
+    brings it back. The foot lands short of beside the stance foot, ahead of where the
+    capture point runs to, and the body stands up in that shorter stance: upright, still and
+    over its feet (put down side by side the body fell forward after the step, which was
+    dropped: the motion ended in the lunge at 0.897 of standing height)."""
+    from solver.subjects import subject_preset
+
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, CONFIG, subject_preset("2").step_config(StepConfig()))
+    (s,) = res.summary["stand_up_steps"]
+    assert not s["closing"] and "stand_up_note" not in res.summary
+    k = s["frame"]
+    apart = _feet_apart(character, res.motion.qpos[k])
+    assert 0.15 < apart < 0.5 * _feet_apart(character, res.motion.qpos[s["lift_frame"]])
+    speed, height, inside = end_state(res.motion, k)
+    assert speed < 0.05 and height >= 0.9 and inside
+    check_physical_validity(character, res.motion, push)
+
+
+def test_a_stand_up_plan_whose_zmp_fits_the_stance_sole_lands_beside_it(character, runs):
+    """The lunge of forward 250 N x 0.2 s lifts with the weight over the stance sole: its plan's
+    ZMP is on that sole, and the foot lands beside the stance foot as planned."""
+    (s,) = runs[0].summary["stand_up_steps"]
+    k = s["lift_frame"]
+    m = character.model
+    data = mujoco.MjData(m)
+    data.qpos[:], data.qvel[:] = runs[0].motion.qpos[k], runs[0].motion.qvel[k]
+    mujoco.mj_fwdPosition(m, data)
+    jc = np.zeros((3, m.nv))
+    mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+    com, vcom = data.subtree_com[1].copy(), jc @ runs[0].motion.qvel[k]
+    stance = "r" if s["swing"] == "l" else "l"
+    plan = plan_stand_up_step(character, data, com, vcom, k * m.opt.timestep, stance,
+                              runs[0].motion.qpos[0], StepConfig())  # fmt: skip
+    d = mujoco.MjData(m)
+    d.qpos[:] = runs[0].motion.qpos[0]
+    mujoco.mj_kinematics(m, d)
+    standing = np.linalg.norm(d.xpos[character.feet["l"].body][:2]
+                              - d.xpos[character.feet["r"].body][:2])  # fmt: skip
+    beside = np.linalg.norm(plan.landing_ankle[:2] - data.xpos[character.feet[stance].body][:2])
+    assert beside == pytest.approx(standing, abs=1e-9)
