@@ -78,9 +78,9 @@ SHIFT_TIMEOUT_S = 1.5
 TIME_NEEDED_S = 1.3
 #: The CoM rises toward the standing height by at most this much (m) during the swing.
 RISE_M = 0.05
-#: Where the capture point would run past the feet put down side by side, the foot lands short
-#: of that, at the first place in steps of SHORTEN_STEP_M (m) along the stance foot whose two
-#: soles hold the capture point at the contact SHORTEN_MARGIN_M (m) inside
+#: Where the capture point would run more than SHORTEN_MARGIN_M (m) past the feet put down side
+#: by side, the foot lands short of that, at the first place in steps of SHORTEN_STEP_M (m)
+#: along the stance foot whose two soles hold it SHORTEN_MARGIN_M inside at the contact
 #: (:func:`_landing_ahead_of_the_capture_point`).
 SHORTEN_STEP_M, SHORTEN_MARGIN_M = 0.02, 0.03
 #: A stand-up step must leave the body still: the CoM slower than this (m/s) this long (s) after
@@ -334,13 +334,16 @@ def _landing_ahead_of_the_capture_point(
     maybe still short of the stance sole. With the ZMP at the nearest it can be, ``zmp_ok`` on
     the controllers' sole, the capture point runs on to ``zmp_ok + (capture_now - zmp_ok)
     growth`` at the contact; the feet put down side by side left it beyond their toes, and
-    the body fell forward after the step (the paper's subject 2, Fig. 7: 14 cm beyond them;
-    the step was dropped, and the motion ended in its lunge, the ankles 0.81 m apart, at
-    0.897 of standing height). So the foot lands short of beside the stance foot, along the stance foot's
-    heading toward that capture point, at the first place (``SHORTEN_STEP_M`` apart, no
-    farther than where the foot is) whose two soles hold it ``SHORTEN_MARGIN_M`` inside: a
-    shorter stance a person stands up in. Where beside the stance foot holds it already, the
-    plan stays as it was."""
+    the body fell forward after the step (the paper's subject 2, Fig. 7: the CoM 14 cm ahead
+    of the soles' centres; the step was dropped, and the motion ended in its lunge, the ankles
+    0.81 m apart, at 0.897 of standing height). So the foot lands short of beside the stance
+    foot, along the stance foot's heading toward that capture point, at the first place
+    (``SHORTEN_STEP_M`` apart, no farther than where the foot is) whose two soles hold it
+    ``SHORTEN_MARGIN_M`` inside: a shorter stance a person stands up in. Where the feet side
+    by side leave it less than ``SHORTEN_MARGIN_M`` beyond their edge, the plan stays as it
+    was: the landing's and the settling's controllers take it from there (the 1.44 m bodies
+    of ``body_sizes.py`` stood up so from forward 300 N x 0.1 s and 150 N x 0.4 s, and failed
+    to from 4 cm farther, the capture point predicted 3 cm inside)."""
     front = balance.support_front_fraction
     sole = SupportPolygon.from_points(sole_corners_world(character, data, stance, front)[:, :2])
     zmp_ok = np.array(sole.nearest_inside(zmp, balance.zmp_margin_m))
@@ -359,6 +362,9 @@ def _landing_ahead_of_the_capture_point(
     for d in np.arange(0.0, farthest + 1e-9, SHORTEN_STEP_M):
         ankle = beside[:2] + d * u
         both = SupportPolygon.from_points(np.vstack([sole.vertices, swing_sole + ankle]))
-        if both.signed_distance(capture) >= SHORTEN_MARGIN_M:
-            return (ankle, capture, zmp_ok) if d > 0.0 else None  # beside holds it: as planned
+        inside = both.signed_distance(capture)
+        if d == 0.0 and inside >= -SHORTEN_MARGIN_M:
+            return None  # beside, the capture point is at the soles' edge or inside: as planned
+        if inside >= SHORTEN_MARGIN_M:
+            return ankle, capture, zmp_ok
     return None

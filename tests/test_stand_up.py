@@ -277,3 +277,25 @@ def test_a_stand_up_plan_whose_zmp_fits_the_stance_sole_lands_beside_it(characte
                               - d.xpos[character.feet["r"].body][:2])  # fmt: skip
     beside = np.linalg.norm(plan.landing_ankle[:2] - data.xpos[character.feet[stance].body][:2])
     assert beside == pytest.approx(standing, abs=1e-9)
+
+
+def test_a_capture_point_predicted_at_the_soles_edge_lands_the_foot_beside(character):
+    """A 1.44 m, 45 kg body (``body_sizes.py``'s smallest) after forward 300 N x 0.1 s: its
+    plan's ZMP is just off the stance sole, but with the feet side by side the capture point it
+    runs to is at their edge, not 3 cm beyond: the foot lands beside the stance foot and the
+    body stands up (landed 4 cm short of it, the capture point left the feet after the step
+    and the step was dropped)."""
+    from solver.character import build_character
+    from solver.skeleton import Skeleton, default_skeleton
+
+    base = default_skeleton().scaled(0.85)
+    small = build_character(Skeleton(base.landmarks, 45.0, base.foot_width_m, base.sex,
+                                     base.name))  # fmt: skip
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.1)
+    res = simulate_stepping(small, push, CONFIG, StepConfig())
+    (s,) = res.summary["stand_up_steps"]
+    assert not s["closing"] and "stand_up_note" not in res.summary
+    standing = _feet_apart(small, res.motion.qpos[0])
+    assert _feet_apart(small, res.motion.qpos[s["frame"]]) == pytest.approx(standing, abs=0.01)
+    speed, height, inside = end_state(res.motion, s["frame"])
+    assert speed < 0.05 and height >= 0.98 and inside
