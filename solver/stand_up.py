@@ -342,8 +342,8 @@ def _landing_ahead_of_the_capture_point(
     ``SHORTEN_MARGIN_M`` inside: a shorter stance a person stands up in. Where the feet side
     by side leave it less than ``SHORTEN_MARGIN_M`` beyond their edge, the plan stays as it
     was: the landing's and the settling's controllers take it from there (the 1.44 m bodies
-    of ``body_sizes.py`` stood up so from forward 300 N x 0.1 s and 150 N x 0.4 s, and failed
-    to from 4 cm farther, the capture point predicted 3 cm inside)."""
+    of ``body_sizes.py``, 45 kg after forward 300 N x 0.1 s and 60 kg after 150 N x 0.4 s,
+    stood up so, and failed to from 4 cm farther, the capture point predicted 3 cm inside)."""
     front = balance.support_front_fraction
     sole = SupportPolygon.from_points(sole_corners_world(character, data, stance, front)[:, :2])
     zmp_ok = np.array(sole.nearest_inside(zmp, balance.zmp_margin_m))
