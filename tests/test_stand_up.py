@@ -9,12 +9,14 @@ import pytest
 from test_stepping import check_physical_validity
 
 from solver import stand_up
-from solver.character import default_character
+from solver.character import build_character, default_character
 from solver.errors import InvalidInputError
 from solver.push import Push
 from solver.simulate import SimulationConfig
+from solver.skeleton import Skeleton, default_skeleton
 from solver.stand_up import plan_stand_up_step
 from solver.stepping import StepConfig, simulate_stepping
+from solver.subjects import subject_preset
 from solver.validate import end_state
 
 # Forward 250 N x 0.2 s: one 0.70 m step (the ratio rule met), which leaves a lunge.
@@ -241,8 +243,6 @@ def test_a_lunge_the_weight_cannot_leave_is_stood_up_from_in_a_shorter_stance(ch
     capture point runs to, and the body stands up in that shorter stance: upright, still and
     over its feet (put down side by side the body fell forward after the step, which was
     dropped: the motion ended in the lunge at 0.897 of standing height)."""
-    from solver.subjects import subject_preset
-
     push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
     res = simulate_stepping(character, push, CONFIG, subject_preset("2").step_config(StepConfig()))
     (s,) = res.summary["stand_up_steps"]
@@ -285,9 +285,6 @@ def test_a_capture_point_predicted_at_the_soles_edge_lands_the_foot_beside(chara
     runs to is at their edge, not 3 cm beyond: the foot lands beside the stance foot and the
     body stands up (landed 4 cm short of it, the capture point left the feet after the step
     and the step was dropped)."""
-    from solver.character import build_character
-    from solver.skeleton import Skeleton, default_skeleton
-
     base = default_skeleton().scaled(0.85)
     small = build_character(Skeleton(base.landmarks, 45.0, base.foot_width_m, base.sex,
                                      base.name))  # fmt: skip
