@@ -73,10 +73,9 @@ def test_stand_up_step_is_physically_valid(character, runs):
     check_physical_validity(character, runs[0].motion, PUSH)
 
 
-def test_stand_up_plan_brings_the_capture_point_over_the_stance_sole(character, runs):
-    """The plan starts at the CoM's state at lift-off and its linear pendulum has the capture
-    point a quarter of the way from the stance sole's centre to the landing at the contact."""
-    up = runs[0]
+def _plan_at_lift(character, up):
+    """The stand-up step of run ``up`` planned again from its lift-off state: ``(plan, data,
+    com, vcom, stance)``, ``data`` holding that state's kinematics."""
     (s,) = up.summary["stand_up_steps"]
     k = s["lift_frame"]
     m = character.model
@@ -89,6 +88,14 @@ def test_stand_up_plan_brings_the_capture_point_over_the_stance_sole(character, 
     stance = "r" if s["swing"] == "l" else "l"
     plan = plan_stand_up_step(character, data, com, vcom, k * m.opt.timestep, stance,
                               up.motion.qpos[0], StepConfig())  # fmt: skip
+    return plan, data, com, vcom, stance
+
+
+def test_stand_up_plan_brings_the_capture_point_over_the_stance_sole(character, runs):
+    """The plan starts at the CoM's state at lift-off and its linear pendulum has the capture
+    point a quarter of the way from the stance sole's centre to the landing at the contact."""
+    (s,) = runs[0].summary["stand_up_steps"]
+    plan, data, com, vcom, stance = _plan_at_lift(character, runs[0])
     c0, v0, _ = plan.targets(plan.t_lift)
     np.testing.assert_allclose(c0, com, atol=1e-12)
     np.testing.assert_allclose(v0[:2], vcom[:2], atol=1e-12)
@@ -258,23 +265,8 @@ def test_a_lunge_the_weight_cannot_leave_is_stood_up_from_in_a_shorter_stance(ch
 def test_a_stand_up_plan_whose_zmp_fits_the_stance_sole_lands_beside_it(character, runs):
     """The lunge of forward 250 N x 0.2 s lifts with the weight over the stance sole: its plan's
     ZMP is on that sole, and the foot lands beside the stance foot as planned."""
-    (s,) = runs[0].summary["stand_up_steps"]
-    k = s["lift_frame"]
-    m = character.model
-    data = mujoco.MjData(m)
-    data.qpos[:], data.qvel[:] = runs[0].motion.qpos[k], runs[0].motion.qvel[k]
-    mujoco.mj_fwdPosition(m, data)
-    jc = np.zeros((3, m.nv))
-    mujoco.mj_jacSubtreeCom(m, data, jc, 1)
-    com, vcom = data.subtree_com[1].copy(), jc @ runs[0].motion.qvel[k]
-    stance = "r" if s["swing"] == "l" else "l"
-    plan = plan_stand_up_step(character, data, com, vcom, k * m.opt.timestep, stance,
-                              runs[0].motion.qpos[0], StepConfig())  # fmt: skip
-    d = mujoco.MjData(m)
-    d.qpos[:] = runs[0].motion.qpos[0]
-    mujoco.mj_kinematics(m, d)
-    standing = np.linalg.norm(d.xpos[character.feet["l"].body][:2]
-                              - d.xpos[character.feet["r"].body][:2])  # fmt: skip
+    plan, data, _, _, stance = _plan_at_lift(character, runs[0])
+    standing = _feet_apart(character, runs[0].motion.qpos[0])
     beside = np.linalg.norm(plan.landing_ankle[:2] - data.xpos[character.feet[stance].body][:2])
     assert beside == pytest.approx(standing, abs=1e-9)
 
