@@ -183,7 +183,7 @@ class BalanceConfig:
             (forward 300 N x 0.1 s: the head 34 deg from the vertical with the thorax at 23;
             levelled, 11 deg; the neck's damping tracks the levelling angle's rate,
             :class:`.head_righting.NeckRate`). Stepping levels it too, single support
-            included (README).
+            included (docs/measured.md, *The head*).
         arm_clearance: The arms keep 1 cm from the trunk, head, legs and each other
             (:class:`.arm_clearance.ArmClearance`), in every controller: the PD motion counts
             as within bounds only if it keeps them, the QPs take the rows of the pairs that

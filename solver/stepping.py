@@ -64,8 +64,8 @@ Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
    thorax in single support, as before, let the head go with a bending trunk: up to 62 deg from
    the vertical over the strategy map's stepped pushes (77 deg at the diagonals), 42 (54)
    levelled, 35 (50) with the rate tracked as below; the census's pushes with at most four
-   steps keep every contact's ratio and lean gap verdict (README, *The head*). Feet planted,
-   from each landing on and in the stand-up step the neck also tracks the levelling
+   steps keep every contact's ratio and lean gap verdict (docs/measured.md, *The head*). Feet
+   planted, from each landing on and in the stand-up step the neck also tracks the levelling
    reference's rate (:class:`.head_righting.NeckRate`):
    the posture PD alone lagged it, and a straightening trunk threw the head back. Not in a
    balance step's swing (:class:`.single_support.SingleSupportController`).
