@@ -56,3 +56,26 @@ def test_the_status_line_quotes_fig7_and_fig9():
     (c9,) = runs["fig9"]["contacts"]
     assert round(c9["step_length_m"], 2) == float(fig9.group(1))
     assert round(c9["ratio"], 3) == float(fig9.group(2))
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor for a Markdown heading: lower case, punctuation dropped, spaces to -."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_the_docs_links_resolve():
+    """Every relative link in README.md and docs/measured.md names a file that exists, and every
+    in-page link of docs/measured.md's contents names one of its headings."""
+    root = README.parent
+    for doc in (README, root / "docs" / "measured.md"):
+        text = doc.read_text(encoding="utf-8")
+        headings = {_anchor(h) for h in re.findall(r"^#+ (.+)$", text, re.M)}
+        links = re.findall(r"\]\(([^)\s]+)\)", text)
+        assert links, doc
+        for link in links:
+            if link.startswith(("http://", "https://")):
+                continue
+            if link.startswith("#"):
+                assert link[1:] in headings, (doc.name, link)
+            else:
+                assert (doc.parent / link).exists(), (doc.name, link)
