@@ -6,12 +6,12 @@ parameter to stderr and exits with status 2, without a traceback.
 
 import argparse
 import json
-import math
 import sys
-from collections.abc import Callable
 from typing import NoReturn
 
 from .character import default_character
+from .cli_options import add_reaction_arguments
+from .cli_options import finite as _finite
 from .errors import StepBalanceError
 from .push import Push
 from .simulate import SimulationConfig, simulate
@@ -25,20 +25,6 @@ class _UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2, no usage dump
         raise _UsageError(message)
-
-
-def _finite(name: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} must be a number, got {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"--{name} must be finite, got {text!r}")
-        return value
-
-    parse.__name__ = name
-    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,28 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         "predicted to fail; immediate = after the delay; off = feet planted only (ends at "
         "needs_step)",
     )
-    s.add_argument("--subject", default="average",
-                   help="the paper's subject whose alpha-ratio and leg-stiffness to use: average "
-                   "(1.20, 18 500 N/m), 1, 2, 3 or 4; the two flags below override it")  # fmt: skip
-    s.add_argument("--alpha-ratio", type=_finite("alpha-ratio"), default=None,
-                   help="stepping angle / lean angle at foot contact (default: the subject's)")  # fmt: skip
-    s.add_argument("--leg-stiffness", type=_finite("leg-stiffness"), default=None,
-                   help="landing-leg spring constant k_b (N/m; default: the subject's)")  # fmt: skip
-    s.add_argument("--head-righting", type=_finite("head-righting"), default=1.0,
-                   help="fraction of the head-levelling neck angle after the reaction delay "
-                   "(0 to 1; 0 holds the neck straight on the thorax)")  # fmt: skip
-    s.add_argument("--max-trunk-tilt", type=_finite("max-trunk-tilt"), default=60.0,
-                   help="largest lean of the thorax from the vertical while stepping (degrees, "
-                   "> 0; 180: no limit)")  # fmt: skip
-    s.add_argument("--no-stand-up", action="store_true",
-                   help="after a long step end in the lunge, after a side step in the wide "
-                   "stance (no stand-up or closing step)")  # fmt: skip
-    s.add_argument("--no-passive-fall", action="store_true",
-                   help="end a fall's motion where the controllers gave up (no passive fall to "
-                   "the ground)")  # fmt: skip
-    s.add_argument("--no-arm-clearance", action="store_true",
-                   help="let the arms pass through the trunk, head, legs and each other (the "
-                   "controllers keep them 1 cm clear by default)")  # fmt: skip
+    add_reaction_arguments(s, "motion")
     s.add_argument("--out", required=True, help="motion file to write (.npz)")
     s.add_argument("--plot", help="PNG to draw (CoM/ZMP plot and stick-figure strip)")
     return p

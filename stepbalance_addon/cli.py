@@ -15,18 +15,25 @@ import time
 import tomllib
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import bpy
 
 from . import verdict
 from .bake import bake_armature
 from .settings import PRESETS, RUN_ON_MAX_S, RUN_ON_STEP_S, STEP_TIMINGS, BakeSettings
-from .solver_api import StepBalanceError, subject_preset
+from .solver_api import StepBalanceError, add_reaction_arguments, finite, subject_preset
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # one line and exit status 2 from main(), as for bad settings: no usage dump, and no
+        # SystemExit out of a `blender -c` handler
+        raise StepBalanceError(message)
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stepbalance", description="Bake push recovery headless.")
+    ap = _Parser(prog="stepbalance", description="Bake push recovery headless.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("bake", help="one bake")
     d = BakeSettings()
@@ -34,44 +41,30 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--output", type=Path, help=".blend to write (default: save nothing)")
     b.add_argument("--armature", default="", help="armature object name (default: active)")
     b.add_argument("--preset", choices=PRESETS, default=d.preset)
-    b.add_argument("--mass", type=float, default=d.mass_kg, help="body mass (kg)")
-    b.add_argument("--force", type=float, default=d.force_n, help="push magnitude (N)")
-    b.add_argument("--direction", type=float, default=d.direction_deg,
+    b.add_argument("--mass", type=finite("mass"), default=d.mass_kg, help="body mass (kg)")
+    b.add_argument("--force", type=finite("force"), default=d.force_n, help="push magnitude (N)")
+    b.add_argument("--direction", type=finite("direction"), default=d.direction_deg,
                    help="heading (deg): 0 forward, 90 left, 180 backward")  # fmt: skip
     b.add_argument("--direction-empty", default="", help="Empty whose +Z gives the direction")
     b.add_argument("--body", default=d.body, help="solver body pushed")
     b.add_argument(
-        "--offset", type=float, nargs=3, default=d.offset_m, metavar=("FWD", "LEFT", "UP")
+        "--offset",
+        type=finite("offset"),
+        nargs=3,
+        default=d.offset_m,
+        metavar=("FWD", "LEFT", "UP"),
     )
     b.add_argument("--start-frame", type=int, default=None, help="default: scene start")
-    b.add_argument("--duration", type=float, default=d.duration_s, help="push duration (s)")
-    b.add_argument("--delay", type=float, default=d.delay_s, help="reaction delay (s)")
+    b.add_argument(
+        "--duration", type=finite("duration"), default=d.duration_s, help="push duration (s)"
+    )
+    b.add_argument("--delay", type=finite("delay"), default=d.delay_s, help="reaction delay (s)")
     b.add_argument("--step-timing", choices=STEP_TIMINGS, default=d.step_timing)
-    b.add_argument("--subject", default="average",
-                   help="the paper's subject whose alpha-ratio and leg-stiffness to use: average "
-                   "(1.20, 18500 N/m), 1, 2, 3 or 4; the two flags below override it")  # fmt: skip
-    b.add_argument("--alpha-ratio", type=float, default=None,
-                   help="alpha_c / theta_c at foot contact (default: the subject's)")  # fmt: skip
-    b.add_argument("--leg-stiffness", type=float, default=None,
-                   help="landing leg's spring constant k_b (N/m; default: the subject's)")  # fmt: skip
-    b.add_argument("--head-righting", type=float, default=d.head_righting,
-                   help="how much the neck levels the head, 0 to 1 (1: level)")  # fmt: skip
-    b.add_argument("--max-trunk-tilt", type=float, default=d.max_trunk_tilt_deg,
-                   help="largest lean of the thorax from the vertical while stepping (degrees; "
-                   "180: no limit)")  # fmt: skip
-    b.add_argument("--total", type=float, default=d.total_s, help="simulated time (s)")
+    add_reaction_arguments(b, "bake", d.head_righting, d.max_trunk_tilt_deg)
+    b.add_argument("--total", type=finite("total"), default=d.total_s, help="simulated time (s)")
     b.add_argument("--no-trails", action="store_true")
     b.add_argument("--no-arrow", action="store_true")
     b.add_argument("--no-markers", action="store_true")
-    b.add_argument("--no-stand-up", action="store_true",
-                   help="end in the lunge after a long step, in the wide stance after a side "
-                   "step (no stand-up or closing step)")  # fmt: skip
-    b.add_argument("--no-passive-fall", action="store_true",
-                   help="end a fall's bake where the balance gave up (no passive fall to the "
-                   "ground)")  # fmt: skip
-    b.add_argument("--no-arm-clearance", action="store_true",
-                   help="let the arms pass through the trunk, head, legs and each other (kept "
-                   "1 cm clear by default)")  # fmt: skip
     b.add_argument("--no-run-on", action="store_true",
                    help="bake exactly --total seconds, even if the motion ends mid-step or "
                    f"still falling (default: simulate longer, {RUN_ON_STEP_S:g} s at a time up "
@@ -186,8 +179,8 @@ def run_batch(path: Path) -> int:
 
 def main(argv: list[str]) -> int:
     """CLI entry point; returns the process exit code."""
-    args = _parser().parse_args(argv)
     try:
+        args = _parser().parse_args(argv)
         if args.cmd == "batch":
             return 1 if run_batch(args.file) else 0
         alpha_ratio, leg_stiffness = subject_preset(args.subject).values(

@@ -10,6 +10,7 @@ from types import ModuleType
 try:
     from .. import solver
     from ..solver.character import Character, build_character
+    from ..solver.cli_options import add_reaction_arguments, finite
     from ..solver.errors import InvalidInputError, StepBalanceError
     from ..solver.motion_file import Motion
     from ..solver.pose import qpos_from_pose
@@ -20,6 +21,7 @@ try:
 except ImportError:  # source tree: "attempted relative import beyond top-level package"
     import solver  # type: ignore[no-redef]
     from solver.character import Character, build_character  # type: ignore[no-redef]
+    from solver.cli_options import add_reaction_arguments, finite  # type: ignore[no-redef]
     from solver.errors import InvalidInputError, StepBalanceError  # type: ignore[no-redef]
     from solver.motion_file import Motion  # type: ignore[no-redef]
     from solver.pose import qpos_from_pose  # type: ignore[no-redef]
@@ -48,7 +50,9 @@ __all__ = [
     "Push",
     "Skeleton",
     "StepBalanceError",
+    "add_reaction_arguments",
     "build_character",
+    "finite",
     "qpos_from_pose",
     "simulate_module",
     "solver",

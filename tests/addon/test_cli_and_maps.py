@@ -67,9 +67,22 @@ def test_a_bake_that_ends_undecided_runs_on(scene_file, capsys):
 
 
 def test_cli_refuses_bad_force(scene_file, capsys):
+    """A value that is no finite number is refused as the command line reads it, in one line
+    naming the option (exit status 2, as for bad settings); a negative one by the settings."""
     code = cli.cli_handler(["bake", "--input", str(scene_file), "--force", "nan"])
     assert code == 2
+    err = capsys.readouterr().err
+    assert "--force must be finite, got 'nan'" in err and "usage:" not in err, err
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--force", "-1"])
+    assert code == 2
     assert "force_n must be a finite number" in capsys.readouterr().err
+
+
+def test_cli_refuses_an_unknown_option_in_one_line(scene_file, capsys):
+    code = cli.cli_handler(["bake", "--input", str(scene_file), "--forse", "300"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: --forse 300" in err and "usage:" not in err, err
 
 
 def test_cli_refuses_bad_leg_stiffness(scene_file, capsys):
