@@ -120,21 +120,55 @@ def plot_motion(
     ax.set_title(title or _title(motion))
 
     strip = fig.add_axes((0.03, 0.03, 0.94, 0.42))
+    segs = np.array(_segments(model)) - 1  # body_pos rows (the world body has none)
+    _draw_strip(strip, motion.body_pos[frames][:, segs], t[frames], axis, pushing[frames])
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_strip(
+    strip: plt.Axes,
+    segments: np.ndarray,
+    times: np.ndarray,
+    axis: np.ndarray,
+    pushing: np.ndarray,
+    gap: float = 0.5,
+) -> None:
+    """Draw one figure a frame, ``gap`` (m) apart: ``segments`` (F, S, 2, 3) line segments in
+    the solver's world (m, Z up) seen along the horizontal ``axis``, each figure shifted so its
+    first segment's first point sits at its place; red while ``pushing``, the ground under
+    each and its time (s) below."""
     strip.set_aspect("equal")
     strip.axis("off")
-    gap = 0.5
-    segs = _segments(model)
-    for i, k in enumerate(frames):
-        x = motion.body_pos[k] @ axis
-        z = motion.body_pos[k][:, 2]
-        base = i * gap - x[0]
-        colour = "tab:red" if pushing[k] else "k"
-        for p, c in segs:
-            strip.plot(
-                [x[p - 1] + base, x[c - 1] + base], [z[p - 1], z[c - 1]], "-", color=colour, lw=1
-            )
+    for i, (seg, t, push) in enumerate(zip(segments, times, pushing, strict=True)):
+        x, z = seg @ axis, seg[..., 2]
+        base = i * gap - x[0, 0]
+        colour = "tab:red" if push else "k"
+        for (x0, x1), (z0, z1) in zip(x, z, strict=True):
+            strip.plot([x0 + base, x1 + base], [z0, z1], "-", color=colour, lw=1)
         strip.plot([i * gap - 0.2, i * gap + 0.2], [0, 0], color="0.6", lw=0.8)
-        strip.text(i * gap, -0.12, f"{t[k]:.2f}", ha="center", fontsize=6)
+        strip.text(i * gap, -0.12, f"{t:.2f}", ha="center", fontsize=6)
+
+
+def plot_strip(
+    segments: np.ndarray,
+    times: np.ndarray,
+    path: str | Path,
+    push_direction: np.ndarray,
+    pushing: np.ndarray,
+    title: str = "",
+) -> None:
+    """Write a PNG with a stick-figure strip of any segments in the solver's world (m, Z up),
+    drawn as :func:`plot_motion` draws the character: ``segments`` (F, S, 2, 3), one figure a
+    frame (times ``times``, s; red where ``pushing``), seen along ``push_direction``; each
+    figure is placed by its first segment's first point (the demo's baked rig, its root bone
+    first)."""
+    axis = np.array([push_direction[0], push_direction[1], 0.0], float)
+    n = np.linalg.norm(axis)
+    axis = axis / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    fig = plt.figure(figsize=(max(12.0, 0.6 * len(times)), 3.5))
+    _draw_strip(fig.add_axes((0.03, 0.03, 0.94, 0.84)), segments, times, axis, pushing)
+    fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -4,7 +4,9 @@ Fig. 8 (300 N, 0.1 s, no step) is the default; ``--duration 0.4`` gives the Fig.
 metarig answers by stepping (the add-on's step timing is ``auto``).
 
 Writes ``out/demo.blend`` (bake + push arrow + CoM/ZMP trails), ``out/demo_motion.npz`` and the
-pictures ``out/demo.png`` (stick-figure strip and CoM/ZMP plot, from ``solver.plot``).
+pictures ``out/demo.png`` (the solver's stick-figure strip and CoM/ZMP plot, from
+``solver.plot``) and ``out/demo_rig.png`` (the baked rig itself, its keyed bones read back
+from Blender at the same times).
 
     .venv/bin/python tools/demo.py [--force 300] [--duration 0.1] [--out out]
 """
@@ -13,9 +15,47 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+
+def rig_segments(
+    scene: Any, rig: Any, result: Any, frames: np.ndarray
+) -> tuple[list[str], np.ndarray]:
+    """``(bones, segments)``: the bones the bake ``result`` keyed on ``rig`` and the bones
+    connected on from them (a metarig's head and toes; not the face, palms and fingers, which
+    hang loose), the root first, and (F, B, 2, 3) their heads and tails (m, the solver's world)
+    at the solver's frames ``frames``, the scene evaluated there (between its frames where need
+    be)."""
+    import bpy
+
+    act = result.action
+    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    keyed = [b for b in rig.pose.bones
+             if any(p.startswith(f'pose.bones["{b.name}"]') for p in paths)]  # fmt: skip
+    bones = [b.name for b in keyed]
+    todo = list(keyed)
+    while todo:
+        for child in todo.pop().children:
+            if child.bone.use_connect and child.name not in bones:
+                bones.append(child.name)
+                todo.append(child)
+    bones.sort(key=lambda name: rig.pose.bones[name].parent is not None)  # the root first
+    to_solver = np.linalg.inv(result.solver_to_world)
+    out = []
+    for k in frames:
+        f = result.frame_start + float(result.motion.time[k]) * result.fps
+        scene.frame_set(int(f), subframe=f - int(f))
+        ev = rig.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        M = np.array(ev.matrix_world)
+        ends = np.array([[ev.pose.bones[b].head, ev.pose.bones[b].tail] for b in bones])
+        world = ends @ M[:3, :3].T + M[:3, 3]  # from armature space
+        out.append(world @ to_solver[:3, :3].T + to_solver[:3, 3])
+    return bones, np.array(out)
 
 
 def main() -> int:
@@ -58,6 +98,16 @@ def main() -> int:
 
         png = args.out / "demo.png"
         plot_motion(res.motion, png)
+        pictures.append(str(png))
+        from solver.plot import plot_strip, strip_frames
+
+        frames = strip_frames(res.motion)
+        m = res.motion
+        push = m.push_force[np.argmax(np.linalg.norm(m.push_force, axis=1))]
+        png = args.out / "demo_rig.png"
+        plot_strip(rig_segments(scene, rig, res, frames)[1], m.time[frames], png, push,
+                   np.linalg.norm(m.push_force[frames], axis=1) > 0,
+                   f"the baked rig ({rig.name}), {res.outcome}")  # fmt: skip
         pictures.append(str(png))
     except ImportError as err:  # solver.plot not there yet
         print(f"demo: no pictures ({err})")

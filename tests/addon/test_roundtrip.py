@@ -86,6 +86,35 @@ def test_metarig_roundtrip_within_1cm(metarig_bake):
     assert travel <= 0.002
 
 
+def test_the_demos_rig_strip_is_the_baked_rig(metarig_bake):
+    """``tools/demo.py``'s picture of the baked rig draws the bones the bake keyed, read back
+    from Blender at the strip's times (between scene frames too) and put in the solver's world:
+    each joint bone's head within 1 cm of its body there; the head and toes drawn, not the face
+    and fingers."""
+    import importlib.util
+
+    from conftest import ROOT
+
+    from solver.plot import strip_frames
+
+    spec = importlib.util.spec_from_file_location("demo", ROOT / "tools" / "demo.py")
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    obj, res = metarig_bake
+    m = res.motion
+    frames = strip_frames(m)
+    assert any(abs(m.time[k] * 30.0 - round(m.time[k] * 30.0)) > 0.1 for k in frames)
+    bones, seg = demo.rig_segments(bpy.context.scene, obj, res, frames)
+    assert seg.shape == (len(frames), len(bones), 2, 3)
+    assert obj.pose.bones[bones[0]].parent is None
+    assert {"spine.006", "toe.L", "toe.R"} <= set(bones)
+    assert not {"face", "palm.01.L", "f_index.01.L"} & set(bones)
+    for body, bone in joint_bones(obj).items():
+        got = seg[:, bones.index(bone), 0]
+        want = m.body_pos[frames, m.body_names.index(body)]
+        assert np.max(np.linalg.norm(got - want, axis=1)) < 0.01, (body, bone)
+
+
 def test_metarig_bake_moves_the_body(metarig_bake):
     """The check above is only meaningful if the pose really changes during the bake."""
     _obj, res = metarig_bake
