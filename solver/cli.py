@@ -10,8 +10,7 @@ import sys
 from typing import NoReturn
 
 from .character import default_character
-from .cli_options import add_reaction_arguments
-from .cli_options import finite as _finite
+from .cli_options import add_reaction_arguments, finite
 from .errors import StepBalanceError
 from .push import Push
 from .simulate import SimulationConfig, simulate
@@ -32,17 +31,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="simulate a pushed character and write a motion file")
     s.error = p.error  # type: ignore[method-assign]
-    s.add_argument("--force", type=_finite("force"), default=300.0, help="push magnitude (N)")
-    s.add_argument("--duration", type=_finite("duration"), default=0.1, help="push duration (s)")
-    s.add_argument("--start", type=_finite("start"), default=0.2, help="push start (s)")
+    s.add_argument("--force", type=finite("force"), default=300.0, help="push magnitude (N)")
+    s.add_argument("--duration", type=finite("duration"), default=0.1, help="push duration (s)")
+    s.add_argument("--start", type=finite("start"), default=0.2, help="push start (s)")
     s.add_argument(
         "--direction",
         default="forward",
         help="forward|backward|left|right or degrees about +Z (0 = forward, 90 = left)",
     )
     s.add_argument("--point", default="pelvis", help="body pushed (at its joint centre)")
-    s.add_argument("--delay", type=_finite("delay"), default=0.2, help="reaction delay (s)")
-    s.add_argument("--total", type=_finite("total"), default=3.0, help="simulated time (s)")
+    s.add_argument("--delay", type=finite("delay"), default=0.2, help="reaction delay (s)")
+    s.add_argument("--total", type=finite("total"), default=3.0, help="simulated time (s)")
     s.add_argument(
         "--strategy", choices=("whole_body", "ankle"), default="whole_body", help="balance strategy"
     )
