@@ -68,6 +68,16 @@ def strip_frames(motion: Motion, every_s: float = 0.08) -> np.ndarray:
     return np.arange(first, last + 1, step)
 
 
+def push_axis(motion: Motion, push_direction: np.ndarray | None = None) -> np.ndarray:
+    """The unit horizontal axis the figures are seen along: ``push_direction``'s, by default
+    the motion's largest push force's (+X where neither has a horizontal part)."""
+    if push_direction is None:
+        push_direction = motion.push_force[np.argmax(np.linalg.norm(motion.push_force, axis=1))]
+    axis = np.array([push_direction[0], push_direction[1], 0.0], float)
+    n = np.linalg.norm(axis)
+    return axis / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+
+
 def plot_motion(
     motion: Motion,
     path: str | Path,
@@ -78,12 +88,7 @@ def plot_motion(
     """Write a PNG with the CoM/ZMP plot (top) and the stick-figure strip (bottom, the frames of
     :func:`strip_frames`)."""
     model = mujoco.MjModel.from_xml_string(motion.model_xml)
-    if push_direction is None:
-        f = motion.push_force[np.argmax(np.linalg.norm(motion.push_force, axis=1))]
-        push_direction = f
-    axis = np.array([push_direction[0], push_direction[1], 0.0], float)
-    n = np.linalg.norm(axis)
-    axis = axis / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    axis = push_axis(motion, push_direction)
     t = motion.time
     com = motion.com @ axis
     zmp = motion.zmp @ axis
@@ -154,18 +159,15 @@ def plot_strip(
     segments: np.ndarray,
     times: np.ndarray,
     path: str | Path,
-    push_direction: np.ndarray,
+    axis: np.ndarray,
     pushing: np.ndarray,
     title: str = "",
 ) -> None:
     """Write a PNG with a stick-figure strip of any segments in the solver's world (m, Z up),
     drawn as :func:`plot_motion` draws the character: ``segments`` (F, S, 2, 3), one figure a
-    frame (times ``times``, s; red where ``pushing``), seen along ``push_direction``; each
-    figure is placed by its first segment's first point (the demo's baked rig, its root bone
-    first)."""
-    axis = np.array([push_direction[0], push_direction[1], 0.0], float)
-    n = np.linalg.norm(axis)
-    axis = axis / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    frame (times ``times``, s; red where ``pushing``), seen along the unit horizontal ``axis``
+    (:func:`push_axis`); each figure is placed by its first segment's first point (the demo's
+    baked rig, its root bone first)."""
     fig = plt.figure(figsize=(max(12.0, 0.6 * len(times)), 3.5))
     _draw_strip(fig.add_axes((0.03, 0.03, 0.94, 0.84)), segments, times, axis, pushing)
     fig.suptitle(title)

@@ -99,13 +99,12 @@ def main() -> int:
         png = args.out / "demo.png"
         plot_motion(res.motion, png)
         pictures.append(str(png))
-        from solver.plot import plot_strip, strip_frames
+        from solver.plot import plot_strip, push_axis, strip_frames
 
-        frames = strip_frames(res.motion)
         m = res.motion
-        push = m.push_force[np.argmax(np.linalg.norm(m.push_force, axis=1))]
+        frames = strip_frames(m)
         png = args.out / "demo_rig.png"
-        plot_strip(rig_segments(scene, rig, res, frames)[1], m.time[frames], png, push,
+        plot_strip(rig_segments(scene, rig, res, frames)[1], m.time[frames], png, push_axis(m),
                    np.linalg.norm(m.push_force[frames], axis=1) > 0,
                    f"the baked rig ({rig.name}), {res.outcome}")  # fmt: skip
         pictures.append(str(png))
