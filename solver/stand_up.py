@@ -124,7 +124,8 @@ class StandUpWatch:
                  close_from: int = 0):  # fmt: skip
         """``close_from``: the first double-support phase (counted from 1, after the first
         contact) in which a closing step may start: a run made again after a closing step
-        went wrong in phase ``i`` tries again from phase ``i + 1``."""
+        went wrong in phase ``i`` (its weight shift in it, or its own contact's phase after
+        it) tries again from phase ``i + 1``."""
         self.character = character
         self.cfg = cfg
         self.com_stand = float(com_stand)

@@ -80,7 +80,7 @@ Fig. 6) gives the upright recovery reference.
 """
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import mujoco
@@ -89,7 +89,7 @@ import numpy as np
 from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate
 from .character import Character
 from .errors import FallUnstableError, InvalidInputError, QPInfeasibleError
-from .ipm import capture_point, simulate_spring_contact
+from .ipm import SpringContact, capture_point, simulate_spring_contact
 from .landing import LandingController, recovery_reference, settling_controller
 from .motion_file import Motion
 from .passive_fall import simulate_fall
@@ -136,6 +136,52 @@ _KEYS = ("qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin
          "push_force", "push_point", "body_pos", "body_quat", "support")  # fmt: skip
 
 
+@dataclass
+class _PhaseStart:
+    """The stepping loop's state where a double-support phase begins (after a contact), kept
+    while the stand-up watch is idle at it: a run made again without a stand-up step begun in
+    this phase does the same up to here (the watch's ``ready`` only counts), so it resumes here
+    instead of from the push."""
+
+    k: int  # the contact's frame; frames 0..k-1 are recorded
+    q: np.ndarray
+    v: np.ndarray
+    stance: str  # the stance foot of the step whose contact begins the phase
+    spring: SpringContact
+    anchors: dict
+    supports: int  # the watch's double-support phases before this one
+    n_contacts: int
+    n_stand_ups: int
+    n_times: int
+
+
+@dataclass
+class _Run:
+    """What the stepping loop starts from: the recorded frames (``rec``, ``step_times``), the
+    standing pose and CoM height, and either the state where stepping starts (``phase`` None)
+    or a double-support phase to resume with closing steps allowed from phase ``close_from``.
+    The loop appends to its lists."""
+
+    rec: dict[str, list]
+    step_times: list[float]
+    q: np.ndarray
+    v: np.ndarray
+    anchors: dict
+    stand: np.ndarray
+    com_stand: float
+    contacts: list[dict[str, Any]]
+    stand_ups: list[dict[str, Any]]
+    phase: _PhaseStart | None = None
+    close_from: int = 0
+
+    def resumed_at(self, phase: _PhaseStart, close_from: int) -> "_Run":
+        """This run's start cut back to ``phase`` (recorded lists copied up to it)."""
+        rec = {key: val[: phase.k] for key, val in self.rec.items()}
+        return _Run(rec, self.step_times[: phase.n_times], phase.q, phase.v, phase.anchors,
+                    self.stand, self.com_stand, self.contacts[: phase.n_contacts],
+                    self.stand_ups[: phase.n_stand_ups], phase, close_from)  # fmt: skip
+
+
 @single_threaded_blas
 def simulate_stepping(
     character: Character,
@@ -145,21 +191,23 @@ def simulate_stepping(
     initial_qpos: np.ndarray | None = None,
 ) -> SimulationResult:
     """Simulate a push with stepping allowed; outcome ``balanced``, ``stepped`` or ``fell``."""
-    return _simulate_stepping(character, push, config or SimulationConfig(), step or StepConfig(),
-                              initial_qpos, 0)  # fmt: skip
+    config, step = config or SimulationConfig(), step or StepConfig()
+    character.body_id(push.body)
+    start = _feet_planted_start(character, push, config, step, initial_qpos)
+    if isinstance(start, SimulationResult):
+        return _noting_step_config(start, step)
+    return _noting_step_config(_stepping_from(character, push, config, step, start), step)
 
 
-def _simulate_stepping(
+def _feet_planted_start(
     character: Character,
     push: Push,
     config: SimulationConfig,
     step: StepConfig,
     initial_qpos: np.ndarray | None,
-    close_from: int,
-) -> SimulationResult:
-    """:func:`simulate_stepping`, with closing steps allowed from the double-support phase
-    ``close_from`` on (:class:`.stand_up.StandUpWatch`)."""
-    character.body_id(push.body)
+) -> SimulationResult | _Run:
+    """The feet-planted part: its whole result when no step comes, else the frames before the
+    step starts and the state it starts from."""
     m = character.model
     dt = float(m.opt.timestep)
     n_total = round(config.total_s / dt) + 1
@@ -167,11 +215,8 @@ def _simulate_stepping(
     if step.timing == "auto":
         pre = simulate(character, push, config, initial_qpos)
         if pre.outcome == "balanced":
-            pre.summary["steps"] = 0
-            pre.summary["step_lengths_m"] = []
-            pre.summary["contacts"] = []
-            pre.summary["stand_up_steps"] = []
-            return _noting_step_config(pre, step)
+            pre.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
+            return pre
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
@@ -184,7 +229,7 @@ def _simulate_stepping(
             if step.timing != "auto":
                 pre = simulate(character, push, config, initial_qpos)
             pre.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
-            return _noting_step_config(pre, step)
+            return pre
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)
@@ -203,21 +248,35 @@ def _simulate_stepping(
         rec["zmp_margin"].append(pre.zmp_margin_m[k])
         rec["cp_margin"].append(np.nan)
         rec["support"].append((True, True))
-    step_times = list(pre.step_times_s[:k_start])
-    q, v = mot.qpos[k_start].copy(), mot.qvel[k_start].copy()
-    k = k_start
+    first = FeetPlantedController(character, stand, replace(config.balance, delay_s=config.delay_s))
+    first.plant(stand)
+    return _Run(rec, list(pre.step_times_s[:k_start]), mot.qpos[k_start].copy(),
+                mot.qvel[k_start].copy(), dict(first.anchors), stand, float(mot.com[0, 2]),
+                [], [])  # fmt: skip
+
+
+def _stepping_from(
+    character: Character,
+    push: Push,
+    config: SimulationConfig,
+    step: StepConfig,
+    run: _Run,
+) -> SimulationResult:
+    """The stepping part, from ``run`` on to the end of the simulated time."""
+    m = character.model
+    dt = float(m.opt.timestep)
+    n_total = round(config.total_s / dt) + 1
+    rec, step_times, stand, com_stand = run.rec, run.step_times, run.stand, run.com_stand
+    q, v, anchors = run.q.copy(), run.v.copy(), dict(run.anchors)
+    k = len(rec["qpos"])
     bal = replace(config.balance, delay_s=config.delay_s)
     # After foot contact the legs absorb the landing: joint accelerations of a few hundred rad/s^2
     # (the knee flexing under the impact), more than the feet-planted bound for quiet standing.
     bal_land = replace(bal, max_joint_acc=max(bal.max_joint_acc, step.landing_max_joint_acc))
-    contacts: list[dict[str, Any]] = []
+    contacts, stand_ups = run.contacts, run.stand_ups
     failure: str | None = None
     fail_frame: int | None = None
-    com_stand = float(mot.com[0, 2])
     data = mujoco.MjData(m)
-    first = FeetPlantedController(character, stand, bal)
-    first.plant(stand)
-    anchors = dict(first.anchors)  # where each planted foot was put down
 
     def record(out: ControlOutput, dd: mujoco.MjData, support: tuple[bool, bool]) -> None:
         for key, val in (("qpos", q.copy()), ("qvel", v.copy()), ("qacc", out.qacc),
@@ -230,9 +289,13 @@ def _simulate_stepping(
 
     support = (True, True)
     # The stand-up step after a lunge (StepConfig.stand_up_step); if it goes wrong the run is
-    # made again without it (``abandoned`` says why).
-    watch = StandUpWatch(character, step, com_stand, dt, close_from) if step.stand_up_step else None
-    stand_ups: list[dict[str, Any]] = []
+    # made again without it (``abandoned`` says why), from the phase it began in.
+    watch = None
+    if step.stand_up_step:
+        watch = StandUpWatch(character, step, com_stand, dt, run.close_from)
+        watch.supports = run.phase.supports if run.phase is not None else 0
+    phases: list[_PhaseStart] = []  # where each double-support phase began, the watch idle
+    resume = run.phase
     abandoned: str | None = None
     try:
         while k < n_total and failure is None and abandoned is None:
@@ -240,95 +303,106 @@ def _simulate_stepping(
             if not standing_up and len(contacts) >= step.max_steps:
                 failure, fail_frame = f"still not balanced after {step.max_steps} steps", k
                 break
-            # -- plan and swing -----------------------------------------------------------------
-            data.qpos[:] = q
-            data.qvel[:] = v
-            mujoco.mj_fwdPosition(m, data)
-            jc = np.zeros((3, m.nv))
-            mujoco.mj_jacSubtreeCom(m, data, jc, 1)
-            com, vcom = data.subtree_com[1].copy(), jc @ v
-            last = contacts[-1]["swing"] if contacts else None
-            if standing_up:
-                plan = plan_stand_up_step(character, data, com, vcom, k * dt, watch.stance,
-                                          stand, step, bal, watch.closing)  # fmt: skip
-                watch.state = "swing"
-            else:
-                plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
-            lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
-            ss = SingleSupportController(character, q, stand, plan, bal, step, anchors,
-                                         neck_feed_forward=standing_up)  # fmt: skip
-            sup = (plan.stance == "l", plan.stance == "r")
-            k_lift = k
-            k_plan = k + round((plan.t_contact - plan.t_lift) / dt)
-            k_late = k_plan + round(step.max_late_s / dt)
-            sw_site = character.feet[plan.swing].site
-            try:
-                while k < n_total:
-                    if (
-                        2 * (k - k_lift) >= k_plan - k_lift
-                        and _site_height(m, data, q, sw_site) <= step.touch_tol_m
-                        and _sole_speed(character, data, q, v, plan.swing) <= step.touch_speed_mps
-                    ):
-                        break  # the swing sole is on the ground and at rest: foot contact
-                    if k >= k_late:
-                        raise QPInfeasibleError(
-                            f"swing foot still {_site_height(m, data, q, sw_site) * 1e3:.1f} mm above "
-                            f"the ground {step.max_late_s:.2f} s after the planned contact"
-                        )
-                    t0 = time.perf_counter()
-                    out = ss.step(q, v, k * dt, push)
-                    step_times.append(time.perf_counter() - t0)
-                    record(out, ss.base.dyn.data, sup)
-                    q, v = integrate(m, q, v, out.qacc, dt)
-                    k += 1
-            except QPInfeasibleError as err:
-                failure, fail_frame = f"no physically valid single-support motion ({err})", k
-                break
-            if k >= n_total:
-                break
-            k_contact = k
-            # -- contact ------------------------------------------------------------------------
-            data.qpos[:] = q
-            data.qvel[:] = v
-            mujoco.mj_fwdPosition(m, data)
-            mujoco.mj_jacSubtreeCom(m, data, jc, 1)
-            com, vcom = data.subtree_com[1].copy(), jc @ v
-            feet = character.feet
-            st_ank = data.xpos[feet[plan.stance].body].copy()
-            sw_ank = data.xpos[feet[plan.swing].body].copy()
-            theta_c, alpha_c = plan.contact_angles(com, st_ank, sw_ank)
-            theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
-                                                    len(plan.ipm.time) - 1)])  # fmt: skip
-            spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
-                                             step.leg_stiffness)  # fmt: skip
-            step_length = round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4)
-            if watch is not None and watch.state == "swing":
-                watch.state = "done"
-                stand_ups.append({"frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift,
-                                  "swing": plan.swing, "step_length_m": step_length,
-                                  "swing_s": round(plan.t_contact - plan.t_lift, 3),
-                                  "closing": watch.closing})  # fmt: skip
-            else:
-                contacts.append({
-                    "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift, "swing": plan.swing,
-                    "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
-                    "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
-                    "theta_ipm": round(theta_ipm, 5),
-                    "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
-                    "step_length_m": step_length,
-                    "swing_s": round(plan.t_contact - plan.t_lift, 3), "dip_m": round(plan.dip_m, 4),
-                    "dip_profile": plan.dip_profile,
-                    "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
-                    "note": plan.note, "soft_ik_frames": ss.soft_frames,
-                    "spring_peak_force_n": round(spring.max_force_n, 1),
-                    "spring_compression_m": round(spring.max_compression_m, 4),
-                })  # fmt: skip
+            if resume is None:
+                # -- plan and swing -------------------------------------------------------------
+                data.qpos[:] = q
+                data.qvel[:] = v
+                mujoco.mj_fwdPosition(m, data)
+                jc = np.zeros((3, m.nv))
+                mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+                com, vcom = data.subtree_com[1].copy(), jc @ v
+                last = contacts[-1]["swing"] if contacts else None
+                if standing_up:
+                    plan = plan_stand_up_step(character, data, com, vcom, k * dt, watch.stance,
+                                              stand, step, bal, watch.closing)  # fmt: skip
+                    watch.state = "swing"
+                else:
+                    plan = plan_step(character, data, com, vcom, k * dt, push, step, support, last)
+                lift_ankle = data.xpos[character.feet[plan.swing].body].copy()
+                ss = SingleSupportController(character, q, stand, plan, bal, step, anchors,
+                                             neck_feed_forward=standing_up)  # fmt: skip
+                sup = (plan.stance == "l", plan.stance == "r")
+                k_lift = k
+                k_plan = k + round((plan.t_contact - plan.t_lift) / dt)
+                k_late = k_plan + round(step.max_late_s / dt)
+                sw_site = character.feet[plan.swing].site
+                try:
+                    while k < n_total:
+                        if (
+                            2 * (k - k_lift) >= k_plan - k_lift
+                            and _site_height(m, data, q, sw_site) <= step.touch_tol_m
+                            and _sole_speed(character, data, q, v, plan.swing)
+                            <= step.touch_speed_mps
+                        ):
+                            break  # the swing sole is on the ground and at rest: foot contact
+                        if k >= k_late:
+                            up_mm = _site_height(m, data, q, sw_site) * 1e3
+                            raise QPInfeasibleError(
+                                f"swing foot still {up_mm:.1f} mm above the ground "
+                                f"{step.max_late_s:.2f} s after the planned contact"
+                            )
+                        t0 = time.perf_counter()
+                        out = ss.step(q, v, k * dt, push)
+                        step_times.append(time.perf_counter() - t0)
+                        record(out, ss.base.dyn.data, sup)
+                        q, v = integrate(m, q, v, out.qacc, dt)
+                        k += 1
+                except QPInfeasibleError as err:
+                    failure, fail_frame = f"no physically valid single-support motion ({err})", k
+                    break
+                if k >= n_total:
+                    break
+                k_contact, stance = k, plan.stance
+                # -- contact --------------------------------------------------------------------
+                data.qpos[:] = q
+                data.qvel[:] = v
+                mujoco.mj_fwdPosition(m, data)
+                mujoco.mj_jacSubtreeCom(m, data, jc, 1)
+                com, vcom = data.subtree_com[1].copy(), jc @ v
+                feet = character.feet
+                st_ank = data.xpos[feet[plan.stance].body].copy()
+                sw_ank = data.xpos[feet[plan.swing].body].copy()
+                theta_c, alpha_c = plan.contact_angles(com, st_ank, sw_ank)
+                theta_ipm = float(plan.ipm.theta()[min(k_contact - round(plan.t_lift / dt),
+                                                        len(plan.ipm.time) - 1)])  # fmt: skip
+                spring = simulate_spring_contact(st_ank, sw_ank, com, vcom, character.total_mass,
+                                                 step.leg_stiffness)  # fmt: skip
+                step_length = round(float(np.linalg.norm(sw_ank[:2] - lift_ankle[:2])), 4)
+                if watch is not None and watch.state == "swing":
+                    watch.state = "done"
+                    stand_ups.append({"frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift,
+                                      "swing": plan.swing, "step_length_m": step_length,
+                                      "swing_s": round(plan.t_contact - plan.t_lift, 3),
+                                      "closing": watch.closing})  # fmt: skip
+                else:
+                    contacts.append({
+                        "frame": k, "time_s": round(k * dt, 3), "lift_frame": k_lift,
+                        "swing": plan.swing,
+                        "theta_c": round(theta_c, 5), "alpha_c": round(alpha_c, 5),
+                        "ratio": round(alpha_c / theta_c, 4) if theta_c > 1e-6 else None,
+                        "theta_ipm": round(theta_ipm, 5),
+                        "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
+                        "step_length_m": step_length,
+                        "swing_s": round(plan.t_contact - plan.t_lift, 3),
+                        "dip_m": round(plan.dip_m, 4),
+                        "dip_profile": plan.dip_profile,
+                        "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),
+                        "note": plan.note, "soft_ik_frames": ss.soft_frames,
+                        "spring_peak_force_n": round(spring.max_force_n, 1),
+                        "spring_compression_m": round(spring.max_compression_m, 4),
+                    })  # fmt: skip
+            else:  # a run made again: from the phase where it began
+                stance, spring, k_contact, resume = resume.stance, resume.spring, resume.k, None
+            if watch is not None and watch.state == "idle":
+                phases.append(_PhaseStart(k, q.copy(), v.copy(), stance, spring, dict(anchors),
+                                          watch.supports, len(contacts), len(stand_ups),
+                                          len(step_times)))  # fmt: skip
             # -- double support and recovery ----------------------------------------------------
             # The stance sole stays on its anchor, the landed one is planted where it is. First
             # brake the CoM (a QP with CoM tasks), then settle with the feet-planted controller
             # once the body is nearly still over the support.
             ref = recovery_reference(character, q, stand, step.stand_up_weight)
-            held = {plan.stance: anchors[plan.stance]}
+            held = {stance: anchors[stance]}
             if step.brake_after_landing:
                 braking, ds = LandingController(character, q, ref, bal_land, step, held,
                                                 spring, k * dt), None  # fmt: skip
@@ -429,12 +503,9 @@ def _simulate_stepping(
         # stance after a later contact, or stand up from a lunge (the paper's subjects 1 and
         # 3, Fig. 7: a wide first stance, a lunge after the third step).
         closing = watch is not None and watch.closing
-        if closing:
-            res = _simulate_stepping(character, push, config, step, initial_qpos,
-                                     watch.supports + 1)  # fmt: skip
-        else:
-            res = _simulate_stepping(character, push, config, replace(step, stand_up_step=False),
-                                     initial_qpos, close_from)  # fmt: skip
+        again = run.resumed_at(phases[-1], watch.supports + 1 if closing else 0)
+        without = step if closing else replace(step, stand_up_step=False)
+        res = _stepping_from(character, push, config, without, again)
         t_up = watch.k_shift * dt if watch is not None else 0.0
         kind = "closing" if closing else "stand-up"
         note = f"{kind} step from {t_up:.2f} s abandoned: {abandoned}"
@@ -449,7 +520,7 @@ def _simulate_stepping(
                   contacts, stand_ups)  # fmt: skip
     if fall_note is not None:
         res.summary["fall_note"] = fall_note
-    return _noting_step_config(res, step)
+    return res
 
 
 def _append_fall(
@@ -489,9 +560,10 @@ def _append_fall(
 
 
 def _noting_step_config(result: SimulationResult, step: StepConfig) -> SimulationResult:
-    """``result`` with the stepping parameters it ran with in its summary (``step_config``:
+    """``result`` with the stepping parameters asked for in its summary (``step_config``:
     ``timing``, ``alpha_ratio``, ``leg_stiffness`` N/m, ``stand_up_step``, ``passive_fall``), so
-    a motion file says how it was made (the result's summary is its motion's: one dict)."""
+    a motion file says how it was made (the result's summary is its motion's: one dict; a
+    stand-up step dropped is in ``stand_up_note``)."""
     result.summary["step_config"] = {"timing": step.timing, "alpha_ratio": step.alpha_ratio,
                                      "leg_stiffness": step.leg_stiffness,
                                      "stand_up_step": step.stand_up_step,

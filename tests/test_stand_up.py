@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_stepping import check_physical_validity
 
-from solver import stand_up
+from solver import stand_up, stepping
 from solver.character import build_character, default_character
 from solver.errors import InvalidInputError
 from solver.push import Push
@@ -17,6 +17,7 @@ from solver.skeleton import Skeleton, default_skeleton
 from solver.stand_up import plan_stand_up_step
 from solver.stepping import StepConfig, simulate_stepping
 from solver.subjects import subject_preset
+from solver.threads import single_threaded_blas
 from solver.validate import end_state
 
 # Forward 250 N x 0.2 s: one 0.70 m step (the ratio rule met), which leaves a lunge.
@@ -233,7 +234,8 @@ def test_a_closing_step_dropped_early_is_tried_again_after_a_later_contact(chara
     push = Push.from_heading(200.0, 135.0, start_s=0.2, duration_s=0.4)
     res = simulate_stepping(character, push, CONFIG, StepConfig())
     assert res.summary["steps"] == 3
-    assert res.summary["stand_up_note"].startswith("closing step from 0.76 s abandoned")
+    note = res.summary["stand_up_note"]
+    assert note.startswith("closing step from 0.76 s abandoned") and ";" not in note, note
     (s,) = res.summary["stand_up_steps"]
     assert s["closing"] and s["lift_frame"] > res.summary["contacts"][-1]["frame"]
     without = simulate_stepping(character, push, CONFIG,
@@ -241,6 +243,16 @@ def test_a_closing_step_dropped_early_is_tried_again_after_a_later_contact(chara
     assert without.summary["contacts"] == res.summary["contacts"]
     speed, height, inside = end_state(res.motion, s["frame"])
     assert speed < 0.05 and inside and height >= 0.98
+    # The run made again resumes at the first contact (the double-support phase the closing
+    # step began in), not from the push, and does what one made from the push does with
+    # closing steps allowed only from the second phase on (one BLAS thread, as
+    # simulate_stepping runs: BLAS threads change the rounding).
+    start = stepping._feet_planted_start(character, push, CONFIG, StepConfig(), None)
+    again = single_threaded_blas(stepping._stepping_from)(
+        character, push, CONFIG, StepConfig(), replace(start, close_from=2)
+    )
+    np.testing.assert_array_equal(again.motion.qpos, res.motion.qpos)
+    np.testing.assert_array_equal(again.motion.qacc, res.motion.qacc)
 
 
 def test_a_lunge_the_weight_cannot_leave_is_stood_up_from_in_a_shorter_stance(character):
