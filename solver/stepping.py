@@ -337,9 +337,14 @@ def _stepping_from(
                             break  # the swing sole is on the ground and at rest: foot contact
                         if k >= k_late:
                             up_mm = _site_height(m, data, q, sw_site) * 1e3
+                            if up_mm > step.touch_tol_m * 1e3:
+                                why = f"still {up_mm:.1f} mm above the ground"
+                            else:  # down, but its sole not at rest
+                                speed = _sole_speed(character, data, q, v, plan.swing)
+                                why = f"on the ground but its sole moving at {speed:.2f} m/s"
                             raise QPInfeasibleError(
-                                f"swing foot still {up_mm:.1f} mm above the ground "
-                                f"{step.max_late_s:.2f} s after the planned contact"
+                                f"swing foot {why} {step.max_late_s:.2f} s after the planned "
+                                "contact"
                             )
                         t0 = time.perf_counter()
                         out = ss.step(q, v, k * dt, push)
