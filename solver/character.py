@@ -88,7 +88,10 @@ _RANGES: dict[str, dict[str, tuple[float, float]]] = {
     "hip": {"z": (-0.7, 0.7), "x": (-0.45, 0.9), "y": (-2.0, 0.45)},
     "elbow": {"flex": (0.0, 2.6)},
     "knee": {"flex": (0.0, 2.6)},
-    "ankle": {"y": (-0.6, 0.8), "x": (-0.4, 0.4)},
+    # Roll (x): inversion (the sole turned inward: the left foot's x < 0) 0.5 rad (29 deg),
+    # eversion 0.3 (17 deg); reported ranges run to 35 and 15-21 deg. A side step's stance and
+    # swing ankles both invert (docs/measured.md, *The ankle's roll*).
+    "ankle": {"y": (-0.6, 0.8), "x": (-0.5, 0.3)},
 }
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 

@@ -397,25 +397,31 @@ def test_large_sideways_push_side_steps_and_stands(character, direction, magnitu
 
 
 def test_closing_step_after_a_side_step_that_did_not_capture(character):
-    """Left 600 N x 0.1 s (auto): the side step with the left leg lands at its reach and roll
-    limits, and the capture point later leaves the two feet to the left. Lifting the left foot
-    again would leave the right ankle, at its roll limit already, as the stance (left 500 N x
-    0.1 s fell there with no valid single-support motion before the sideways pivot under the
-    CoM); the right foot closes toward the landed left foot instead, and the body stands after
-    these two balance steps, never crossing its feet, upright, still and valid. By default the
-    closing step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the right foot in
-    from the first contact on, before the capture point leaves: off here, for the balance
-    step's logic. (The left 0.2 s pushes of 350 and 380 N showed it before the arms were kept
-    out of the body; they now fall in a third swing.)"""
-    res, push = _run(character, 0.1, "auto", magnitude=600.0, direction="left", total_s=5.0,
+    """Left 250 N x 0.4 s (auto): the side step with the left leg lands and the capture point
+    later leaves the two feet to the left. Lifting the left foot again would leave the right
+    ankle, at its roll limit already, as the stance: without ``closing_steps`` the body falls
+    in that swing. With it the right foot closes toward the landed left foot instead, and the
+    body stands after five balance steps, never crossing its feet, upright, still and valid.
+    By default the closing step of ``close_wider_than_m`` (:mod:`solver.stand_up`) brings the
+    right foot in from the first contact on, before the capture point leaves: off here, for
+    the balance step's logic. (Left 600 N x 0.1 s showed it in two steps until the ankle's
+    roll range was made anatomical, 0.5 rad of inversion for 0.4: its side step now
+    captures.)"""
+    res, push = _run(character, 0.4, "auto", magnitude=250.0, direction="left", total_s=5.0,
                      close_wider_than_m=float("inf"))  # fmt: skip
-    assert [c["swing"] for c in res.summary["contacts"]] == ["l", "r"]
+    assert [c["swing"] for c in res.summary["contacts"]][:2] == ["l", "r"]
     assert res.outcome == "stepped", res.summary.get("reason")
     m = res.motion
     foot_l, foot_r = (m.body_names.index(f"foot_{s}") for s in "lr")
     assert np.all(m.body_pos[:, foot_l, 1] - m.body_pos[:, foot_r, 1] > 0.1)
     assert_upright_and_still(character, res)
     check_physical_validity(character, m, push)
+    without, _ = _run(character, 0.4, "auto", magnitude=250.0, direction="left", total_s=5.0,
+                      close_wider_than_m=float("inf"), closing_steps=False)  # fmt: skip
+    assert [c["swing"] for c in without.summary["contacts"]] == ["l"]
+    assert without.outcome == "fell"
+    k = without.summary["fell_frame"]
+    assert without.motion.support[k - 1].tolist() == [False, True]  # the left foot up again
 
 
 def test_compiled_single_support_qp_terms_equal_numpy(character):
@@ -841,24 +847,24 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m
 
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
-    """Backward-left 450 N x 0.2 s. After the first step the body still falls mostly sideways
+    """Forward-left 450 N x 0.1 s. After the first step the body still falls mostly sideways
     by its velocity, which gives the next step to the left foot that has just landed, but the
     capture point is past that foot's heel, not its outer side: the right foot steps instead, a
-    running step (``run_past_landed_foot``), and the body stands after six steps. Without the
-    rule the landed left foot lifts again, with the far right foot as the stance, and the body
-    falls in that swing. Either way the motion is physically valid. (Backward-left 400 N x
-    0.2 s showed it first; then forward-left 450 N and 400 N x 0.2 s, until the arms' rows
-    were taken from 4 cm, where forward-left 400 N falls after one step either way.)"""
-    push = Push.from_heading(450.0, 135.0, start_s=0.2, duration_s=0.2)
+    running step (``run_past_landed_foot``), and the body stands after three steps. Without
+    the rule the landed left foot lifts again, with the far right foot as the stance. Either
+    way the motion is physically valid. (Backward-left 400 N x 0.2 s showed it first; then
+    forward-left 450 N and 400 N x 0.2 s, until the arms' rows were taken from 4 cm; then
+    backward-left 450 N x 0.2 s, in six steps, with the body falling in the swing without the
+    rule, until the ankle's roll range was made anatomical: it falls after eight steps either
+    way.)"""
+    push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.1)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
     if run_past:
-        assert legs == ["l", "r"] * 3 and res.outcome == "stepped"
+        assert legs == ["l", "r", "l"] and res.outcome == "stepped"
     else:
-        assert legs == ["l"] and res.outcome == "fell"
-        k = res.summary["fell_frame"]
-        assert res.motion.support[k - 1].tolist() == [False, True]  # the left foot up again
+        assert legs[:2] == ["l", "l"]
     check_physical_validity(character, res.motion, push)
 
 

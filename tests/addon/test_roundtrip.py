@@ -487,9 +487,9 @@ def test_head_levelling_reaches_the_solver():
 
 def test_max_trunk_tilt_reaches_the_solver():
     """The panel's *Max trunk tilt* (``max_trunk_tilt_deg``) reaches the stepping solver's
-    thorax bound (``StepConfig.thorax_tilt_max``): the same push (300 N x 0.4 s, auto) baked
+    thorax bound (``StepConfig.thorax_tilt_max``): the same push (300 N x 0.3 s, auto) baked
     with the trunk held within 20 deg and without a bound (180), the thorax leans no more than
-    20 deg while stepping with it, 46 without. Held within 10 deg the swing has no valid
+    20 deg while stepping with it, 35 without. Held within 10 deg the swing has no valid
     motion: the bake says it fell, and that the frame had one without the bound, naming the
     thorax's bone and the panel's setting."""
     from solver.validate import tilt_from_vertical_deg
@@ -498,7 +498,7 @@ def test_max_trunk_tilt_reaches_the_solver():
     for cap in (20.0, 180.0, 10.0):
         fresh_scene(fps=30)
         obj = add_metarig()
-        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.4, total_s=2.0,
+        s = BakeSettings(start_frame=1, mass_kg=60, force_n=300.0, duration_s=0.3, total_s=2.0,
                          max_trunk_tilt_deg=cap)  # fmt: skip
         res = bake_armature(bpy.context.scene, obj, s)
         if cap == 10.0:
