@@ -99,9 +99,20 @@ def leg_extension(character: Character, data: mujoco.MjData, side: str) -> float
 def stance_width(character: Character, data: mujoco.MjData) -> float:
     """Distance (m) between the ankles in ``data`` (kinematics computed) along the left
     foot's left axis: how wide the stance is sideways (0.17 standing)."""
+    return abs(float(_ankles_apart(character, data) @ data.xmat[character.feet["l"].body]
+                     .reshape(3, 3)[:, 1]))  # fmt: skip
+
+
+def stance_length(character: Character, data: mujoco.MjData) -> float:
+    """Distance (m) between the ankles in ``data`` (kinematics computed) along the left
+    foot's forward axis: how long the stance is (0 standing)."""
+    return abs(float(_ankles_apart(character, data) @ data.xmat[character.feet["l"].body]
+                     .reshape(3, 3)[:, 0]))  # fmt: skip
+
+
+def _ankles_apart(character: Character, data: mujoco.MjData) -> np.ndarray:
     feet = character.feet
-    d = data.xpos[feet["l"].body] - data.xpos[feet["r"].body]
-    return abs(float(d @ data.xmat[feet["l"].body].reshape(3, 3)[:, 1]))
+    return data.xpos[feet["l"].body] - data.xpos[feet["r"].body]
 
 
 def ankle_roll_room(character: Character, data: mujoco.MjData, side: str) -> float:
@@ -147,12 +158,16 @@ class StandUpWatch:
     def ready(self, dyn: Dynamics, capture_margin: float, ref: np.ndarray,
               time_left_s: float) -> bool:  # fmt: skip
         """Whether the weight shift starts now (the double-support controller's ``dyn`` at this
-        frame), with time left for the step: a stance wider than ``close_wider_than_m`` at
-        once, or the body nearly still over its feet in a lunge. A still stance that is
-        neither ends the watch (``done``)."""
+        frame), with time left for the step: a side stance (wider than
+        ``close_wider_than_m``, and no longer than it is wide) at once, or the body nearly
+        still over its feet in a lunge. A still stance that is neither ends the watch
+        (``done``). A long diagonal stance is a lunge: closing it moved the rear foot beside
+        the front one (Fig. 7 on the metarig, 3 s: 1.1 m, and the step was dropped), where
+        the stand-up step brings the front foot back."""
+        width = stance_width(self.character, dyn.data)
         if (time_left_s >= TIME_NEEDED_S and capture_margin > 0.0
-                and self.supports >= self.close_from
-                and stance_width(self.character, dyn.data) > self.cfg.close_wider_than_m):  # fmt: skip
+                and self.supports >= self.close_from and width > self.cfg.close_wider_than_m
+                and width >= stance_length(self.character, dyn.data)):  # fmt: skip
             self.closing = True
             return True
         speed = float(np.linalg.norm(dyn.com_velocity()))

@@ -265,7 +265,8 @@ class StepConfig:
             recovery step.
         stand_up_swing_s: The stand-up step's swing, lift-off to contact (s): unhurried.
         close_wider_than_m: With ``stand_up_step``, a stance wider than this sideways (m,
-            between the ankles along the left foot's left axis; standing: 0.17) is closed
+            between the ankles along the left foot's left axis; standing: 0.17), and no
+            longer than it is wide (a longer one is a lunge, for the stand-up step), is closed
             from the contact on, once the capture point is inside the feet, without waiting
             for the body to be still (the landing leg absorbing the impact meanwhile): the
             capture point is driven onto the sole nearest it and the other foot brought beside

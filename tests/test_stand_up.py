@@ -207,21 +207,35 @@ def test_close_wider_than_must_be_positive(width):
 
 
 def test_a_closing_step_that_goes_wrong_is_dropped_alone(character, monkeypatch):
-    """Fig. 7, with every closing step's weight shift made to stall: after its second step
-    the stance is wide and the closing step tried there goes wrong. Only the closing step is
-    dropped: the run made again still stands up from the lunge its third step leaves, and ends
-    upright. (The paper's subject 1 showed it in Fig. 7 before the arms were kept out of the
-    body; its stand-up step is now dropped as well.)"""
+    """Forward-left 300 N x 0.2 s, with every closing step's weight shift made to stall: its
+    one step leaves the stance wide and the closing step tried after it goes wrong. Only the
+    closing step is dropped: the run made again still stands up from the lunge, and ends
+    upright. (Fig. 7 showed it, after its second step, until a stance longer than wide was
+    left to the stand-up step.)"""
     timed_out = stand_up.StandUpWatch.timed_out
     monkeypatch.setattr(stand_up.StandUpWatch, "timed_out",
                         lambda self, k: self.closing or timed_out(self, k))  # fmt: skip
-    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    push = Push.from_heading(300.0, 45.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, CONFIG, StepConfig())
     note = res.summary["stand_up_note"]
     assert note.startswith("closing step from") and "stalled" in note, note
     assert "stand-up step from" not in note
     (s,) = res.summary["stand_up_steps"]
     assert not s["closing"]
+    speed, height, inside = end_state(res.motion, s["frame"])
+    assert speed < 0.05 and inside and height >= 0.98
+
+
+def test_a_stance_longer_than_wide_is_stood_up_from_not_closed(character):
+    """Fig. 7: its steps leave the feet wider apart sideways than ``close_wider_than_m``, but
+    farther apart along the feet: a lunge. No closing step is tried (bringing the rear foot
+    beside the front one; on the metarig it was 1.1 m and went wrong); the stand-up step
+    brings the front foot back after the third step, and the body ends still and upright."""
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    res = simulate_stepping(character, push, CONFIG, StepConfig())
+    assert "stand_up_note" not in res.summary, res.summary["stand_up_note"]
+    (s,) = res.summary["stand_up_steps"]
+    assert not s["closing"] and s["lift_frame"] > res.summary["contacts"][-1]["frame"]
     speed, height, inside = end_state(res.motion, s["frame"])
     assert speed < 0.05 and inside and height >= 0.98
 
