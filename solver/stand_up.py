@@ -132,11 +132,12 @@ class StandUpWatch:
     """
 
     def __init__(self, character: Character, cfg: StepConfig, com_stand: float, dt: float,
-                 close_from: int = 0):  # fmt: skip
+                 close_from: int = 0, supports: int = 0):  # fmt: skip
         """``close_from``: the first double-support phase (counted from 1, after the first
         contact) in which a closing step may start: a run made again after a closing step
         went wrong in phase ``i`` (its weight shift in it, or its own contact's phase after
-        it) tries again from phase ``i + 1``."""
+        it) tries again from phase ``i + 1``. ``supports``: the phases already begun (a run
+        resumed at the start of a phase)."""
         self.character = character
         self.cfg = cfg
         self.com_stand = float(com_stand)
@@ -146,7 +147,7 @@ class StandUpWatch:
         self.k_shift = -1
         self.closing = False
         self.close_from = int(close_from)
-        self.supports = 0  # double-support phases begun
+        self.supports = int(supports)  # double-support phases begun
         self._still = 0
 
     def new_support(self) -> None:

@@ -292,8 +292,8 @@ def _stepping_from(
     # made again without it (``abandoned`` says why), from the phase it began in.
     watch = None
     if step.stand_up_step:
-        watch = StandUpWatch(character, step, com_stand, dt, run.close_from)
-        watch.supports = run.phase.supports if run.phase is not None else 0
+        begun = run.phase.supports if run.phase is not None else 0
+        watch = StandUpWatch(character, step, com_stand, dt, run.close_from, begun)
     phases: list[_PhaseStart] = []  # where each double-support phase began, the watch idle
     resume = run.phase
     abandoned: str | None = None
