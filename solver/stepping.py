@@ -143,7 +143,7 @@ class _PhaseStart:
     this phase does the same up to here (the watch's ``ready`` only counts), so it resumes here
     instead of from the push."""
 
-    k: int  # the contact's frame; frames 0..k-1 are recorded
+    k: int  # the contact's frame; frames 0..k-1 are recorded, each with its controller time
     q: np.ndarray
     v: np.ndarray
     stance: str  # the stance foot of the step whose contact begins the phase
@@ -152,7 +152,6 @@ class _PhaseStart:
     supports: int  # the watch's double-support phases before this one
     n_contacts: int
     n_stand_ups: int
-    n_times: int
 
 
 @dataclass
@@ -177,7 +176,7 @@ class _Run:
     def resumed_at(self, phase: _PhaseStart, close_from: int) -> "_Run":
         """This run's start cut back to ``phase`` (recorded lists copied up to it)."""
         rec = {key: val[: phase.k] for key, val in self.rec.items()}
-        return _Run(rec, self.step_times[: phase.n_times], phase.q, phase.v, phase.anchors,
+        return _Run(rec, self.step_times[: phase.k], phase.q, phase.v, phase.anchors,
                     self.stand, self.com_stand, self.contacts[: phase.n_contacts],
                     self.stand_ups[: phase.n_stand_ups], phase, close_from)  # fmt: skip
 
@@ -400,8 +399,7 @@ def _stepping_from(
                 stance, spring, k_contact, resume = resume.stance, resume.spring, resume.k, None
             if watch is not None and watch.state == "idle":
                 phases.append(_PhaseStart(k, q.copy(), v.copy(), stance, spring, dict(anchors),
-                                          watch.supports, len(contacts), len(stand_ups),
-                                          len(step_times)))  # fmt: skip
+                                          watch.supports, len(contacts), len(stand_ups)))  # fmt: skip
             # -- double support and recovery ----------------------------------------------------
             # The stance sole stays on its anchor, the landed one is planted where it is. First
             # brake the CoM (a QP with CoM tasks), then settle with the feet-planted controller
