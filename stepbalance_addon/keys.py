@@ -31,6 +31,13 @@ def new_action(name: str, id_obj: Any) -> tuple[Any, Any, Any]:
     return act, slot, strip.channelbag(slot, ensure=True)
 
 
+def keyed_paths(action: Any) -> set[str]:
+    """The data paths keyed in an action made by :func:`new_action` (its one layer, strip and
+    slot)."""
+    bag = action.layers[0].strips[0].channelbag(action.slots[0])
+    return {fc.data_path for fc in bag.fcurves}
+
+
 def write_channels(channelbag: Any, frames: np.ndarray, channels: list[Channel]) -> int:
     """Key every channel at ``frames`` (N,) with ``keyframe_points.add`` + ``foreach_set``.
 

@@ -33,8 +33,9 @@ def rig_segments(
     be)."""
     import bpy
 
-    act = result.action
-    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    from stepbalance_addon.keys import keyed_paths
+
+    paths = keyed_paths(result.action)
     keyed = [b for b in rig.pose.bones
              if any(p.startswith(f'pose.bones["{b.name}"]') for p in paths)]  # fmt: skip
     bones = [b.name for b in keyed]

@@ -9,6 +9,7 @@ from conftest import add_metarig, bpy, evaluated_heads, fresh_scene
 
 from stepbalance_addon import bonemap as bm
 from stepbalance_addon.bake import bake_armature
+from stepbalance_addon.keys import keyed_paths
 from stepbalance_addon.settings import BakeSettings
 
 # A moderate push the feet-planted controller survives (feet stay planted): a long, fully
@@ -206,8 +207,7 @@ def test_mixamo_scaled_rotated_roundtrip():
     assert err <= 0.01
     assert travel <= 0.002
     # Channels were written in each bone's own rotation mode.
-    act = res.action
-    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    paths = keyed_paths(res.action)
     assert 'pose.bones["mixamorig:LeftUpLeg"].rotation_euler' in paths
     assert 'pose.bones["mixamorig:LeftForeArm"].rotation_axis_angle' in paths
     assert 'pose.bones["mixamorig:Spine"].rotation_quaternion' in paths
@@ -368,8 +368,7 @@ def test_auto_rig_pro_rig_bakes_onto_fk_controls():
     assert err <= 0.01
     for ctl in ("c_foot_ik.l", "c_foot_ik.r", "c_hand_ik.l", "c_hand_ik.r"):
         assert obj.pose.bones[ctl]["ik_fk_switch"] == pytest.approx(1.0)
-    act = res.action
-    paths = {fc.data_path for fc in act.layers[0].strips[0].channelbag(act.slots[0]).fcurves}
+    paths = keyed_paths(res.action)
     assert 'pose.bones["c_foot_ik.l"]["ik_fk_switch"]' in paths
     assert 'pose.bones["c_thigh_fk.l"].rotation_euler' in paths
     assert 'pose.bones["c_root_master.x"].location' in paths
