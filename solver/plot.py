@@ -47,6 +47,11 @@ def _support_extent(model: mujoco.MjModel, motion: Motion, axis: np.ndarray) -> 
     return out
 
 
+def push_mask(motion: Motion) -> np.ndarray:
+    """(T,) bool: the frames in which the push acts."""
+    return np.linalg.norm(motion.push_force, axis=1) > 0
+
+
 def strip_frames(motion: Motion, every_s: float = 0.08) -> np.ndarray:
     """Frame indices of the stick-figure strip, every ``every_s`` seconds (the paper's 0.08) on a
     grid through the push's first frame: from one figure before the push to 0.3 s after the body
@@ -57,8 +62,8 @@ def strip_frames(motion: Motion, every_s: float = 0.08) -> np.ndarray:
         return np.zeros(0, dtype=int)
     dt = motion.dt
     step = max(1, round(every_s / dt))
-    pushing = np.flatnonzero(np.linalg.norm(motion.push_force, axis=1) > 0)
-    first = int(pushing[0]) - step if len(pushing) else 0
+    pushed = np.flatnonzero(push_mask(motion))
+    first = int(pushed[0]) - step if len(pushed) else 0
     first = first % step if first < 0 else first  # still on the push's grid
     speed = np.zeros(n)
     speed[1:] = np.linalg.norm(np.diff(motion.com, axis=0), axis=1) / dt
@@ -111,9 +116,9 @@ def plot_motion(
     ax.fill_between(t, support[:, 0], support[:, 1], color="0.8", alpha=0.6, label="support")
     ax.plot(t, com, "k-", label="CoM")
     ax.plot(t, zmp, "r-", lw=1, label="ZMP")
-    pushing = np.linalg.norm(motion.push_force, axis=1) > 0
-    if np.any(pushing):
-        ax.axvspan(t[pushing][0], t[pushing][-1] + motion.dt, ymin=0.95, ymax=1.0, color="orange")
+    pushed = push_mask(motion)
+    if np.any(pushed):
+        ax.axvspan(t[pushed][0], t[pushed][-1] + motion.dt, ymin=0.95, ymax=1.0, color="orange")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("along push (m)")
     handles = ax.get_legend_handles_labels()[0]
@@ -126,7 +131,7 @@ def plot_motion(
 
     strip = fig.add_axes((0.03, 0.03, 0.94, 0.42))
     segs = np.array(_segments(model)) - 1  # body_pos rows (the world body has none)
-    _draw_strip(strip, motion.body_pos[frames][:, segs], t[frames], axis, pushing[frames])
+    _draw_strip(strip, motion.body_pos[frames][:, segs], t[frames], axis, pushed[frames])
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

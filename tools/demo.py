@@ -100,13 +100,13 @@ def main() -> int:
         png = args.out / "demo.png"
         plot_motion(res.motion, png)
         pictures.append(str(png))
-        from solver.plot import plot_strip, push_axis, strip_frames
+        from solver.plot import plot_strip, push_axis, push_mask, strip_frames
 
         m = res.motion
         frames = strip_frames(m)
         png = args.out / "demo_rig.png"
         plot_strip(rig_segments(scene, rig, res, frames)[1], m.time[frames], png, push_axis(m),
-                   np.linalg.norm(m.push_force[frames], axis=1) > 0,
+                   push_mask(m)[frames],
                    f"the baked rig ({rig.name}), {res.outcome}")  # fmt: skip
         pictures.append(str(png))
     except ImportError as err:  # solver.plot not there yet
