@@ -15,7 +15,9 @@ and 0.4 s; ``auto`` timing) that steps, one line per foot contact:
   contacts with the ZMP on the edge for 90 % of their swing or more with the others, and
   give the correlation of the two);
 * ``swing``: lift-off to contact (s; the issue's human swing is about 0.25-0.35 s, counted
-  below 0.25 s);
+  below 0.25 s), and ``cut:`` why the planner landed before ``swing_s`` (the summary's
+  ``swing_cut``: a later contact was beyond reach or the ankles' roll; the totals count the
+  short swings by it);
 
 and over the stepped pushes' contacts the paper's statistics: the lean gap's mean and standard
 deviation (its Fig. 3 table) and those of alpha_c / theta_c for the steps planned to the rule
@@ -71,6 +73,7 @@ EDGE_TOL = 1e-4  # m: a ZMP this close to the shrunk polygon's edge is on it
 EDGE_SWING = 0.9  # the share of a swing on the edge that the totals split the lean gaps at
 HUMAN_SWING_S = 0.25  # the issue's human swing, lift-off to contact: about 0.25-0.35 s
 SHORT_SWING = f"swing<{HUMAN_SWING_S}s"  # the count of contacts that swing less
+CUT_KEY = "short swing cut by "  # + the planner's reason (StepPlan.swing_cut), per short swing
 
 
 def _tag(c: dict, r: float) -> str:
@@ -113,13 +116,18 @@ def run_one(args: tuple) -> tuple[tuple, str, list[str], dict]:
         counts["gap>10%"] = counts.get("gap>10%", 0) + (not gap_ok)
         short = c["swing_s"] < HUMAN_SWING_S - 1e-9
         counts[SHORT_SWING] = counts.get(SHORT_SWING, 0) + short
+        cut = c.get("swing_cut", "")
+        if short:  # why it lands before swing_s: the first (latest) reason the planner gives
+            key = CUT_KEY + (cut.split(", ")[0] if cut else "nothing")
+            counts[key] = counts.get(key, 0) + 1
         ratio = c.get("ratio") or float("nan")
         edge = float(np.mean(res.zmp_margin_m[c["lift_frame"] : c["frame"]] <= on_edge))
         edges.append(edge)
         lines.append(
             f"  c{i + 1} t={c['time_s']:.2f}s {c['swing']} ratio {ratio:.3f} {tag:<5} "
             f"gap {100 * c['lean_gap']:5.1f}%{'' if gap_ok else ' >10%'} edge {100 * edge:3.0f}% "
-            f"swing {c['swing_s']:.2f}s dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
+            f"swing {c['swing_s']:.2f}s{f' (cut: {cut})' if cut else ''} "
+            f"dip {c['dip_m']:.3f} {c.get('dip_profile', '')} {c['note']}"
         )
     head = f"{direction:>8} {dur:.1f}s {f:5.0f}N {res.outcome:>8} steps={res.summary['steps']}"
     if res.outcome == "stepped":
@@ -222,6 +230,9 @@ def main() -> None:
     print(f"\nstepped pushes: {total.get('stepped', 0)}; their contacts: {n}")
     for k in ("ok", "reach", "moved", "MISS", "gap>10%", SHORT_SWING):
         print(f"  {k:<8} {total.get(k, 0):4d}")
+    cuts = {k[len(CUT_KEY) :]: v for k, v in total.items() if k.startswith(CUT_KEY)}
+    if cuts:  # the issue's "land earlier": a later contact was out of reach or roll
+        print("    landing earlier for: " + ", ".join(f"{k} {v}" for k, v in sorted(cuts.items())))
     if gaps:  # the paper's statistics (Fig. 3: lean gap; Table 1: alpha_c / theta_c)
         g = 100 * np.asarray(gaps)
         print(f"  lean gap: mean {g.mean():.1f} %, std {g.std():.1f} %, largest {g.max():.1f} %"

@@ -41,6 +41,7 @@ class StepPlan:
     ratio_met: bool
     note: str = ""
     shortfall_m: float = 0.0
+    swing_cut: str = ""
     dip_profile: str = "smooth"
     v_offset: np.ndarray | None = None
     offset_tau_s: float = 0.15
@@ -182,6 +183,21 @@ def _sinking_profile(x: float | np.ndarray, d: float, T: float, n: int) -> tuple
 _SINKING_POWER = {"falling": 2, "ramp": 3}
 
 
+#: Why a contact comes before ``StepConfig.swing_s`` (``StepPlan.swing_cut``, the summary's
+#: per-contact ``swing_cut``; the issue's "where the rule's landing point is out of reach, land
+#: earlier"): at a later contact the rule's landing is beyond the leg's reach even with the
+#: deepest dip of the plan's profile (a smoothstep first; a sinking dip only where no smoothstep
+#: contact meets the rule), the stance ankle would roll past its range before it, or the
+#: landing would need more swing-ankle roll than its range; or no contact time meets the rule,
+#: and the step lands clamped to reach at the shortest swing, which stops the fall soonest (or,
+#: nearly within reach along the lean, where the clamped step comes nearest the rule). The
+#: reasons are listed latest contact first, each once.
+CUT_REACH = "reach"
+CUT_STANCE_ROLL = "stance ankle roll"
+CUT_SWING_ROLL = "swing ankle roll"
+CUT_NO_RULE = "rule beyond reach"
+
+
 #: The sideways pendulum's pivot stays this far (m) inside the sole's heel and toe.
 _PIVOT_INSET_M = 0.02
 
@@ -317,8 +333,12 @@ def plan_step(
     def contact_meeting_rule(profile: str) -> tuple | None:
         """The latest contact sample at which the rule's landing is within reach (with a dip)
         and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
-        None."""
-        for i in range(min(n_max, max(i_roll, n_min)), n_min - 1, -1):
+        None. ``cut`` gets why each later sample up to ``swing_s`` was not taken."""
+        top = min(n_max, max(i_roll, n_min))
+        cut.clear()
+        if top < n_max:
+            cut.append(CUT_STANCE_ROLL)
+        for i in range(top, n_min - 1, -1):
             c_c = ipm.com[i]
             dip = 0.0
             for _ in range(4):  # landing point and dip depend on each other
@@ -335,11 +355,18 @@ def plan_step(
                 # Lower the hip until the ankle is within reach.
                 dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
             T = float(ipm.time[i] - ipm.time[0])
-            if dip <= dip_limit(T, profile) and roll_sw.fits(target, hip_c):
+            if dip > dip_limit(T, profile):
+                why = CUT_REACH
+            elif not roll_sw.fits(target, hip_c):
+                why = CUT_SWING_ROLL
+            else:
                 return (i, dip, target, th, al, True, "")
+            if why not in cut:
+                cut.append(why)
         return None
 
     profile = "smooth"
+    cut: list[str] = []  # why the contact comes before swing_s (CUT_*), latest sample first
     chosen = contact_meeting_rule(profile)
     model = character.model
     knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
@@ -387,6 +414,7 @@ def plan_step(
         # shortest swing stops the fall soonest.
         wait = shortfall <= cfg.near_reach_m and not aim_capture
         _, chosen, profile = best if wait else first
+        cut = [CUT_NO_RULE] if chosen[0] < n_max else []
         why = "landing clamped to leg reach"
         if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
             why += " (the rule's landings within reach need more ankle roll)"
@@ -413,6 +441,7 @@ def plan_step(
         ratio_met=bool(ok),
         note=note,
         shortfall_m=float(shortfall),
+        swing_cut=", ".join(cut) if i < n_max else "",
         dip_profile=profile,
         v_offset=v_off,
         offset_tau_s=cfg.offset_tau_s,

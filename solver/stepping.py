@@ -388,6 +388,7 @@ def _stepping_from(
                         "lean_gap": round(abs(theta_c - theta_ipm) / max(theta_ipm, 1e-6), 4),
                         "step_length_m": step_length,
                         "swing_s": round(plan.t_contact - plan.t_lift, 3),
+                        "swing_cut": plan.swing_cut,
                         "dip_m": round(plan.dip_m, 4),
                         "dip_profile": plan.dip_profile,
                         "ratio_met": plan.ratio_met, "rule_shortfall_m": round(plan.shortfall_m, 4),

@@ -344,6 +344,8 @@ def test_fig7_stepped(character, fig7):
             assert not c["ratio_met"] and "reach" in c["note"]
         else:
             assert c["ratio"] == pytest.approx(1.20, abs=0.02)
+        # A swing shorter than swing_s says why (StepPlan.swing_cut), a full one says nothing.
+        assert (c["swing_s"] < StepConfig().swing_s - 1e-9) == bool(c["swing_cut"])
 
 
 def _first_side_step(res, leg: str) -> float:
@@ -688,6 +690,43 @@ def test_plan_keeps_the_lift_off_velocity(character):
     v_plan = plan.ipm.sample(t_late)[1]
     v_plan[2] -= plan._dip(t_late)[1]  # a dip that sinks into the contact goes on sinking
     assert np.linalg.norm(v_late - v_plan) < 0.01 * np.linalg.norm(vel)
+
+
+@pytest.mark.parametrize(
+    "vel, cfg, cut, relaxed",
+    [
+        # Forward: at 0.29-0.30 s the rule's landing needs a deeper smoothstep dip than allowed.
+        ([0.7, 0.0, -0.1], {"reach_fraction": 1.0}, "reach", {"max_dip_acc": 6.0}),
+        # Sideways: the landing there needs more swing-ankle roll than its range less the margin.
+        ([0.0, 0.7, -0.05], {}, "swing ankle roll", {"roll_margin_rad": 0.0}),
+        # Beyond reach at every contact time: clamped, at the shortest swing.
+        ([1.1, 0.0, -0.1], {}, "rule beyond reach", None),
+    ],
+)
+def test_a_swing_shorter_than_swing_s_says_why(character, vel, cfg, cut, relaxed):
+    """A step lands before ``swing_s`` only where a later contact is ruled out (the issue's
+    "where the rule's landing point is out of reach, land earlier"), and ``swing_cut`` names
+    what ruled it out: relaxing just that limit lets the step swing its full ``swing_s``."""
+    from solver.step_plan import plan_step
+
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_fwdPosition(m, d)
+    com = d.subtree_com[1].copy()
+    push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
+    base = StepConfig(**cfg)
+    plan = plan_step(character, d, com, np.array(vel), 0.5, push, base)
+    assert plan.t_contact - plan.t_lift < base.swing_s - 1e-9
+    assert plan.swing_cut.split(", ")[0] == cut
+    if relaxed is None:
+        assert not plan.ratio_met
+        assert plan.t_contact - plan.t_lift == pytest.approx(base.min_swing_s)
+    else:
+        assert plan.ratio_met
+        free = plan_step(character, d, com, np.array(vel), 0.5, push, StepConfig(**cfg, **relaxed))
+        assert free.t_contact - free.t_lift == pytest.approx(base.swing_s)
+        assert free.swing_cut == "" and free.ratio_met
 
 
 @pytest.mark.parametrize("name", ["smooth", "falling", "ramp"])
