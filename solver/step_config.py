@@ -340,6 +340,10 @@ class StepConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {v}")
+        if self.reach_fraction > 1.0:  # the hip-to-ankle distance of a straight leg
+            raise InvalidInputError(
+                f"reach_fraction must be at most 1 (the straight leg), got {self.reach_fraction}"
+            )
         if self.min_swing_s > self.swing_s:
             raise InvalidInputError("min_swing_s must not exceed swing_s")
         if not self.close_wider_than_m > 0.0:  # inf (never) allowed, NaN not

@@ -662,6 +662,12 @@ def test_landing_trim_meets_the_rule_where_no_frame_does(character, trim):
         assert abs(c["ratio"] - 1.20) > 0.02
 
 
+@pytest.mark.parametrize("value", [0.0, 1.01, float("nan")])
+def test_reach_fraction_is_a_fraction_of_the_straight_leg(value):
+    with pytest.raises(InvalidInputError, match="reach_fraction"):
+        StepConfig(reach_fraction=value)
+
+
 @pytest.mark.parametrize("speed", [-0.01, StepConfig().touch_speed_mps, float("nan")])
 def test_landing_trim_must_stay_below_the_touch_speed(speed):
     with pytest.raises(InvalidInputError, match="landing_trim_mps"):
