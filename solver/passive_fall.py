@@ -208,12 +208,14 @@ def simulate_fall(
         out["push_point"][k] = point
         total = np.zeros(3)
         for i in range(d.ncon):
-            mujoco.mj_contactForce(m, d, i, frc)
             c = d.contact[i]
-            # frc is in the contact frame (normal first), acting on geom2 from geom1; the
-            # ground is always one of the pair.
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if b1 != 0 and b2 != 0:  # the legs against each other: internal, not the ground's
+                continue
+            mujoco.mj_contactForce(m, d, i, frc)
+            # frc is in the contact frame (normal first), acting on geom2 from geom1.
             world = c.frame.reshape(3, 3).T @ frc[:3]
-            total += world if m.geom_bodyid[c.geom2] != 0 else -world
+            total += world if b2 != 0 else -world
         out["contact_force"][k] = total
         if k == n_frames - 1:
             break
