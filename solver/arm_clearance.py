@@ -10,12 +10,13 @@ as the character is modelled); each pair that can close on ``min_gap_m`` soon ge
 
 World frame, Z up; distances in m. For a pair (arm geom ``a``, body geom ``b``) with nearest
 points ``p_a``, ``p_b`` (on the surfaces) and unit normal ``n`` from ``b`` toward ``a``, the
-distance's rate is ``d' = n . (J_a(p_a) - J_b(p_b)) v`` and its acceleration ``d'' = n . (J_a -
-J_b) a + n . (dJ_a - dJ_b) v`` (the normal's own turning left out: it changes the rate by the
-tangential speed's share, small where the rows bind), with ``J``, ``dJ`` MuJoCo's point
-Jacobians and their derivatives. The row is braked as the joint ranges are
-(:func:`.position_contact.braking_bounds`) and as :class:`.tilt_bound.TiltBound` is: after the
-frame (semi-implicit Euler) the arm may close no faster than ``brake`` (m/s^2) still stops it at
+distance's rate is ``d' = n . (J_a(p_a) - J_b(p_b)) v`` with ``J`` MuJoCo's point Jacobians.
+The row is on the distance after the frame (semi-implicit Euler: the pose ``q_pred (+) dt^2 a``,
+``q_pred = q (+) dt v``), ``d(q_pred) + dt^2 n . (J_a - J_b) a`` with points, normal and
+Jacobians at ``q_pred``: position-level, as the stance sole's contact rows are, so the normal's
+turning and the nearest points' sliding in the frame are in it. It is braked as the joint
+ranges are (:func:`.position_contact.braking_bounds`) and as :class:`.tilt_bound.TiltBound` is:
+after the frame the arm may close no faster than ``brake`` (m/s^2) still stops it at
 ``min_gap_m``, and a pair already inside the gap opens at ``1 / open_tau_s`` of the shortfall per
 second, never braked harder than ``brake`` in one frame. A frame whose QP has no solution with
 the rows is solved with them soft (:data:`.qp.SOFT`): broken by as little as the other rows and
@@ -122,7 +123,10 @@ class ArmClearance:
     buffers reused frame after frame: copy to keep), ``min_distance(data)`` the smallest
     distance of all pairs (the validity check's figure).
     A pair whose bodies are joined (the upper arm and the thorax it hangs from) is left out:
-    their geoms meet at the joint.
+    their geoms meet at the joint. ``brake`` (m/s^2) is the braking the rows plan with;
+    ``hardest_brake`` the most a row asks of its pair along the normal in one frame, where
+    the coasting pose is already too close (an arm's hand can give some 100-200 m/s^2; at
+    ``brake`` forward 0.2 s x 400 N still put an arm 4 cm into the body).
     """
 
     def __init__(
@@ -132,11 +136,13 @@ class ArmClearance:
         brake: float = 20.0,
         open_tau_s: float = 0.1,
         reach_m: float = 0.03,
+        hardest_brake: float = 200.0,
     ):
         m = character.model
         self.model = m
         self.dt = float(m.opt.timestep)
         self.min_gap, self.brake, self.open_tau, self.reach = min_gap_m, brake, open_tau_s, reach_m
+        self.hardest = hardest_brake
         geoms = {int(m.geom_bodyid[g]): g for g in range(m.ngeom)}
         arm = [geoms[character.body_id(f"{b}_{s}")] for s in "lr" for b in ARM_BODIES]
         other = [geoms[character.body_id(b)] for b in OTHER_BODIES]
@@ -166,7 +172,9 @@ class ArmClearance:
         self._G = np.zeros((n, nv))
         self._g = np.zeros(n)
         self._ja, self._jb = np.zeros((3, nv)), np.zeros((3, nv))
-        self._da, self._db = np.zeros((3, nv)), np.zeros((3, nv))
+        self._pred = mujoco.MjData(m)  # the pose the frame's velocity alone leads to
+        self._pred_qpos = self._pred.qpos  # a view (reading the attribute makes a new array)
+        self._gaps_pred = np.zeros((n, 11))
 
     def gaps(self, data: mujoco.MjData) -> np.ndarray:
         """(N, 11) per pair, for the state in ``data`` (kinematics and velocities computed):
@@ -190,7 +198,16 @@ class ArmClearance:
         its velocity): one row per pair that could close on the gap within about two frames at
         its closing speed, or is within ``reach_m`` of it (3 cm: one frame of the QP's choice
         can raise a closing speed by 1 m/s, and a forearm then went 2 cm into the pelvis
-        before its row was taken at 1 cm)."""
+        before its row was taken at 1 cm).
+
+        Position-level, as the stance sole's contact rows are: semi-implicit Euler puts the
+        body at ``q_pred (+) dt^2 a`` after the frame, ``q_pred = q (+) dt qvel``, so the
+        distance there is ``d(q_pred) + dt^2 n . (J_a - J_b) a`` with the nearest points,
+        normal and Jacobians at ``q_pred``; the row keeps it at least ``d - dt v_up``, ``v_up``
+        the closing speed the braking allows (the class docstring). ``d(q_pred)`` holds what a
+        row at the current pose leaves out, the normal's turning and the nearest points'
+        sliding: a hand sliding down a swinging thigh at 1.5 m/s closed on it at 0.9 m/s with
+        that row satisfied, and went 2 cm in (left 0.2 s x 250 N)."""
         m, dt, amax = self.model, self.dt, self.brake
         gaps = self.gaps(data)
         if step_kernels.AVAILABLE:
@@ -200,32 +217,42 @@ class ArmClearance:
             closing = np.maximum(-gaps[:, 10], 0.0)
             near = np.flatnonzero(gaps[:, 0] - self.min_gap <= closing * closing / (2.0 * amax)
                                   + 2.0 * dt * closing + self.reach)  # fmt: skip
-        ja, jb, da, db = self._ja, self._jb, self._da, self._db
-        ad = amax * dt
+        k = len(near)
+        if k == 0:
+            return self._G[:0], self._g[:0]
+        pr, q_pred = self._pred, self._pred_qpos
+        q_pred[:] = data.qpos
+        mujoco.mj_integratePos(m, q_pred, qvel, dt)
+        mujoco.mj_kinematics(m, pr)
+        mujoco.mj_comPos(m, pr)  # mj_jac's offsets
+        # (the rates this pass writes pair the predicted pose with this frame's velocities:
+        # not used)
+        pred = self._gaps_pred
+        args = (pr.geom_xpos, pr.geom_xmat, self.pairs, self._radius, self._half, self._body,
+                data.cvel, pr.subtree_com[self._root], pred)  # fmt: skip
+        if step_kernels.AVAILABLE:
+            step_kernels.capsule_gaps(*args)
+        else:
+            capsule_gaps(*args)
+        ja, jb = self._ja, self._jb
         for n, i in enumerate(near.tolist()):
-            gap = gaps[i]
-            pa, pb, nrm, r = gap[1:4], gap[4:7], gap[7:10], float(gap[0]) - self.min_gap
-            ba, bb = int(self._body[i, 0]), int(self._body[i, 1])
-            mujoco.mj_jac(m, data, ja, None, pa, ba)
-            mujoco.mj_jac(m, data, jb, None, pb, bb)
-            mujoco.mj_jacDot(m, data, da, None, pa, ba)
-            mujoco.mj_jacDot(m, data, db, None, pb, bb)
+            pa, pb, nrm = pred[i, 1:4], pred[i, 4:7], pred[i, 7:10]
+            room = float(gaps[i, 0]) - self.min_gap
+            step = float(pred[i, 0] - gaps[i, 0])  # the distance's change at a = 0
+            mujoco.mj_jac(m, pr, ja, None, pa, int(self._body[i, 0]))
+            mujoco.mj_jac(m, pr, jb, None, pb, int(self._body[i, 1]))
             if step_kernels.AVAILABLE:
                 self._g[n] = step_kernels.clearance_row(
-                    ja, jb, da, db, nrm, qvel, r, amax, dt, self.open_tau, self._G[n]
+                    ja, jb, nrm, room, step, amax, self.hardest, dt, self.open_tau, self._G[n]
                 )
                 continue
-            row = nrm @ (ja - jb)
-            rate = float(row @ qvel)
-            drift = float(nrm @ ((da - db) @ qvel))
             # the closing speed after the frame from which amax still stops it; inside the
             # gap, an opening speed
-            v_up = stopping_speed(r, amax, dt) if r >= 0.0 else r / self.open_tau
-            v_up = max(v_up, -rate - ad)  # never braked harder than amax in one frame
-            # closing speed after the frame: -(rate + dt (row a + drift)) <= v_up
-            np.negative(row, out=self._G[n])
-            self._g[n] = (v_up + rate) / dt + drift
-        k = len(near)
+            v_up = stopping_speed(room, amax, dt) if room >= 0.0 else room / self.open_tau
+            # the distance after the frame: d + step + dt^2 row a >= d - dt v_up, never asking
+            # more than hardest_brake of the pair in one frame
+            np.negative(nrm @ (ja - jb), out=self._G[n])
+            self._g[n] = max((step + dt * v_up) / (dt * dt), -self.hardest)
         return self._G[:k], self._g[:k]
 
 

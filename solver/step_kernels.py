@@ -575,37 +575,26 @@ def capsule_gaps(
 def clearance_row(
     ja: np.ndarray,
     jb: np.ndarray,
-    da: np.ndarray,
-    db: np.ndarray,
     nrm: np.ndarray,
-    qvel: np.ndarray,
     room: float,
+    step: float,
     amax: float,
+    hardest: float,
     dt: float,
     open_tau: float,
     row: np.ndarray,
 ) -> float:
     """:meth:`.arm_clearance.ArmClearance.rows` for one pair (same arithmetic): fills ``row``
     with ``G`` and returns ``g``."""
-    rate = 0.0
-    drift = 0.0
     for c in range(row.shape[0]):
-        x = (
+        row[c] = -(
             nrm[0] * (ja[0, c] - jb[0, c])
             + nrm[1] * (ja[1, c] - jb[1, c])
             + nrm[2] * (ja[2, c] - jb[2, c])
         )
-        row[c] = -x
-        rate += x * qvel[c]
-        drift += (
-            nrm[0] * (da[0, c] - db[0, c])
-            + nrm[1] * (da[1, c] - db[1, c])
-            + nrm[2] * (da[2, c] - db[2, c])
-        ) * qvel[c]
     ad = amax * dt
     v_up = -ad + math.sqrt(ad * ad + 2.0 * amax * room) if room >= 0.0 else room / open_tau
-    v_up = max(v_up, -rate - ad)
-    return (v_up + rate) / dt + drift
+    return max((step + dt * v_up) / (dt * dt), -hardest)
 
 
 @njit(cache=True)

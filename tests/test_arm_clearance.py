@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from solver import arm_clearance, step_kernels
+from solver import arm_clearance
 from solver.arm_clearance import (
     ROWS_DROPPED,
     ROWS_HARD,
@@ -103,44 +103,50 @@ def _point_velocities(model, q, v, points):
     return out
 
 
-def test_a_row_is_the_pairs_points_acceleration_along_the_normal(character):
-    """``-G a + drift`` (the row at ``a``; ``drift`` its bound's part beside the braking) is
-    ``n . (a_pa - a_pb)``: the accelerations of the nearest points, as points of their bodies,
-    along the frame's normal, against finite differences of their velocities along ``(v, a)``.
-    (What the row leaves out, the normal's turning and the nearest points' sliding, changes the
-    distance's acceleration by about the tangential speed squared over the distance.)"""
+def test_a_row_predicts_the_distance_after_the_frame(character):
+    """Each row is the pair's distance after one frame of semi-implicit Euler, as a function of
+    the frame's accelerations ``a``: ``-dt^2 G a`` is its change from the coasting pose
+    ``q (+) dt v`` to ``q (+) dt (v + dt a)`` (to the second order of ``dt^2 a``), and ``g``
+    asks that distance to stay at least ``d - dt v_up`` (``v_up`` the braking's closing speed),
+    never asking more than ``hardest_brake``: ``g = max((d(q (+) dt v) - d + dt v_up) / dt^2,
+    -hardest_brake)``. Over random states and accelerations. In one frame's coasting (random
+    speeds of 1 rad/s a joint) the normal turns and the nearest points slide: the distance
+    leaves its rate's line by more than ten times the tolerance."""
     m = character.model
     arms = ArmClearance(character, reach_m=10.0)  # every pair gets a row
     rng = np.random.default_rng(11)
-    h = 1e-7
+    dt = arms.dt
+    worst = 0.0
     for _ in range(5):
         d = _random_state(character, rng, spread=0.5)
         q, v = d.qpos.copy(), d.qvel.copy()
         gaps = arms.gaps(d).copy()
         G, g = (x.copy() for x in arms.rows(d, v))
         assert len(g) == len(arms.pairs)
-        rate, room = gaps[:, 10], gaps[:, 0] - arms.min_gap
-        ad = arms.brake * arms.dt
+        room = gaps[:, 0] - arms.min_gap
+        ad = arms.brake * dt
         v_up = np.where(room >= 0.0, -ad + np.sqrt(ad * ad + 2.0 * arms.brake
                                                    * np.maximum(room, 0.0)),
                         room / arms.open_tau)  # fmt: skip
-        v_up = np.maximum(v_up, -rate - ad)
-        drift = g - (v_up + rate) / arms.dt
-        a = rng.normal(0.0, 5.0, m.nv)
-        qh = q.copy()
-        mujoco.mj_integratePos(m, qh, v, h)
-        for i, gap in enumerate(gaps):
-            points = []
-            for side, p in ((0, gap[1:4]), (1, gap[4:7])):
-                body = int(arms._body[i, side])
-                points.append((body, d.xmat[body].reshape(3, 3).T @ (p - d.xpos[body])))
-            va, vb = _point_velocities(m, q, v, points)
-            va_h, vb_h = _point_velocities(m, qh, v + h * a, points)
-            fd = gap[7:10] @ ((va_h - vb_h) - (va - vb)) / h
-            assert -G[i] @ a + drift[i] == pytest.approx(fd, abs=1e-4 * max(1.0, abs(fd)))
+        q_pred = q.copy()
+        mujoco.mj_integratePos(m, q_pred, v, dt)
+        coast = _distances(character, arms, q_pred)
+        np.testing.assert_allclose(
+            g,
+            np.maximum((coast - gaps[:, 0] + dt * v_up) / dt**2, -arms.hardest),
+            rtol=1e-9,
+            atol=1e-6,
+        )
+        for _ in range(3):
+            a = rng.normal(0.0, 5.0, m.nv)
+            q_next = q.copy()
+            mujoco.mj_integratePos(m, q_next, v + dt * a, dt)
+            exact = _distances(character, arms, q_next)
+            np.testing.assert_allclose(coast - dt**2 * (G @ a), exact, atol=1e-5)
+        worst = max(worst, float(np.abs(coast - gaps[:, 0] - dt * gaps[:, 10]).max()))
+    assert worst > 1e-4  # a frame's coasting is not linear in the rate: the test can tell
 
 
-@pytest.mark.skipif(not step_kernels.AVAILABLE, reason="numba not installed")
 def test_compiled_and_numpy_paths_agree(character, monkeypatch):
     arms = ArmClearance(character, reach_m=0.2)
     rng = np.random.default_rng(5)

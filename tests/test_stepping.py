@@ -890,26 +890,55 @@ def test_a_mirrored_push_gives_the_mirrored_motion(character, close_wider_than_m
     assert np.array_equal(a.motion.support, b.motion.support[:, ::-1])
 
 
+@pytest.mark.parametrize(
+    "vel, beyond_toe",
+    [([0.6, 0.85, 0.0], True), ([0.2, 0.9, 0.0], False)],
+)
+def test_the_other_foot_catches_a_fall_past_the_landed_foots_toe(character, vel, beyond_toe):
+    """The planner's ``run_past_landed_foot`` rule, from standing with the left foot the one
+    that has just landed: a fall mostly to the left (the heading's lateral part above 0.7)
+    gives the next step to that foot. With the capture point farther past its toe than beyond
+    its outer side (CoM velocity 0.6 m/s forward, 0.85 left: 0.24 m past the ankle, 0.18 m
+    out) the right foot steps instead, on its own side of the left; beyond the outer side
+    (0.2 forward, 0.9 left: 0.12 past, 0.20 out) the left foot steps again. Without the rule
+    the left foot steps either way."""
+    from solver.step_plan import plan_step
+
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_fwdPosition(m, d)
+    com = d.subtree_com[1].copy()
+    push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
+    for rule in (True, False):
+        plan = plan_step(character, d, com, np.array(vel), 0.5, push,
+                         StepConfig(run_past_landed_foot=rule), (True, True), "l")  # fmt: skip
+        assert plan.swing == ("r" if rule and beyond_toe else "l")
+        if plan.swing == "r":  # never across the left foot
+            left = d.xpos[character.feet["l"].body]
+            assert plan.landing_ankle[1] <= left[1] - StepConfig().min_width_m + 1e-9
+
+
 @pytest.mark.parametrize("run_past", [True, False])
 def test_a_diagonal_fall_past_the_landed_foot_goes_to_the_other(character, run_past):
-    """Forward-left 450 N x 0.1 s. After the first step the body still falls mostly sideways
-    by its velocity, which gives the next step to the left foot that has just landed, but the
-    capture point is past that foot's heel, not its outer side: the right foot steps instead, a
-    running step (``run_past_landed_foot``), and the body stands after three steps. Without
-    the rule the landed left foot lifts again, with the far right foot as the stance. Either
-    way the motion is physically valid. (Backward-left 400 N x 0.2 s showed it first; then
-    forward-left 450 N and 400 N x 0.2 s, until the arms' rows were taken from 4 cm; then
-    backward-left 450 N x 0.2 s, in six steps, with the body falling in the swing without the
-    rule, until the ankle's roll range was made anatomical: it falls after eight steps either
-    way.)"""
-    push = Push.from_heading(450.0, 45.0, start_s=0.2, duration_s=0.1)
+    """Forward-left (20 deg) 450 N x 0.2 s. After the first two steps the body still falls
+    mostly sideways by its velocity, which gives the next step to the left foot that has just
+    landed, but the capture point is past that foot's toe, not its outer side: the right foot
+    steps instead, a running step (``run_past_landed_foot``), and the body stands after three
+    steps. Without the rule the landed left foot lifts again, with the far right foot as the
+    stance. Either way the motion is physically valid. (Backward-left 400 N x 0.2 s showed it
+    first; then forward-left 45 deg 450 N and 400 N x 0.2 s, until the arms' rows were taken
+    from 4 cm; then backward-left 450 N x 0.2 s, until the ankle's roll range was made
+    anatomical; then 45 deg 450 N x 0.1 s, until the arms' rows were made position-level: one
+    step. The planner-level test above shows the rule itself.)"""
+    push = Push.from_heading(450.0, 20.0, start_s=0.2, duration_s=0.2)
     res = simulate_stepping(character, push, SimulationConfig(total_s=4.0),
                             StepConfig(run_past_landed_foot=run_past))  # fmt: skip
     legs = [c["swing"] for c in res.summary["contacts"]]
     if run_past:
-        assert legs == ["l", "r", "l"] and res.outcome == "stepped"
+        assert legs == ["r", "l", "r"] and res.outcome == "stepped"
     else:
-        assert legs[:2] == ["l", "l"]
+        assert legs[:3] == ["r", "l", "l"]
     check_physical_validity(character, res.motion, push)
 
 

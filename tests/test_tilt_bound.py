@@ -60,21 +60,22 @@ def test_tilt_row_is_the_tilt_acceleration(character):
 
 
 def test_thorax_tilt_bound_holds_while_stepping(character):
-    """Forward 370 N x 0.17 s at the thorax, a first step and a running step: braking the fall
-    with the trunk, the QPs pitch the thorax 93 deg from the vertical without the bound (the
-    spine near its full flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops
-    there, braked before the bound, and the run keeps its steps, stays valid and ends upright
-    and still. (Forward 400 N x 0.2 s showed it, 70 deg without the bound, before the arms
-    were kept out of the body; then 400 N x 0.15 s, 77 deg, until the arms' rows were taken
-    from 4 cm: 63 deg.)"""
+    """Forward 420 N x 0.2 s at the pelvis, three steps: braking the fall with the trunk, the
+    QPs pitch the thorax 97 deg from the vertical without the bound (the spine near its full
+    flexion); with it (``StepConfig.thorax_tilt_max``, 60 deg) it stops there, braked before
+    the bound, and the run keeps its steps, stays valid and ends upright and still. (Forward
+    400 N x 0.2 s showed it, 70 deg without the bound, before the arms were kept out of the
+    body; then 400 N x 0.15 s, 77 deg, until the arms' rows were taken from 4 cm: 63 deg; then
+    370 N x 0.17 s at the thorax, 93 deg, until the arms' rows were made position-level:
+    64 deg.)"""
     from test_stepping import assert_upright_and_still, check_physical_validity
 
-    push = Push.from_heading(370.0, "forward", body="thorax", start_s=0.2, duration_s=0.17)
+    push = Push.from_heading(420.0, "forward", start_s=0.2, duration_s=0.2)
     tilt = {}
     for cap in (StepConfig().thorax_tilt_max, float("inf")):
         res = simulate_stepping(character, push, SimulationConfig(total_s=3.0),
                                 StepConfig(thorax_tilt_max=cap))  # fmt: skip
-        assert res.outcome == "stepped" and res.summary["steps"] == 2, res.summary.get("reason")
+        assert res.outcome == "stepped" and res.summary["steps"] == 3, res.summary.get("reason")
         tilt[cap] = float(tilt_from_vertical_deg(res.motion, "thorax").max())
         if math.isfinite(cap):
             assert tilt[cap] <= math.degrees(cap) + 0.05
