@@ -18,7 +18,8 @@ turning and the nearest points' sliding in the frame are in it. It is braked as 
 ranges are (:func:`.position_contact.braking_bounds`) and as :class:`.tilt_bound.TiltBound` is:
 after the frame the arm may close no faster than ``brake`` (m/s^2) still stops it at
 ``min_gap_m``, and a pair already inside the gap opens at ``1 / open_tau_s`` of the shortfall per
-second, never braked harder than ``brake`` in one frame. A frame whose QP has no solution with
+second; a row never asks more than ``hardest_brake`` (m/s^2) of its pair along the normal in one
+frame. A frame whose QP has no solution with
 the rows is solved with them soft (:data:`.qp.SOFT`): broken by as little as the other rows and
 the tasks allow, and only where that fails too without them (:func:`solve_in_stages`, which
 the feet-planted loop and :func:`solve_keeping_arms_clear` share).
