@@ -674,16 +674,22 @@ def test_landing_trim_must_stay_below_the_touch_speed(speed):
         StepConfig(landing_trim_mps=speed)
 
 
+def _standing(character) -> tuple[mujoco.MjData, np.ndarray]:
+    """``(data, com)``: the character standing in its model pose, positions computed, and its
+    CoM (m, world), the state the planner tests plan from."""
+    m = character.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_fwdPosition(m, d)
+    return d, d.subtree_com[1].copy()
+
+
 def test_plan_keeps_the_lift_off_velocity(character):
     """The rigid pendulum drops the radial part of the CoM velocity; the plan's CoM target
     starts with the body's own velocity and converges to the pendulum's."""
     from solver.step_plan import plan_step
 
-    m = character.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_fwdPosition(m, d)
-    com = d.subtree_com[1].copy()
+    d, com = _standing(character)
     vel = np.array([0.8, 0.0, -0.3])  # forward and down: partly along the stance leg
     push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
     cfg = StepConfig()
@@ -715,11 +721,7 @@ def test_a_swing_shorter_than_swing_s_says_why(character, vel, cfg, cut, relaxed
     what ruled it out: relaxing just that limit lets the step swing its full ``swing_s``."""
     from solver.step_plan import plan_step
 
-    m = character.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_fwdPosition(m, d)
-    com = d.subtree_com[1].copy()
+    d, com = _standing(character)
     push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
     base = StepConfig(**cfg)
     plan = plan_step(character, d, com, np.array(vel), 0.5, push, base)
@@ -778,11 +780,7 @@ def test_plan_table_matches_the_interpolated_plan(character, profile):
     for each dip profile."""
     from solver.step_plan import plan_step
 
-    m = character.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_fwdPosition(m, d)
-    com = d.subtree_com[1].copy()
+    d, com = _standing(character)
     push = Push.from_heading(300.0, "forward", start_s=0.4, duration_s=0.1)
     plan = plan_step(character, d, com, np.array([0.9, 0.0, -0.2]), 0.4, push, StepConfig())
     plan.dip_m = 0.03  # exercise the dip, which this standing start may not need
@@ -904,11 +902,7 @@ def test_the_other_foot_catches_a_fall_past_the_landed_foots_toe(character, vel,
     the left foot steps either way."""
     from solver.step_plan import plan_step
 
-    m = character.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_fwdPosition(m, d)
-    com = d.subtree_com[1].copy()
+    d, com = _standing(character)
     push = Push.from_heading(0.0, "forward", start_s=0.0, duration_s=0.1)
     for rule in (True, False):
         plan = plan_step(character, d, com, np.array(vel), 0.5, push,
