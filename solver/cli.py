@@ -7,30 +7,19 @@ parameter to stderr and exits with status 2, without a traceback.
 import argparse
 import json
 import sys
-from typing import NoReturn
 
 from .character import default_character
-from .cli_options import add_reaction_arguments, finite
+from .cli_options import OneLineParser, add_reaction_arguments, finite
 from .errors import StepBalanceError
 from .push import Push
 from .simulate import SimulationConfig, simulate
 from .subjects import subject_preset
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit 2, no usage dump
-        raise _UsageError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m solver", description="StepBalance solver")
+    p = OneLineParser(prog="python -m solver", description="StepBalance solver")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="simulate a pushed character and write a motion file")
-    s.error = p.error  # type: ignore[method-assign]
     s.add_argument("--force", type=finite("force"), default=300.0, help="push magnitude (N)")
     s.add_argument("--duration", type=finite("duration"), default=0.1, help="push duration (s)")
     s.add_argument("--start", type=finite("start"), default=0.2, help="push start (s)")
@@ -127,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         summary = _run_simulate(args)
-    except (_UsageError, StepBalanceError) as err:
+    except StepBalanceError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(json.dumps(summary))

@@ -5,6 +5,19 @@ add-on reads it when Blender registers its command)."""
 import argparse
 import math
 from collections.abc import Callable
+from typing import NoReturn
+
+from .errors import InvalidInputError
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors raise :class:`.errors.InvalidInputError` (the
+    message only) instead of printing the usage and exiting: both CLIs report bad input as one
+    line with exit status 2 from their ``main``, and a ``blender -c`` handler must not raise
+    ``SystemExit``. Sub-parsers made by ``add_subparsers`` are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        raise InvalidInputError(message)
 
 
 def finite(name: str) -> Callable[[str], float]:

@@ -15,25 +15,24 @@ import time
 import tomllib
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import bpy
 
 from . import verdict
 from .bake import bake_armature
 from .settings import PRESETS, RUN_ON_MAX_S, RUN_ON_STEP_S, STEP_TIMINGS, BakeSettings
-from .solver_api import StepBalanceError, add_reaction_arguments, finite, subject_preset
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        # one line and exit status 2 from main(), as for bad settings: no usage dump, and no
-        # SystemExit out of a `blender -c` handler
-        raise StepBalanceError(message)
+from .solver_api import (
+    OneLineParser,
+    StepBalanceError,
+    add_reaction_arguments,
+    finite,
+    subject_preset,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="stepbalance", description="Bake push recovery headless.")
+    ap = OneLineParser(prog="stepbalance", description="Bake push recovery headless.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("bake", help="one bake")
     d = BakeSettings()

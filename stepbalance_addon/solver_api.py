@@ -10,7 +10,7 @@ from types import ModuleType
 try:
     from .. import solver
     from ..solver.character import Character, build_character
-    from ..solver.cli_options import add_reaction_arguments, finite
+    from ..solver.cli_options import OneLineParser, add_reaction_arguments, finite
     from ..solver.errors import InvalidInputError, StepBalanceError
     from ..solver.motion_file import Motion
     from ..solver.pose import qpos_from_pose
@@ -21,7 +21,11 @@ try:
 except ImportError:  # source tree: "attempted relative import beyond top-level package"
     import solver  # type: ignore[no-redef]
     from solver.character import Character, build_character  # type: ignore[no-redef]
-    from solver.cli_options import add_reaction_arguments, finite  # type: ignore[no-redef]
+    from solver.cli_options import (  # type: ignore[no-redef]
+        OneLineParser,
+        add_reaction_arguments,
+        finite,
+    )
     from solver.errors import InvalidInputError, StepBalanceError  # type: ignore[no-redef]
     from solver.motion_file import Motion  # type: ignore[no-redef]
     from solver.pose import qpos_from_pose  # type: ignore[no-redef]
@@ -47,6 +51,7 @@ __all__ = [
     "Character",
     "InvalidInputError",
     "Motion",
+    "OneLineParser",
     "Push",
     "Skeleton",
     "StepBalanceError",
