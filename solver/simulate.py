@@ -14,9 +14,10 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import mujoco
 import numpy as np
 
-from .balance import BalanceConfig, FeetPlantedController, integrate
+from .balance import BalanceConfig, ControlOutput, FeetPlantedController, integrate
 from .character import Character
 from .errors import InvalidInputError, QPInfeasibleError
 from .motion_file import Motion
@@ -72,6 +73,27 @@ class SimulationResult:
     zmp_margin_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+#: The per-frame series a run records (``record_frame``), the motion file's and the summary's.
+FRAME_KEYS = ("qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin", "com",
+              "push_force", "push_point", "body_pos", "body_quat")  # fmt: skip
+
+
+def record_frame(
+    rec: dict[str, list], q: np.ndarray, v: np.ndarray, out: ControlOutput, data: mujoco.MjData
+) -> None:
+    """Append one frame to ``rec`` (lists under :data:`FRAME_KEYS`): the state ``(q, v)``, what
+    the controller decided (``out``) and the bodies' poses and CoM in ``data`` (kinematics at
+    ``q``)."""
+    for key, val in (
+        ("qpos", q.copy()), ("qvel", v.copy()), ("qacc", out.qacc), ("phase", out.phase),
+        ("grf", out.grf), ("zmp", out.zmp), ("zmp_margin", out.zmp_margin),
+        ("cp_margin", out.capture_margin), ("com", data.subtree_com[0].copy()),
+        ("push_force", out.push_force), ("push_point", out.push_point),
+        ("body_pos", data.xpos[1:].copy()), ("body_quat", data.xquat[1:].copy()),
+    ):  # fmt: skip
+        rec[key].append(val)
+
+
 @single_threaded_blas
 def simulate(
     character: Character,
@@ -94,9 +116,7 @@ def simulate(
     dt = ctrl.dt
     n = round(config.total_s / dt) + 1
     v = np.zeros(m.nv)
-    rec: dict[str, list] = {k: [] for k in (
-        "qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin", "com",
-        "push_force", "push_point", "body_pos", "body_quat")}  # fmt: skip
+    rec: dict[str, list] = {k: [] for k in FRAME_KEYS}
     step_times = []
     exit_frame: int | None = None
     failure: str | None = None
@@ -111,15 +131,7 @@ def simulate(
                 exit_frame = k - 1
             break
         step_times.append(time.perf_counter() - t0)
-        d = ctrl.dyn.data
-        for key, val in (
-            ("qpos", q.copy()), ("qvel", v.copy()), ("qacc", out.qacc), ("phase", out.phase),
-            ("grf", out.grf), ("zmp", out.zmp), ("zmp_margin", out.zmp_margin),
-            ("cp_margin", out.capture_margin), ("com", d.subtree_com[0].copy()),
-            ("push_force", out.push_force), ("push_point", out.push_point),
-            ("body_pos", d.xpos[1:].copy()), ("body_quat", d.xquat[1:].copy()),
-        ):  # fmt: skip
-            rec[key].append(val)
+        record_frame(rec, q, v, out, ctrl.dyn.data)
         if out.capture_margin < 0.0:
             if exit_frame is None:
                 exit_frame = k

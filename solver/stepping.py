@@ -94,7 +94,15 @@ from .landing import LandingController, recovery_reference, settling_controller
 from .motion_file import Motion
 from .passive_fall import simulate_fall
 from .push import Push
-from .simulate import SimulationConfig, SimulationResult, end_warning, peak_angles, simulate
+from .simulate import (
+    FRAME_KEYS,
+    SimulationConfig,
+    SimulationResult,
+    end_warning,
+    peak_angles,
+    record_frame,
+    simulate,
+)
 from .single_support import SingleSupportController
 from .stand_up import StandUpWatch, plan_stand_up_step, still_after
 from .step_config import StepConfig
@@ -132,8 +140,7 @@ def _site_height(model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray, site
     return float(data.site_xpos[site][2])
 
 
-_KEYS = ("qpos", "qvel", "qacc", "phase", "grf", "zmp", "zmp_margin", "cp_margin", "com",
-         "push_force", "push_point", "body_pos", "body_quat", "support")  # fmt: skip
+_KEYS = (*FRAME_KEYS, "support")  # the feet-planted run's series, and which soles are planted
 
 
 @dataclass
@@ -278,13 +285,8 @@ def _stepping_from(
     data = mujoco.MjData(m)
 
     def record(out: ControlOutput, dd: mujoco.MjData, support: tuple[bool, bool]) -> None:
-        for key, val in (("qpos", q.copy()), ("qvel", v.copy()), ("qacc", out.qacc),
-                         ("phase", out.phase), ("grf", out.grf), ("zmp", out.zmp),
-                         ("zmp_margin", out.zmp_margin), ("cp_margin", out.capture_margin),
-                         ("com", dd.subtree_com[0].copy()), ("push_force", out.push_force),
-                         ("push_point", out.push_point), ("body_pos", dd.xpos[1:].copy()),
-                         ("body_quat", dd.xquat[1:].copy()), ("support", support)):  # fmt: skip
-            rec[key].append(val)
+        record_frame(rec, q, v, out, dd)
+        rec["support"].append(support)
 
     support = (True, True)
     # The stand-up step after a lunge (StepConfig.stand_up_step); if it goes wrong the run is
