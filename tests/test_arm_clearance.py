@@ -328,6 +328,21 @@ def test_the_arms_stay_out_of_the_body(character, heading, force, duration, step
     assert gap[False] < -0.05, gap
 
 
+@pytest.mark.parametrize("heading, force", [("left", 250.0), ("forward", 400.0)])
+def test_an_arm_sliding_along_a_swinging_leg_stays_out(character, heading, force):
+    """0.2 s pushes whose arms slide along the body fast: left 250 N's hand down the swinging
+    thigh, forward 400 N's arms as the trunk pitches over a running step. With the rows at
+    the current pose (the normal's turning and the nearest points' sliding left out) they went
+    20.4 and 19 mm in, every row satisfied; at the pose after the frame they keep the full
+    1 cm gap (to half a millimetre), and the motion is valid."""
+    push = Push.from_heading(force, heading, start_s=0.2, duration_s=0.2)
+    res = simulate_stepping(character, push, SimulationConfig(total_s=3.0), StepConfig())
+    assert res.outcome == "stepped", res.summary.get("reason")
+    rep = check_motion(res.motion)
+    assert rep.ok(), rep
+    assert rep.min_arm_clearance >= ArmClearance(character).min_gap - 5e-4, rep.min_arm_clearance
+
+
 def test_a_fall_keeps_the_arms_out_of_the_body(character):
     """The passive fall's contacts take the arms' pairs too: falling sideways, an arm meets
     the trunk instead of passing into it (the fall's frames within 3 mm)."""
