@@ -200,9 +200,12 @@ def simulate_stepping(
     config, step = config or SimulationConfig(), step or StepConfig()
     character.body_id(push.body)
     start = _feet_planted_start(character, push, config, step, initial_qpos)
-    if isinstance(start, SimulationResult):
-        return _noting_step_config(start, step)
-    return _noting_step_config(_stepping_from(character, push, config, step, start), step)
+    if isinstance(start, SimulationResult):  # no step: the feet-planted run is the answer
+        start.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
+        res = start
+    else:
+        res = _stepping_from(character, push, config, step, start)
+    return _noting_step_config(res, step)
 
 
 def _feet_planted_start(
@@ -212,8 +215,9 @@ def _feet_planted_start(
     step: StepConfig,
     initial_qpos: np.ndarray | None,
 ) -> SimulationResult | _Run:
-    """The feet-planted part: its whole result when no step comes, else the frames before the
-    step starts and the state it starts from."""
+    """The feet-planted part: its whole result when no step comes (the caller adds the
+    stepping summary's keys), else the frames before the step starts and the state it starts
+    from."""
     m = character.model
     dt = float(m.opt.timestep)
     n_total = round(config.total_s / dt) + 1
@@ -221,7 +225,6 @@ def _feet_planted_start(
     if step.timing == "auto":
         pre = simulate(character, push, config, initial_qpos)
         if pre.outcome == "balanced":
-            pre.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
             return pre
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
@@ -234,7 +237,6 @@ def _feet_planted_start(
             # feet-planted motion is the whole answer.
             if step.timing != "auto":
                 pre = simulate(character, push, config, initial_qpos)
-            pre.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])
             return pre
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
