@@ -4,11 +4,14 @@
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from .errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from .skeleton import Skeleton
 
 
 def thorax_tilt_from_deg(deg: float) -> float:
@@ -30,7 +33,9 @@ class StepConfig:
             (:class:`.landing.LandingController`).
         swing_s: Swing time from lift-off to contact (s).
         min_swing_s: Shortest swing when landing earlier for reach (s).
-        reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg.
+        reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg. At
+            most 1; at least what lets a standing hip reach the ground with the deepest dip
+            (:meth:`check_reach`, 0.922 for the default character), checked when a run starts.
         max_dip_m: How far the CoM may be lowered below the pendulum to let the leg reach (m).
         max_dip_acc: Peak vertical acceleration of that lowering (m/s^2): a dip of d over a
             swing of T that arrives at rest (smoothstep) needs ``6 d / T^2``, and the ground
@@ -366,3 +371,23 @@ class StepConfig:
             )
         if not self.arm_max_speed > 0.0:  # inf (no cap) allowed, NaN not
             raise InvalidInputError(f"arm_max_speed must be > 0 rad/s, got {self.arm_max_speed}")
+
+    def check_reach(self, skeleton: "Skeleton") -> None:
+        """Raise :class:`InvalidInputError` when ``reach_fraction`` leaves the legs of
+        ``skeleton`` too short to land a step: from a standing hip, even the deepest dip
+        (``max_dip_m``) must bring the ankle's landing height within reach. Below that every
+        step's plan fails (the planner would have to land the foot beyond the leg)."""
+        lm = skeleton.landmarks
+        for side in ("l", "r"):
+            leg = skeleton.leg_length(side)
+            drop = float(lm[f"hip_{side}"][2] - lm[f"ankle_{side}"][2])  # hip above ankle, standing
+            least = (drop - self.max_dip_m) / leg
+            foot = "left" if side == "l" else "right"
+            if self.reach_fraction < least:
+                raise InvalidInputError(
+                    f"reach_fraction {self.reach_fraction} gives a reach of "
+                    f"{self.reach_fraction * leg:.3f} m, but the standing hip is {drop:.3f} m "
+                    f"above the ankle and the deepest dip (max_dip_m) lowers it by "
+                    f"{self.max_dip_m} m: the {foot} foot could not reach the ground; use at "
+                    f"least {math.ceil(least * 1000) / 1000} for this character"
+                )

@@ -425,7 +425,10 @@ def plan_step(
     if notes:
         ok = False
         note = "; ".join(([note] if note else []) + notes)
-    assert within_reach(target, hip_c, reach + 0.02)
+    assert within_reach(target, hip_c, reach + 0.02), (
+        f"landing {np.linalg.norm(target - hip_c):.3f} m from the {swing} hip, beyond its "
+        f"reach of {reach:.3f} m"
+    )
     site_off = R_st @ character.model.site_pos[feet[swing].site]
     return StepPlan(
         stance=stance,

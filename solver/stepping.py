@@ -199,6 +199,7 @@ def simulate_stepping(
     """Simulate a push with stepping allowed; outcome ``balanced``, ``stepped`` or ``fell``."""
     config, step = config or SimulationConfig(), step or StepConfig()
     character.body_id(push.body)
+    step.check_reach(character.skeleton)
     start = _feet_planted_start(character, push, config, step, initial_qpos)
     if isinstance(start, SimulationResult):  # no step: the feet-planted run is the answer
         start.summary.update(steps=0, step_lengths_m=[], contacts=[], stand_up_steps=[])

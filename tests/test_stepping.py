@@ -668,6 +668,23 @@ def test_reach_fraction_is_a_fraction_of_the_straight_leg(value):
         StepConfig(reach_fraction=value)
 
 
+def test_a_reach_too_short_for_the_ground_is_refused_before_the_run(character):
+    """A reach_fraction whose leg cannot reach the ground from a standing hip even at the
+    deepest dip fails up front, naming the value and the least one that can, instead of a
+    planning error mid-run reported as a fall."""
+    lm = character.skeleton.landmarks
+    least = (lm["hip_l"][2] - lm["ankle_l"][2] - StepConfig().max_dip_m) / (
+        character.skeleton.leg_length("l")
+    )
+    push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
+    with pytest.raises(InvalidInputError, match=r"reach_fraction 0\.85 .* at least 0\.9"):
+        simulate_stepping(character, push, SimulationConfig(total_s=0.5),
+                          StepConfig(reach_fraction=0.85))  # fmt: skip
+    StepConfig(reach_fraction=least + 1e-6).check_reach(character.skeleton)
+    with pytest.raises(InvalidInputError, match="reach_fraction"):
+        StepConfig(reach_fraction=least - 1e-6).check_reach(character.skeleton)
+
+
 @pytest.mark.parametrize("speed", [-0.01, StepConfig().touch_speed_mps, float("nan")])
 def test_landing_trim_must_stay_below_the_touch_speed(speed):
     with pytest.raises(InvalidInputError, match="landing_trim_mps"):
