@@ -229,47 +229,13 @@ def plan_step(
     if all(support):
         swing = choose_swing_leg(heading, ankle["l"], ankle["r"], com[:2], left_axis, lateral)
         if cfg.run_past_landed_foot and swing == last_swing:
-            # The foot that has just landed again: only when the capture point is beyond its
-            # outer side. Past its toe or heel (a diagonal fall), the other foot steps.
-            R_l = data.xmat[feet[swing].body].reshape(3, 3)
-            cp = capture_point(com, com_vel)
-            d = cp - ankle[swing][:2]
-            outward = float(d @ R_l[:2, 1]) * (1.0 if swing == "l" else -1.0)
-            if abs(float(d @ R_l[:2, 0])) > outward:
-                swing = "r" if swing == "l" else "l"
+            swing = _past_the_landed_foot(character, data, com, com_vel, ankle, swing)
     else:  # only the planted foot can be the stance
         swing = "r" if support[0] else "l"
-    mass = character.total_mass
     dt = float(character.model.opt.timestep)
     n_min = round(cfg.min_swing_s / dt)
     n_max = round(cfg.swing_s / dt)
-
-    def pivot_of(stance: str) -> np.ndarray:
-        """The pendulum's pivot: the stance ankle, or at a sideways step the point of the
-        stance sole's long axis under the CoM (``side_pivot_under_com``)."""
-        a = ankle[stance]
-        if not (cfg.side_pivot_under_com and sideways):
-            return a
-        fwd = data.xmat[feet[stance].body].reshape(3, 3)[:2, 0]
-        fwd = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
-        cx = feet[stance].corners_body[:, 0]
-        s = float(fwd @ (com[:2] - a[:2]))
-        s = min(max(s, float(cx.min()) + _PIVOT_INSET_M), float(cx.max()) - _PIVOT_INSET_M)
-        return a + np.array([s * fwd[0], s * fwd[1], 0.0])
-
-    def pendulum(stance: str) -> tuple[np.ndarray, IPMTrajectory, int]:
-        """(stance foot rotation, pendulum about its pivot, last contact sample its roll
-        allows). The pendulum is simulated past the longest swing by the time the contact may
-        come late, so the plan goes on falling (rather than stopping) while a late foot is still
-        descending. The stance ankle's roll follows the stance leg's sideways tilt: the contact
-        must come while the roll is still inside its range, with room to stop it (paper: the
-        IPM's lean must stay one the stance foot can support; a flat foot cannot roll onto its
-        edge here)."""
-        R = data.xmat[feet[stance].body].reshape(3, 3)
-        p = simulate_ipm(pivot_of(stance), com, com_vel, mass, t, cfg.swing_s + cfg.max_late_s,
-                         push.force_at)  # fmt: skip
-        return R, p, _last_contact_within_roll(character, data, com, p, stance, R, cfg)
-
+    pendulum = _Pendulums(character, data, com, com_vel, t, push, cfg, ankle, sideways)
     stance = "r" if swing == "l" else "l"
     R_st, ipm, i_roll = pendulum(stance)
     if cfg.closing_steps and sideways and all(support) and swing == last_swing and i_roll < n_min:
@@ -281,93 +247,15 @@ def plan_step(
         if i_alt >= n_min:
             swing, stance = stance, swing
             R_st, ipm, i_roll = R_alt, ipm_alt, i_alt
-    pivot = ipm.pivot
-    # The landing is for the swing foot's point at the pivot's offset from the stance ankle:
-    # its ankle is that far from where the rule puts that point.
-    off = pivot - ankle[stance]
-    off[2] = 0.0
-    left_axis = R_st[:2, 1]
-    hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
-    reach = cfg.reach_fraction * character.skeleton.leg_length(swing)
-    ankle_h = float(ankle[swing][2])
-    v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
-    # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt at
-    # the landing point: a wide side step needs more roll than the ankle has.
-    roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
     aim_capture = cfg.land_toward_capture and sideways
     # A backward fall (toward the stance heel, which is short) is aimed there too.
     backward = float(h_unit[:2] @ R_st[:2, 0]) < 0.0
     aim_capture = aim_capture or (cfg.backward_toward_capture and backward)
-
-    def aim(ipm: IPMTrajectory, i: int, c_d: np.ndarray) -> np.ndarray | None:
-        """Where the step is aimed at sample ``i``: the capture point, or None (the lean)."""
-        if not aim_capture:
-            return None
-        v = ipm.com_vel[i] + (v_off if v_off is not None else 0.0) * math.exp(
-            -float(ipm.time[i] - ipm.time[0]) / cfg.offset_tau_s
-        )
-        return capture_point(c_d, v)
-
-    def fitted(target: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, list[str]]:
-        """The landing narrowed to the swing ankle's roll range and kept off the stance leg's
-        side, with the notes saying which (none: unchanged)."""
-        target, notes = target.copy(), []
-        xy, moved = roll_sw.clamp(target, hip_c)
-        if moved:
-            target[:2] = xy
-            notes.append("landing narrowed to the swing ankle's roll range")
-        xy, moved = keep_on_side(target[:2], pivot[:2], left_axis, swing, cfg.min_width_m)
-        if moved:
-            target[:2] = xy
-            notes.append("landing moved to avoid crossing the stance leg")
-        return target, notes
-
-    def dip_limit(T: float, profile: str) -> float:
-        """Deepest dip (m) over a swing of ``T`` s with the named profile: its peak
-        acceleration at ``max_dip_acc`` (smoothstep, ``6 d / T^2``) or ``fall_dip_acc``."""
-        if profile == "smooth":
-            return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
-        n = _SINKING_POWER[profile]
-        return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / (n * (n - 1)))
-
-    def contact_meeting_rule(profile: str) -> tuple | None:
-        """The latest contact sample at which the rule's landing is within reach (with a dip)
-        and fits the swing ankle's roll, as ``(i, dip, target, theta, alpha, True, "")``, or
-        None. ``cut`` gets why each later sample up to ``swing_s`` was not taken."""
-        top = min(n_max, max(i_roll, n_min))
-        cut.clear()
-        if top < n_max:
-            cut.append(CUT_STANCE_ROLL)
-        for i in range(top, n_min - 1, -1):
-            c_c = ipm.com[i]
-            dip = 0.0
-            for _ in range(4):  # landing point and dip depend on each other
-                c_d = c_c - np.array([0.0, 0.0, dip])
-                target, th, al = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
-                                               aim(ipm, i, c_d))  # fmt: skip
-                target = target - off
-                hip_c = hip + (c_d - com)
-                need = target - hip_c
-                horiz2 = float(need[:2] @ need[:2])
-                if horiz2 >= reach**2:
-                    dip = np.inf
-                    break
-                # Lower the hip until the ankle is within reach.
-                dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
-            T = float(ipm.time[i] - ipm.time[0])
-            if dip > dip_limit(T, profile):
-                why = CUT_REACH
-            elif not roll_sw.fits(target, hip_c):
-                why = CUT_SWING_ROLL
-            else:
-                return (i, dip, target, th, al, True, "")
-            if why not in cut:
-                cut.append(why)
-        return None
-
+    land = _Landing.of(character, data, cfg, ipm, ankle, swing, stance, R_st, com, com_vel,
+                       aim_capture)  # fmt: skip
+    top = min(n_max, max(i_roll, n_min))  # the latest contact sample the stance roll allows
     profile = "smooth"
-    cut: list[str] = []  # why the contact comes before swing_s (CUT_*), latest sample first
-    chosen = contact_meeting_rule(profile)
+    chosen, cut = land.meeting_rule(profile, top, n_min, n_max)
     model = character.model
     knee = float(data.qpos[model.jnt_qposadr[model.joint(f"knee_{stance}").id]])
     # Sinking into the step: at constant acceleration from a bent stance knee, with the
@@ -378,56 +266,20 @@ def plan_step(
         ("falling",) if knee >= cfg.fall_min_knee_rad else ("ramp",))  # fmt: skip
     if chosen is None and sinking:
         profile = sinking[0]
-        chosen = contact_meeting_rule(profile)
+        chosen, cut = land.meeting_rule(profile, top, n_min, n_max)
     shortfall = 0.0
     if chosen is None:  # no contact time lets the rule's landing be reached
-        # Land at the reach limit, at the contact time (and dip) whose clamped landing comes
-        # nearest the rule (the largest alpha/theta below r). ``shortfall`` is how much longer
-        # than the leg the rule's landing is at best (over every contact time, with the deepest
-        # dip allowed there): the evidence that the rule cannot be met.
-        shortfall = np.inf
-        best, first = None, None
-        for j in range(n_min, min(n_max, max(i_roll, n_min)) + 1):
-            T = float(ipm.time[j] - ipm.time[0])
-            for prof in ("smooth", *sinking):
-                dip_j = dip_limit(T, prof)
-                c_d = ipm.com[j] - np.array([0.0, 0.0, dip_j])
-                tgt, th_j, al_j = landing_ankle(c_d, pivot, cfg.alpha_ratio, ankle_h,
-                                                aim(ipm, j, c_d))  # fmt: skip
-                tgt = tgt - off
-                hip_c = hip + (c_d - com)
-                shortfall = min(shortfall, float(np.linalg.norm(tgt - hip_c)) - reach)
-                vert = hip_c[2] - ankle_h
-                horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
-                dxy = tgt[:2] - hip_c[:2]
-                if float(np.linalg.norm(dxy)) > horiz:
-                    tgt[:2] = hip_c[:2] + dxy / max(float(np.linalg.norm(dxy)), 1e-9) * horiz
-                ratio_j = tilt(c_d - fitted(tgt, hip_c)[0] - off) / max(th_j, 1e-9)
-                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), prof)
-                if first is None and prof == "smooth":
-                    first = cand
-                if best is None or ratio_j > best[0] + 1e-9:
-                    best = cand
-        # Nearly within reach, a step along the lean lands when the clamped step is nearest
-        # the rule. Far beyond it the rule's timing means nothing, and a step aimed at the
-        # capture point (sideways, backward) loses the pendulum the longer it swings: the
-        # shortest swing stops the fall soonest.
-        wait = shortfall <= cfg.near_reach_m and not aim_capture
-        _, chosen, profile = best if wait else first
+        chosen, profile, shortfall = land.clamped_to_reach(top, n_min, sinking)
         cut = [CUT_NO_RULE] if chosen[0] < n_max else []
-        why = "landing clamped to leg reach"
-        if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
-            why += " (the rule's landings within reach need more ankle roll)"
-        chosen = (*chosen[:6], why)
     i, dip, target, th, al, ok, note = chosen
-    hip_c = hip + (ipm.com[i] - np.array([0.0, 0.0, dip]) - com)
-    target, notes = fitted(target, hip_c)
+    hip_c = land.hip_at(i, dip)
+    target, notes = land.fitted(target, hip_c)
     if notes:
         ok = False
         note = "; ".join(([note] if note else []) + notes)
-    assert within_reach(target, hip_c, reach + 0.02), (
+    assert within_reach(target, hip_c, land.reach + 0.02), (
         f"landing {np.linalg.norm(target - hip_c):.3f} m from the {swing} hip, beyond its "
-        f"reach of {reach:.3f} m"
+        f"reach of {land.reach:.3f} m"
     )
     site_off = R_st @ character.model.site_pos[feet[swing].site]
     return StepPlan(
@@ -446,11 +298,247 @@ def plan_step(
         shortfall_m=float(shortfall),
         swing_cut=", ".join(cut) if i < n_max else "",
         dip_profile=profile,
-        v_offset=v_off,
+        v_offset=land.v_off,
         offset_tau_s=cfg.offset_tau_s,
         aim_capture=aim_capture,
-        foot_offset=off,
+        foot_offset=land.off,
     )
+
+
+def _past_the_landed_foot(
+    character: Character,
+    data: mujoco.MjData,
+    com: np.ndarray,
+    com_vel: np.ndarray,
+    ankle: dict[str, np.ndarray],
+    swing: str,
+) -> str:
+    """The swing leg when the one chosen, ``swing``, has just landed (``run_past_landed_foot``):
+    it steps again only when the capture point is beyond its outer side; past its toe or heel
+    (a diagonal fall), the other foot steps."""
+    R_l = data.xmat[character.feet[swing].body].reshape(3, 3)
+    cp = capture_point(com, com_vel)
+    d = cp - ankle[swing][:2]
+    outward = float(d @ R_l[:2, 1]) * (1.0 if swing == "l" else -1.0)
+    if abs(float(d @ R_l[:2, 0])) > outward:
+        return "r" if swing == "l" else "l"
+    return swing
+
+
+@dataclass
+class _Pendulums:
+    """The stance leg's pendulum of a plan, for either foot as the stance (``__call__``)."""
+
+    character: Character
+    data: mujoco.MjData
+    com: np.ndarray
+    com_vel: np.ndarray
+    t: float
+    push: Push
+    cfg: StepConfig
+    ankle: dict[str, np.ndarray]
+    sideways: bool
+
+    def pivot_of(self, stance: str) -> np.ndarray:
+        """The pendulum's pivot: the stance ankle, or at a sideways step the point of the
+        stance sole's long axis under the CoM (``side_pivot_under_com``)."""
+        a = self.ankle[stance]
+        if not (self.cfg.side_pivot_under_com and self.sideways):
+            return a
+        foot = self.character.feet[stance]
+        fwd = self.data.xmat[foot.body].reshape(3, 3)[:2, 0]
+        fwd = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
+        cx = foot.corners_body[:, 0]
+        s = float(fwd @ (self.com[:2] - a[:2]))
+        s = min(max(s, float(cx.min()) + _PIVOT_INSET_M), float(cx.max()) - _PIVOT_INSET_M)
+        return a + np.array([s * fwd[0], s * fwd[1], 0.0])
+
+    def __call__(self, stance: str) -> tuple[np.ndarray, IPMTrajectory, int]:
+        """(stance foot rotation, pendulum about its pivot, last contact sample its roll
+        allows). The pendulum is simulated past the longest swing by the time the contact may
+        come late, so the plan goes on falling (rather than stopping) while a late foot is still
+        descending. The stance ankle's roll follows the stance leg's sideways tilt: the contact
+        must come while the roll is still inside its range, with room to stop it (paper: the
+        IPM's lean must stay one the stance foot can support; a flat foot cannot roll onto its
+        edge here)."""
+        ch, cfg = self.character, self.cfg
+        R = self.data.xmat[ch.feet[stance].body].reshape(3, 3)
+        p = simulate_ipm(self.pivot_of(stance), self.com, self.com_vel, ch.total_mass, self.t,
+                         cfg.swing_s + cfg.max_late_s, self.push.force_at)  # fmt: skip
+        return R, p, _last_contact_within_roll(ch, self.data, self.com, p, stance, R, cfg)
+
+
+def _dip_limit(cfg: StepConfig, T: float, profile: str) -> float:
+    """Deepest dip (m) over a swing of ``T`` s with the named profile: its peak acceleration at
+    ``max_dip_acc`` (smoothstep, ``6 d / T^2``) or ``fall_dip_acc``."""
+    if profile == "smooth":
+        return min(cfg.max_dip_m, cfg.max_dip_acc * T * T / 6.0)
+    n = _SINKING_POWER[profile]
+    return min(cfg.max_dip_m, cfg.fall_dip_acc * T * T / (n * (n - 1)))
+
+
+#: A contact chosen by the planner: ``(sample, dip m, landing ankle, theta, alpha, whether it
+#: meets the rule, note)``.
+_Chosen = tuple[int, float, np.ndarray, float, float, bool, str]
+
+
+@dataclass
+class _Landing:
+    """Where the swing foot can land, for one pendulum (world frame, m): the rule's landing
+    for the pendulum's CoM at a contact sample, lowered by a dip, within the leg's reach
+    from the swing hip (carried with the CoM) and the ankles' roll ranges, off the stance
+    leg's side."""
+
+    cfg: StepConfig
+    ipm: IPMTrajectory
+    com: np.ndarray  # the CoM now
+    hip: np.ndarray  # the swing hip now
+    reach: float
+    ankle_h: float  # the swing ankle's height
+    #: The landing is for the swing foot's point at the pivot's offset from the stance ankle:
+    #: its ankle is that far from where the rule puts that point.
+    off: np.ndarray
+    swing: str
+    left_axis: np.ndarray  # the stance sole's left axis (world xy)
+    roll_sw: "_SwingRoll"
+    aim_capture: bool
+    v_off: np.ndarray | None  # the lift-off velocity the rigid pendulum drops
+
+    @classmethod
+    def of(
+        cls,
+        character: Character,
+        data: mujoco.MjData,
+        cfg: StepConfig,
+        ipm: IPMTrajectory,
+        ankle: dict[str, np.ndarray],
+        swing: str,
+        stance: str,
+        R_st: np.ndarray,
+        com: np.ndarray,
+        com_vel: np.ndarray,
+        aim_capture: bool,
+    ) -> "_Landing":
+        off = ipm.pivot - ankle[stance]
+        off[2] = 0.0
+        hip = data.xpos[character.body_id(f"thigh_{swing}")].copy()
+        v_off = np.asarray(com_vel, float) - ipm.com_vel[0] if cfg.offset_tau_s > 0 else None
+        # The swing foot lands flat, so its ankle roll must take the swing leg's sideways tilt
+        # at the landing point: a wide side step needs more roll than the ankle has.
+        roll_sw = _SwingRoll(character, data, swing, R_st, hip, cfg.roll_margin_rad)
+        return cls(cfg, ipm, com, hip, cfg.reach_fraction * character.skeleton.leg_length(swing),
+                   float(ankle[swing][2]), off, swing, R_st[:2, 1], roll_sw, aim_capture,
+                   v_off)  # fmt: skip
+
+    def aim(self, i: int, c_d: np.ndarray) -> np.ndarray | None:
+        """Where the step is aimed at sample ``i`` with the CoM at ``c_d``: the capture point,
+        or None (the lean)."""
+        if not self.aim_capture:
+            return None
+        ipm = self.ipm
+        v = ipm.com_vel[i] + (self.v_off if self.v_off is not None else 0.0) * math.exp(
+            -float(ipm.time[i] - ipm.time[0]) / self.cfg.offset_tau_s
+        )
+        return capture_point(c_d, v)
+
+    def rule(self, i: int, dip: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """``(CoM, landing ankle, theta, alpha)`` of the rule at sample ``i`` with the CoM
+        lowered by ``dip``."""
+        c_d = self.ipm.com[i] - np.array([0.0, 0.0, dip])
+        target, th, al = landing_ankle(c_d, self.ipm.pivot, self.cfg.alpha_ratio, self.ankle_h,
+                                       self.aim(i, c_d))  # fmt: skip
+        return c_d, target - self.off, th, al
+
+    def hip_at(self, i: int, dip: float) -> np.ndarray:
+        """The swing hip at sample ``i`` with the CoM lowered by ``dip``."""
+        return self.hip + (self.ipm.com[i] - np.array([0.0, 0.0, dip]) - self.com)
+
+    def fitted(self, target: np.ndarray, hip_c: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """The landing narrowed to the swing ankle's roll range and kept off the stance leg's
+        side, with the notes saying which (none: unchanged)."""
+        target, notes = target.copy(), []
+        xy, moved = self.roll_sw.clamp(target, hip_c)
+        if moved:
+            target[:2] = xy
+            notes.append("landing narrowed to the swing ankle's roll range")
+        xy, moved = keep_on_side(target[:2], self.ipm.pivot[:2], self.left_axis, self.swing,
+                                 self.cfg.min_width_m)  # fmt: skip
+        if moved:
+            target[:2] = xy
+            notes.append("landing moved to avoid crossing the stance leg")
+        return target, notes
+
+    def meeting_rule(
+        self, profile: str, top: int, n_min: int, n_max: int
+    ) -> tuple[_Chosen | None, list[str]]:
+        """The latest contact sample from ``top`` down to ``n_min`` at which the rule's landing
+        is within reach (with a dip of the named profile) and fits the swing ankle's roll, and
+        why each later sample up to ``n_max`` (``swing_s``) was not taken (``CUT_*``)."""
+        cut = [CUT_STANCE_ROLL] if top < n_max else []
+        reach, ipm = self.reach, self.ipm
+        for i in range(top, n_min - 1, -1):
+            dip = 0.0
+            for _ in range(4):  # landing point and dip depend on each other
+                c_d, target, th, al = self.rule(i, dip)
+                hip_c = self.hip + (c_d - self.com)
+                need = target - hip_c
+                horiz2 = float(need[:2] @ need[:2])
+                if horiz2 >= reach**2:
+                    dip = np.inf
+                    break
+                # Lower the hip until the ankle is within reach.
+                dip = max(0.0, dip + (-need[2]) - np.sqrt(reach**2 - horiz2) + 1e-3)
+            T = float(ipm.time[i] - ipm.time[0])
+            if dip > _dip_limit(self.cfg, T, profile):
+                why = CUT_REACH
+            elif not self.roll_sw.fits(target, hip_c):
+                why = CUT_SWING_ROLL
+            else:
+                return (i, dip, target, th, al, True, ""), cut
+            if why not in cut:
+                cut.append(why)
+        return None, cut
+
+    def clamped_to_reach(
+        self, top: int, n_min: int, sinking: tuple[str, ...]
+    ) -> tuple[_Chosen, str, float]:
+        """Where no contact time lets the rule's landing be reached: ``(the contact, its dip
+        profile, shortfall m)``. The step lands at the reach limit, at the contact time (and
+        dip) whose clamped landing comes nearest the rule (the largest alpha/theta below r).
+        The shortfall is how much longer than the leg the rule's landing is at best (over every
+        contact time, with the deepest dip allowed there): the evidence that the rule cannot be
+        met."""
+        cfg, ipm, reach = self.cfg, self.ipm, self.reach
+        shortfall = np.inf
+        best, first = None, None
+        for j in range(n_min, top + 1):
+            T = float(ipm.time[j] - ipm.time[0])
+            for prof in ("smooth", *sinking):
+                dip_j = _dip_limit(cfg, T, prof)
+                c_d, tgt, th_j, al_j = self.rule(j, dip_j)
+                hip_c = self.hip + (c_d - self.com)
+                shortfall = min(shortfall, float(np.linalg.norm(tgt - hip_c)) - reach)
+                vert = hip_c[2] - self.ankle_h
+                horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
+                dxy = tgt[:2] - hip_c[:2]
+                if float(np.linalg.norm(dxy)) > horiz:
+                    tgt[:2] = hip_c[:2] + dxy / max(float(np.linalg.norm(dxy)), 1e-9) * horiz
+                ratio_j = tilt(c_d - self.fitted(tgt, hip_c)[0] - self.off) / max(th_j, 1e-9)
+                cand = (ratio_j, (j, dip_j, tgt, th_j, al_j, False, ""), prof)
+                if first is None and prof == "smooth":
+                    first = cand
+                if best is None or ratio_j > best[0] + 1e-9:
+                    best = cand
+        # Nearly within reach, a step along the lean lands when the clamped step is nearest
+        # the rule. Far beyond it the rule's timing means nothing, and a step aimed at the
+        # capture point (sideways, backward) loses the pendulum the longer it swings: the
+        # shortest swing stops the fall soonest.
+        wait = shortfall <= cfg.near_reach_m and not self.aim_capture
+        _, chosen, profile = best if wait else first
+        why = "landing clamped to leg reach"
+        if shortfall <= 0.0:  # some contact time was within reach: the roll ranges ruled it out
+            why += " (the rule's landings within reach need more ankle roll)"
+        return (*chosen[:6], why), profile, float(shortfall)
 
 
 def ankle_roll(
