@@ -13,6 +13,10 @@ from .errors import InvalidInputError
 if TYPE_CHECKING:
     from .skeleton import Skeleton
 
+#: How far beyond the leg's reach (m) a planned landing may lie (the planner's check): the
+#: rule's landing is found to about a millimetre, then narrowed and kept off the stance leg.
+REACH_SLACK_M = 0.02
+
 
 def thorax_tilt_from_deg(deg: float) -> float:
     """``StepConfig.thorax_tilt_max`` (rad) for a bound of ``deg`` degrees (the CLIs' and the
@@ -35,7 +39,7 @@ class StepConfig:
         min_swing_s: Shortest swing when landing earlier for reach (s).
         reach_fraction: Longest hip-to-ankle distance as a fraction of the straight leg. At
             most 1; at least what lets a standing hip reach the ground with the deepest dip
-            (:meth:`check_reach`, 0.922 for the default character), checked when a run starts.
+            (:meth:`check_reach`, 0.897 for the default character), checked when a run starts.
         max_dip_m: How far the CoM may be lowered below the pendulum to let the leg reach (m).
         max_dip_acc: Peak vertical acceleration of that lowering (m/s^2): a dip of d over a
             swing of T that arrives at rest (smoothstep) needs ``6 d / T^2``, and the ground
@@ -375,19 +379,21 @@ class StepConfig:
     def check_reach(self, skeleton: "Skeleton") -> None:
         """Raise :class:`InvalidInputError` when ``reach_fraction`` leaves the legs of
         ``skeleton`` too short to land a step: from a standing hip, even the deepest dip
-        (``max_dip_m``) must bring the ankle's landing height within reach. Below that every
-        step's plan fails (the planner would have to land the foot beyond the leg)."""
+        (``max_dip_m``) must bring the ankle's landing height within reach (and
+        ``REACH_SLACK_M``). Below that a step planned from standing has no landing the leg
+        can reach, even straight below the hip."""
         lm = skeleton.landmarks
         for side in ("l", "r"):
             leg = skeleton.leg_length(side)
             drop = float(lm[f"hip_{side}"][2] - lm[f"ankle_{side}"][2])  # hip above ankle, standing
-            least = (drop - self.max_dip_m) / leg
+            least = (drop - self.max_dip_m - REACH_SLACK_M) / leg
             foot = "left" if side == "l" else "right"
             if self.reach_fraction < least:
                 raise InvalidInputError(
                     f"reach_fraction {self.reach_fraction} gives a reach of "
                     f"{self.reach_fraction * leg:.3f} m, but the standing hip is {drop:.3f} m "
                     f"above the ankle and the deepest dip (max_dip_m) lowers it by "
-                    f"{self.max_dip_m} m: the {foot} foot could not reach the ground; use at "
+                    f"{self.max_dip_m} m: the {foot} foot could not reach the ground (to within "
+                    f"{REACH_SLACK_M} m); use at "
                     f"least {math.ceil(least * 1000) / 1000} for this character"
                 )

@@ -20,7 +20,7 @@ from .ipm import (
     tilt,
 )
 from .push import Push
-from .step_config import StepConfig
+from .step_config import REACH_SLACK_M, StepConfig
 from .swing import choose_swing_leg, keep_on_side, within_reach
 
 
@@ -277,7 +277,7 @@ def plan_step(
     if notes:
         ok = False
         note = "; ".join(([note] if note else []) + notes)
-    assert within_reach(target, hip_c, land.reach + 0.02), (
+    assert within_reach(target, hip_c, land.reach + REACH_SLACK_M), (
         f"landing {np.linalg.norm(target - hip_c):.3f} m from the {swing} hip, beyond its "
         f"reach of {land.reach:.3f} m"
     )

@@ -11,6 +11,7 @@ from solver.landing import recovery_reference
 from solver.position_contact import braking_bounds, speed_bounds
 from solver.push import Push
 from solver.simulate import SimulationConfig
+from solver.step_config import REACH_SLACK_M
 from solver.stepping import StepConfig, simulate_stepping
 from solver.swing import choose_swing_leg
 from solver.validate import (
@@ -673,11 +674,11 @@ def test_a_reach_too_short_for_the_ground_is_refused_before_the_run(character):
     deepest dip fails up front, naming the value and the least one that can, instead of a
     planning error mid-run reported as a fall."""
     lm = character.skeleton.landmarks
-    least = (lm["hip_l"][2] - lm["ankle_l"][2] - StepConfig().max_dip_m) / (
+    least = (lm["hip_l"][2] - lm["ankle_l"][2] - StepConfig().max_dip_m - REACH_SLACK_M) / (
         character.skeleton.leg_length("l")
     )
     push = Push.from_heading(300.0, "forward", start_s=0.2, duration_s=0.4)
-    with pytest.raises(InvalidInputError, match=r"reach_fraction 0\.85 .* at least 0\.9"):
+    with pytest.raises(InvalidInputError, match=r"reach_fraction 0\.85 .* at least 0\.89"):
         simulate_stepping(character, push, SimulationConfig(total_s=0.5),
                           StepConfig(reach_fraction=0.85))  # fmt: skip
     StepConfig(reach_fraction=least + 1e-6).check_reach(character.skeleton)
