@@ -12,7 +12,8 @@ from .character import default_character
 from .cli_options import OneLineParser, add_reaction_arguments, finite
 from .errors import StepBalanceError
 from .push import Push
-from .simulate import SimulationConfig, simulate
+from .run_on import RUN_ON_MAX_S, RUN_ON_STEP_S, run_until_decided
+from .simulate import SimulationConfig, SimulationResult, simulate
 from .subjects import subject_preset
 
 
@@ -31,6 +32,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--point", default="pelvis", help="body pushed (at its joint centre)")
     s.add_argument("--delay", type=finite("delay"), default=0.2, help="reaction delay (s)")
     s.add_argument("--total", type=finite("total"), default=3.0, help="simulated time (s)")
+    s.add_argument(
+        "--run-on",
+        action="store_true",
+        help="while the run ends before the outcome is clear (during a step, or the capture "
+        f"point outside the feet: the summary's warning), simulate again {RUN_ON_STEP_S:g} s "
+        f"longer, up to {RUN_ON_MAX_S:g} s (the summary's run_on_s says how long), as the "
+        "add-on's bakes do",
+    )
     s.add_argument(
         "--strategy", choices=("whole_body", "ankle"), default="whole_body", help="balance strategy"
     )
@@ -89,21 +98,28 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         raise StepBalanceError(
             f"--max-trunk-tilt must be in (0, 180] degrees, got {args.max_trunk_tilt}"
         )
-    config = SimulationConfig(total_s=args.total, delay_s=args.delay)
-    config.balance.strategy = args.strategy
-    config.balance.head_righting = args.head_righting
-    config.balance.arm_clearance = not args.no_arm_clearance
-    if args.step_timing == "off":
-        result = simulate(character, push, config)
-    else:
+    step = None
+    if args.step_timing != "off":
         from .step_config import thorax_tilt_from_deg
-        from .stepping import StepConfig, simulate_stepping
+        from .stepping import StepConfig
 
         step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
                           leg_stiffness=args.leg_stiffness, stand_up_step=not args.no_stand_up,
                           thorax_tilt_max=thorax_tilt_from_deg(args.max_trunk_tilt),
                           passive_fall=not args.no_passive_fall)  # fmt: skip
-        result = simulate_stepping(character, push, config, step)
+
+    def solve(total_s: float) -> SimulationResult:
+        config = SimulationConfig(total_s=total_s, delay_s=args.delay)
+        config.balance.strategy = args.strategy
+        config.balance.head_righting = args.head_righting
+        config.balance.arm_clearance = not args.no_arm_clearance
+        if step is None:
+            return simulate(character, push, config)
+        from .stepping import simulate_stepping
+
+        return simulate_stepping(character, push, config, step)
+
+    result = run_until_decided(solve, args.total) if args.run_on else solve(args.total)
     result.motion.save(args.out)
     if args.plot:
         from .plot import plot_motion

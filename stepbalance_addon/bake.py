@@ -17,13 +17,14 @@ from scipy.spatial.transform import Rotation
 
 from . import bonemap as bm
 from . import frames, keys, rig, verdict
-from .settings import RUN_ON_MAX_S, RUN_ON_STEP_S, BakeSettings
+from .settings import BakeSettings
 from .solver_api import (
     InvalidInputError,
     Motion,
     Push,
     build_character,
     qpos_from_pose,
+    run_until_decided,
     simulate_module,
     stepping_module,
     thorax_tilt_from_deg,
@@ -152,16 +153,12 @@ def prepare(scene: Any, obj: Any, s: BakeSettings) -> tuple[rig.RigModel, Any, P
 
 def run_solver(character: Any, push: Push, s: BakeSettings, q0: np.ndarray) -> Any:
     """Run the solver: feet-planted balance, or balance with stepping per ``s.step_timing``;
-    with ``s.run_on``, run again longer while the motion ends undecided (the summary's
-    ``warning``), each time ``RUN_ON_STEP_S`` more up to ``RUN_ON_MAX_S``. A run made longer
-    says so in its summary (``run_on_s``: the simulated time it took)."""
-    total = s.total_s
-    res = _solve(character, push, s, q0, total)
-    while s.run_on and res.summary.get("warning") and total < RUN_ON_MAX_S - 1e-9:
-        total = min(total + RUN_ON_STEP_S, RUN_ON_MAX_S)
-        res = _solve(character, push, s, q0, total)
-        res.summary["run_on_s"] = total
-    return res
+    with ``s.run_on``, run again longer while the motion ends undecided (the solver's
+    ``run_until_decided``: ``RUN_ON_STEP_S`` more each time, up to ``RUN_ON_MAX_S``; a run made
+    longer says so in its summary, ``run_on_s``)."""
+    if not s.run_on:
+        return _solve(character, push, s, q0, s.total_s)
+    return run_until_decided(lambda total: _solve(character, push, s, q0, total), s.total_s)
 
 
 def _solve(character: Any, push: Push, s: BakeSettings, q0: np.ndarray, total_s: float) -> Any:

@@ -21,8 +21,10 @@ import bpy
 
 from . import verdict
 from .bake import bake_armature
-from .settings import PRESETS, RUN_ON_MAX_S, RUN_ON_STEP_S, STEP_TIMINGS, BakeSettings
+from .settings import PRESETS, STEP_TIMINGS, BakeSettings
 from .solver_api import (
+    RUN_ON_MAX_S,
+    RUN_ON_STEP_S,
     OneLineParser,
     StepBalanceError,
     add_reaction_arguments,

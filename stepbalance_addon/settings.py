@@ -9,10 +9,6 @@ from .solver_api import InvalidInputError, subject_preset
 STEP_TIMINGS = ("auto", "immediate", "off")
 PRESETS = ("AUTO", "RIGIFY_METARIG", "RIGIFY_GENERATED", "MIXAMO", "AUTO_RIG_PRO", "DETECT",
            "CUSTOM")  # fmt: skip
-#: ``BakeSettings.run_on``: simulated time added per try (s), and the longest run (s). A stagger
-#: of eight backward steps takes ~2.7 s to its last contact and ~2 s more to settle.
-RUN_ON_STEP_S = 1.5
-RUN_ON_MAX_S = 10.0
 
 
 @dataclass
@@ -65,7 +61,8 @@ class BakeSettings:
             the body.
         run_on: When the motion ends before the push's outcome is clear (during a step, or
             with the capture point outside the feet: the summary's ``warning``), simulate
-            longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S``, and bake that; off,
+            longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S`` (the solver's
+            ``run_on``), and bake that; off,
             the bake is ``total_s`` long whatever the motion does then.
     """
 

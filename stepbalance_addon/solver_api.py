@@ -15,6 +15,7 @@ try:
     from ..solver.motion_file import Motion
     from ..solver.pose import qpos_from_pose
     from ..solver.push import Push
+    from ..solver.run_on import RUN_ON_MAX_S, RUN_ON_STEP_S, run_until_decided
     from ..solver.skeleton import REQUIRED_LANDMARKS, Skeleton
     from ..solver.step_config import thorax_tilt_from_deg
     from ..solver.subjects import PAPER_SUBJECTS, subject_preset
@@ -30,6 +31,11 @@ except ImportError:  # source tree: "attempted relative import beyond top-level 
     from solver.motion_file import Motion  # type: ignore[no-redef]
     from solver.pose import qpos_from_pose  # type: ignore[no-redef]
     from solver.push import Push  # type: ignore[no-redef]
+    from solver.run_on import (  # type: ignore[no-redef]
+        RUN_ON_MAX_S,
+        RUN_ON_STEP_S,
+        run_until_decided,
+    )
     from solver.skeleton import REQUIRED_LANDMARKS, Skeleton  # type: ignore[no-redef]
     from solver.step_config import thorax_tilt_from_deg  # type: ignore[no-redef]
     from solver.subjects import PAPER_SUBJECTS, subject_preset  # type: ignore[no-redef]
@@ -48,6 +54,8 @@ def stepping_module() -> ModuleType:
 __all__ = [
     "PAPER_SUBJECTS",
     "REQUIRED_LANDMARKS",
+    "RUN_ON_MAX_S",
+    "RUN_ON_STEP_S",
     "Character",
     "InvalidInputError",
     "Motion",
@@ -59,6 +67,7 @@ __all__ = [
     "build_character",
     "finite",
     "qpos_from_pose",
+    "run_until_decided",
     "simulate_module",
     "solver",
     "stepping_module",

@@ -19,8 +19,8 @@ from bpy.props import (
 from . import bonemap as bm
 from . import rig, verdict
 from .bake import bake_armature
-from .settings import RUN_ON_MAX_S, RUN_ON_STEP_S, BakeSettings
-from .solver_api import PAPER_SUBJECTS, StepBalanceError
+from .settings import BakeSettings
+from .solver_api import PAPER_SUBJECTS, RUN_ON_MAX_S, RUN_ON_STEP_S, StepBalanceError
 
 #: Characters a line of the panel's reason holds at its default width.
 REASON_WIDTH = 44

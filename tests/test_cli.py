@@ -146,3 +146,19 @@ def test_no_arm_clearance_flag_lets_the_arms_into_the_body(tmp_path):
         assert p.returncode == 0, p.stderr
         gaps[bool(extra)] = check_motion(load_motion(out)).min_arm_clearance
     assert gaps[False] > 0.0 and gaps[True] < -0.05, gaps
+
+
+def test_run_on_simulates_until_the_outcome_is_clear(tmp_path):
+    """A run that ends with the capture point still outside the feet says so (``warning``);
+    with ``--run-on`` it is simulated again longer (1.5 s at a time) until that is decided, and
+    the summary says how long it took (``run_on_s``), as the add-on's bakes do."""
+    args = ("--step-timing", "off", "--force", "600", "--duration", "0.15", "--start", "0",
+            "--total", "0.35", "--out", str(tmp_path / "r.npz"))  # fmt: skip
+    short = json.loads(_cli(*args).stdout.strip().splitlines()[-1])
+    assert short["outcome"] == "balanced" and "capture point outside" in short["warning"]
+    assert "run_on_s" not in short
+    p = _cli(*args, "--run-on")
+    assert p.returncode == 0, p.stderr
+    on = json.loads(p.stdout.strip().splitlines()[-1])
+    assert on["outcome"] == "needs_step" and "warning" not in on
+    assert on["run_on_s"] == pytest.approx(0.35 + 1.5)

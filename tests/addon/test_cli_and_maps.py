@@ -51,7 +51,7 @@ def test_cli_warns_when_the_bake_ends_during_a_step(scene_file, capsys):
 def test_a_bake_that_ends_undecided_runs_on(scene_file, capsys):
     """The same bake by default: the solver runs on, 1.5 s at a time, until the step has
     landed and the body is over its feet, and the bake is that long, with no warning."""
-    from stepbalance_addon.settings import RUN_ON_STEP_S
+    from stepbalance_addon.solver_api import RUN_ON_STEP_S
 
     code = cli.cli_handler(["bake", "--input", str(scene_file), "--armature", "metarig",
                             "--force", "300", "--duration", "0.1", "--step-timing",
