@@ -31,6 +31,11 @@ class StepConfig:
     Attributes:
         timing: ``"auto"`` (step when feet-planted balance is predicted lost) or ``"immediate"``
             (step right after the reaction delay).
+        predict_s: With ``auto``, how long after the push ends (s) the feet-planted run that
+            predicts the loss goes on, past the simulated time if need be: a body that sways
+            back inside its feet and out again steps when its capture point first leaves them
+            (forward 200 N x 0.2 s: at 0.40 s, the loss decided at 2.0 s), so a prediction cut
+            at the simulated time made a 1.2 s run keep its feet where a 3 s one stepped at 0.4 s.
         alpha_ratio: r = alpha_c / theta_c at foot contact (paper Table 1).
         leg_stiffness: k_b of the landing leg's spring (N/m, paper Fig. 4): the CoM height
             after a contact follows the after-contact model with it
@@ -316,6 +321,7 @@ class StepConfig:
     settle_speed_mps: float = 0.1
     settle_offset_m: float = 0.01
     step_at_first_exit: bool = True
+    predict_s: float = 3.0
     offset_tau_s: float = 0.15
     hover_frames: int = 2
     land_toward_capture: bool = True
@@ -345,7 +351,7 @@ class StepConfig:
         if self.timing not in ("auto", "immediate"):
             raise InvalidInputError(f"step timing must be auto or immediate, got {self.timing!r}")
         for name in ("alpha_ratio", "leg_stiffness", "swing_s", "min_swing_s", "reach_fraction",
-                     "stand_up_swing_s"):  # fmt: skip
+                     "stand_up_swing_s", "predict_s"):  # fmt: skip
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {v}")

@@ -3,8 +3,13 @@
 Pipeline of :func:`simulate_stepping` (dt = 0.01 s, world frame Z up, SI units):
 
 1. **Feet planted first.** The feet-planted :func:`~.simulate.simulate` runs; ``auto`` timing steps
-   from its ``needs_step`` frame (the capture-point prediction), but never before the reaction
-   delay; ``immediate`` steps right after the delay (paper Fig. 9).
+   from its ``needs_step`` frame (the capture-point prediction; from the frame its capture point
+   first left the feet, ``step_at_first_exit``), but never before the reaction delay;
+   ``immediate`` steps right after the delay (paper Fig. 9). The prediction runs on past the
+   simulated time (``predict_s`` after the push ends), and so does a double-support phase
+   whose capture point is outside the feet as the time ends, until it is decided: a run's frames
+   are the start of a longer run's (up to a stand-up or closing step, which starts only with
+   the time left to finish it).
 2. **Plan** (:mod:`.ipm`, :mod:`.swing`). Swing leg from the fall direction; the stance ankle is
    the pendulum's pivot (at a sideways step the point of its sole under the CoM,
    ``side_pivot_under_com``); the pendulum is forward-simulated (push included) for the swing
@@ -223,22 +228,39 @@ def _feet_planted_start(
     dt = float(m.opt.timestep)
     n_total = round(config.total_s / dt) + 1
     k_react = round((push.start_s + config.delay_s) / dt)
-    if step.timing == "auto":
-        pre = simulate(character, push, config, initial_qpos)
-        if pre.outcome == "balanced":
+    # The prediction runs on past the simulated time (StepConfig.predict_s), so that whether
+    # and when the body steps does not depend on it; the feet-planted answer is then the run
+    # made again for the simulated time (the same frames).
+    horizon = max(config.total_s, push.start_s + push.duration_s + step.predict_s)
+    predicting = config if horizon <= config.total_s else replace(config, total_s=horizon)
+
+    def feet_planted() -> SimulationResult:
+        if step.timing == "auto" and predicting is config:
             return pre
+        return simulate(character, push, config, initial_qpos)
+
+    if step.timing == "auto":
+        pre = simulate(character, push, predicting, initial_qpos)
+        if pre.outcome == "balanced":
+            return feet_planted()
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
+        if max(k_start, k_react) >= n_total:  # the step comes after the simulated time
+            res = feet_planted()
+            res.summary.setdefault(
+                "warning",
+                f"the body steps at {max(k_start, k_react) * dt:.2f} s, after the simulated "
+                "time (a longer total time shows how it ends)",
+            )
+            return res
     else:
         k_start = -1
     if k_start < k_react:
         if k_react >= n_total:
             # The simulation ends before the body can react: no step within it, the
             # feet-planted motion is the whole answer.
-            if step.timing != "auto":
-                pre = simulate(character, push, config, initial_qpos)
-            return pre
+            return feet_planted()
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)
@@ -276,6 +298,7 @@ def _stepping_from(
     dt = float(m.opt.timestep)
     n_total = round(config.total_s / dt) + 1
     rec, step_times, stand, com_stand = run.rec, run.step_times, run.stand, run.com_stand
+    n_look = n_total + round(config.capture_horizon_s / dt) + 2  # see the double-support loop
     q, v, anchors = run.q.copy(), run.v.copy(), dict(run.anchors)
     k = len(rec["qpos"])
     bal = replace(config.balance, delay_s=config.delay_s)
@@ -426,7 +449,10 @@ def _stepping_from(
             lift = False  # the stand-up step's foot lifts at this frame
             if watch is not None:
                 watch.new_support()
-            while k < n_total and not lift:
+            # With the capture point outside the feet as the simulated time ends, the loop runs
+            # on until that is decided (it comes back, or it has been out capture_horizon_s and
+            # the body steps from where it left): a run's frames do not depend on its length.
+            while (k < n_total or (exit_frame is not None and k < n_look)) and not lift:
                 t0 = time.perf_counter()
                 ctrl = braking if braking is not None else ds
                 try:
@@ -521,6 +547,9 @@ def _stepping_from(
         earlier = res.summary.get("stand_up_note")
         res.summary["stand_up_note"] = f"{note}; {earlier}" if earlier else note
         return res
+    for key in _KEYS:  # the frames looked at past the simulated time
+        del rec[key][n_total:]
+    del step_times[n_total:]
     outcome = "fell" if failure is not None else "stepped"
     fall_note = None
     if failure is not None and step.passive_fall:

@@ -1021,3 +1021,31 @@ def test_leg_clearance_sees_crossed_legs(character):
         d.qpos[m.jnt_qposadr[m.joint(name).id]] = q
     mujoco.mj_kinematics(m, d)
     assert leg_clearance(m, d, pairs) < -0.05
+
+
+def test_a_shorter_run_is_the_start_of_a_longer_one(character):
+    """Whether and when the body steps does not depend on the simulated time. Forward 200 N x
+    0.2 s sways back inside its feet and out again: its capture point first leaves them at
+    0.38 s, feet-planted balance is lost at 2.0 s, and the body steps from 0.40 s (once it
+    reacts, after the 0.2 s delay). A 1.2 s run
+    steps there too, frame for frame the start of a 3 s one (the prediction runs on past the
+    simulated time, ``StepConfig.predict_s``); a run ended before 0.40 s keeps its feet and
+    says when the step comes. Forward 400 N x 0.2 s's second step is decided after 1.2 s (the
+    capture point out of the new support for ``capture_horizon_s``): a 1.2 s run looks on past
+    its end and takes it too, the same to its contact."""
+
+    def run(force, total_s):
+        push = Push.from_heading(force, "forward", start_s=0.2, duration_s=0.2)
+        return simulate_stepping(character, push, SimulationConfig(total_s=total_s), StepConfig())
+
+    short, long = run(200.0, 1.2), run(200.0, 3.0)
+    assert [c["frame"] for c in short.summary["contacts"]] == [70]
+    np.testing.assert_array_equal(short.motion.qpos, long.motion.qpos[: len(short.motion.qpos)])
+    assert "warning" not in short.summary
+    early = run(200.0, 0.35)
+    assert early.outcome == "balanced" and "steps at 0.40 s" in early.summary["warning"]
+    short, long = run(400.0, 1.2), run(400.0, 3.0)
+    frames = [c["frame"] for c in short.summary["contacts"]]
+    assert frames == [c["frame"] for c in long.summary["contacts"]][:2] == [61, 113]
+    np.testing.assert_array_equal(short.motion.qpos[:114], long.motion.qpos[:114])
+    assert len(short.motion.qpos) == 121
