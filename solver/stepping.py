@@ -550,6 +550,11 @@ def _stepping_from(
     for key in _KEYS:  # the frames looked at past the simulated time
         del rec[key][n_total:]
     del step_times[n_total:]
+    late = None
+    if failure is not None and fail_frame is not None and fail_frame >= n_total:
+        # (only an unexpected error can end the look past the end; it is not within the run)
+        late = f"the controllers gave up at {fail_frame * dt:.2f} s, after the simulated time"
+        failure, fail_frame = None, None
     outcome = "fell" if failure is not None else "stepped"
     fall_note = None
     if failure is not None and step.passive_fall:
@@ -558,6 +563,8 @@ def _stepping_from(
                   contacts, stand_ups)  # fmt: skip
     if fall_note is not None:
         res.summary["fall_note"] = fall_note
+    if late is not None:
+        res.summary["warning"] = late
     return res
 
 
