@@ -100,9 +100,15 @@ def simulate(
     push: Push,
     config: SimulationConfig | None = None,
     initial_qpos: np.ndarray | None = None,
+    decide_until_s: float | None = None,
 ) -> SimulationResult:
     """Simulate ``character`` standing in ``initial_qpos`` (default: :func:`standing_pose`),
-    pushed by ``push``; the initial pose is also the posture reference."""
+    pushed by ``push``; the initial pose is also the posture reference.
+
+    ``decide_until_s`` (s, past ``config.total_s``): the verdict is decided over that longer
+    time. A run balanced over it is the run of ``total_s`` (the same frames), with no warning:
+    its end is decided; a ``needs_step`` run ends at its exit frame, which may then lie past
+    ``total_s`` (stepping's prediction, ``StepConfig.predict_s``)."""
     config = config or SimulationConfig()
     character.body_id(push.body)  # unknown body -> InvalidInputError naming it
     m = character.model
@@ -114,7 +120,8 @@ def simulate(
     ctrl = FeetPlantedController(character, q, bal)
     ctrl.plant(q)
     dt = ctrl.dt
-    n = round(config.total_s / dt) + 1
+    n_clip = round(config.total_s / dt) + 1
+    n = max(n_clip, round(decide_until_s / dt) + 1) if decide_until_s is not None else n_clip
     v = np.zeros(m.nv)
     rec: dict[str, list] = {k: [] for k in FRAME_KEYS}
     step_times = []
@@ -143,7 +150,7 @@ def simulate(
         q, v = integrate(m, q, v, out.qacc, dt)
     outcome = "balanced" if failure is None else "needs_step"
     recorded = len(rec["qpos"])
-    keep = recorded if failure is None else min(max(exit_frame, 0) + 1, recorded)
+    keep = min(recorded, n_clip) if failure is None else min(max(exit_frame, 0) + 1, recorded)
     arr = {k: np.asarray(v_[:keep]) for k, v_ in rec.items()}
     time_s = np.arange(keep) * dt
     motion = Motion(
@@ -166,6 +173,8 @@ def simulate(
     )
     st = np.asarray(step_times)
     summary = _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config)
+    if failure is None and recorded > n_clip:  # balanced over the longer time: decided
+        summary.pop("warning", None)
     motion.summary = summary
     return SimulationResult(motion, outcome, summary, st, arr["zmp_margin"])
 

@@ -228,26 +228,18 @@ def _feet_planted_start(
     dt = float(m.opt.timestep)
     n_total = round(config.total_s / dt) + 1
     k_react = round((push.start_s + config.delay_s) / dt)
-    # The prediction runs on past the simulated time (StepConfig.predict_s), so that whether
-    # and when the body steps does not depend on it; the feet-planted answer is then the run
-    # made again for the simulated time (the same frames).
-    horizon = max(config.total_s, push.start_s + push.duration_s + step.predict_s)
-    predicting = config if horizon <= config.total_s else replace(config, total_s=horizon)
-
-    def feet_planted() -> SimulationResult:
-        if step.timing == "auto" and predicting is config:
-            return pre
-        return simulate(character, push, config, initial_qpos)
-
     if step.timing == "auto":
-        pre = simulate(character, push, predicting, initial_qpos)
+        # The prediction runs on past the simulated time (StepConfig.predict_s), so that whether
+        # and when the body steps does not depend on it; balanced, it is the run of total_s.
+        horizon = push.start_s + push.duration_s + step.predict_s
+        pre = simulate(character, push, config, initial_qpos, decide_until_s=horizon)
         if pre.outcome == "balanced":
-            return feet_planted()
+            return pre
         k_start = int(pre.summary["needs_step_frame"])
         if step.step_at_first_exit:
             k_start = _first_capture_exit(character, pre.motion, config.balance, k_start)
         if max(k_start, k_react) >= n_total:  # the step comes after the simulated time
-            res = feet_planted()
+            res = simulate(character, push, config, initial_qpos)  # the feet-planted motion
             res.summary.setdefault(
                 "warning",
                 f"the body steps at {max(k_start, k_react) * dt:.2f} s, after the simulated "
@@ -257,10 +249,10 @@ def _feet_planted_start(
     else:
         k_start = -1
     if k_start < k_react:
-        if k_react >= n_total:
+        if k_react >= n_total:  # (immediate timing: auto has returned above)
             # The simulation ends before the body can react: no step within it, the
             # feet-planted motion is the whole answer.
-            return feet_planted()
+            return simulate(character, push, config, initial_qpos)
         # The body cannot step before it reacts: stay feet-planted until the delay has passed.
         cfg_pre = replace(config, total_s=k_react * dt, capture_horizon_s=1e3)
         pre = simulate(character, push, cfg_pre, initial_qpos)

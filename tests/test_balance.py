@@ -53,6 +53,11 @@ def test_a_run_too_short_to_decide_says_so(character, run):
     short = simulate(character, push, SimulationConfig(total_s=0.35))
     assert short.outcome == "balanced"
     assert "capture point outside" in short.summary["warning"]
+    # Decided over a longer time (stepping's prediction), the same run reads needs_step.
+    decided = simulate(character, push, SimulationConfig(total_s=0.35), decide_until_s=3.0)
+    assert decided.outcome == "needs_step" and "warning" not in decided.summary
+    n = len(decided.motion.qpos)
+    np.testing.assert_array_equal(decided.motion.qpos, short.motion.qpos[:n])
 
 
 @pytest.mark.parametrize("direction", ["backward", "left", "right"])

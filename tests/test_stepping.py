@@ -10,7 +10,7 @@ from solver.ipm import landing_ankle, simulate_ipm, simulate_spring_contact, til
 from solver.landing import recovery_reference
 from solver.position_contact import braking_bounds, speed_bounds
 from solver.push import Push
-from solver.simulate import SimulationConfig
+from solver.simulate import SimulationConfig, simulate
 from solver.step_config import REACH_SLACK_M
 from solver.stepping import StepConfig, simulate_stepping
 from solver.swing import choose_swing_leg
@@ -1044,6 +1044,11 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(character):
     assert "warning" not in short.summary
     early = run(200.0, 0.35)
     assert early.outcome == "balanced" and "steps at 0.40 s" in early.summary["warning"]
+    calm = run(100.0, 1.0)  # balanced: the feet-planted run of the simulated time itself
+    push = Push.from_heading(100.0, "forward", start_s=0.2, duration_s=0.2)
+    alone = simulate(character, push, SimulationConfig(total_s=1.0))
+    assert calm.outcome == "balanced" and "warning" not in calm.summary
+    np.testing.assert_array_equal(calm.motion.qpos, alone.motion.qpos)
     short, long = run(400.0, 1.2), run(400.0, 3.0)
     frames = [c["frame"] for c in short.summary["contacts"]]
     assert frames == [c["frame"] for c in long.summary["contacts"]][:2] == [61, 113]
