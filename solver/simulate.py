@@ -171,7 +171,7 @@ def simulate(
         zmp=arr["zmp"],
         grf=arr["grf"],
     )
-    st = np.asarray(step_times)
+    st = np.asarray(step_times if failure is not None else step_times[:keep])
     summary = _summary(character, motion, push, outcome, failure, exit_frame, arr, st, config)
     if failure is None and recorded > n_clip:  # balanced over the longer time: decided
         summary.pop("warning", None)
