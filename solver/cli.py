@@ -101,7 +101,7 @@ def _run_simulate(args: argparse.Namespace) -> dict:
     step = None
     if args.step_timing != "off":
         from .step_config import thorax_tilt_from_deg
-        from .stepping import StepConfig
+        from .stepping import StepConfig, simulate_stepping
 
         step = StepConfig(timing=args.step_timing, alpha_ratio=args.alpha_ratio,
                           leg_stiffness=args.leg_stiffness, stand_up_step=not args.no_stand_up,
@@ -115,8 +115,6 @@ def _run_simulate(args: argparse.Namespace) -> dict:
         config.balance.arm_clearance = not args.no_arm_clearance
         if step is None:
             return simulate(character, push, config)
-        from .stepping import simulate_stepping
-
         return simulate_stepping(character, push, config, step)
 
     result = run_until_decided(solve, args.total) if args.run_on else solve(args.total)

@@ -479,8 +479,8 @@ class _Landing:
         for i in range(top, n_min - 1, -1):
             dip = 0.0
             for _ in range(4):  # landing point and dip depend on each other
-                c_d, target, th, al = self.rule(i, dip)
-                hip_c = self.hip + (c_d - self.com)
+                _, target, th, al = self.rule(i, dip)
+                hip_c = self.hip_at(i, dip)
                 need = target - hip_c
                 horiz2 = float(need[:2] @ need[:2])
                 if horiz2 >= reach**2:
@@ -516,7 +516,7 @@ class _Landing:
             for prof in ("smooth", *sinking):
                 dip_j = _dip_limit(cfg, T, prof)
                 c_d, tgt, th_j, al_j = self.rule(j, dip_j)
-                hip_c = self.hip + (c_d - self.com)
+                hip_c = self.hip_at(j, dip_j)
                 shortfall = min(shortfall, float(np.linalg.norm(tgt - hip_c)) - reach)
                 vert = hip_c[2] - self.ankle_h
                 horiz = np.sqrt(max(reach**2 - vert**2, 0.0))
