@@ -62,8 +62,8 @@ class BakeSettings:
         run_on: When the motion ends before the push's outcome is clear (during a step, or
             with the capture point outside the feet: the summary's ``warning``), simulate
             longer, ``RUN_ON_STEP_S`` at a time up to ``RUN_ON_MAX_S`` (the solver's
-            ``run_on``), and bake that; off,
-            the bake is ``total_s`` long whatever the motion does then.
+            ``run_on``), and bake that; off, the bake is ``total_s`` long whatever the motion
+            does then.
     """
 
     armature: str = ""

@@ -1027,9 +1027,9 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(character):
     """Whether and when the body steps does not depend on the simulated time. Forward 200 N x
     0.2 s sways back inside its feet and out again: its capture point first leaves them at
     0.38 s, feet-planted balance is lost at 2.0 s, and the body steps from 0.40 s (once it
-    reacts, after the 0.2 s delay). A 1.2 s run
-    steps there too, frame for frame the start of a 3 s one (the prediction runs on past the
-    simulated time, ``StepConfig.predict_s``); a run ended before 0.40 s keeps its feet and
+    reacts, after the 0.2 s delay). A 1.2 s run steps there too, frame for frame the start of
+    a 3 s one (the prediction runs on past the simulated time, ``StepConfig.predict_s``); a
+    balanced run is the feet-planted run itself; a run ended before 0.40 s keeps its feet and
     says when the step comes. Forward 400 N x 0.2 s's second step is decided after 1.2 s (the
     capture point out of the new support for ``capture_horizon_s``): a 1.2 s run looks on past
     its end and takes it too, the same to its contact."""
